@@ -1,0 +1,191 @@
+"""The lane-change environment with gymnax 1.0 call conventions.
+
+    env = LaneChangeEnv()                       # static sizes in a frozen EnvConfig
+    params = env.default_params                 # traced EnvParams, vmappable
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+
+``step`` resets finished episodes itself; ``info["final_observation"]`` keeps the
+observation the episode ended on, and every other ``info`` entry describes the step
+that was taken (before the reset). Nothing here is jitted: jit, vmap and scan at the
+call site.
+
+Episode outcome, checked after every decision:
+
+* success - the ego is in the shoulder lane, its lane change finished, within
+  ``success_lateral_tolerance`` of the lane centre and ``success_heading_tolerance`` of
+  straight, without a collision, before it has travelled ``goal_distance`` (checked at
+  decision resolution, 0.5 s);
+* collision - the ego's box overlapped a surrounding vehicle at any 0.02 s substep;
+* failure - the ego has travelled ``goal_distance`` without success.
+Each of the three terminates the episode; ``max_steps`` decisions truncate it.
+
+Reward (weights in EnvParams; the paper's four terms, Eq. 9):
+
+    r = reward_lane * (lane after - lane before)          # +1 per lane toward the shoulder
+      + reward_collision * collision                      # -10 once
+      - reward_ttc * min(1 / TTC_front, ttc_inverse_cap)  # -0.2 at most, per decision
+      - reward_ttc * min(1 / TTC_rear,  ttc_inverse_cap)
+
+The lane term is a difference of the lane index, so a return's lane part is the net
+number of lanes gained: going left and right again earns nothing. Collisions cost more
+than the whole task pays (+3), so no return with a collision beats a safe one. The TTC
+terms are small (a TTC of 1 s or less costs 0.2 per decision) so that they shape the
+approach to gaps without outweighing the goal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxlc import actions
+from jaxlc.framestack import push_frame, push_or_restart, repeat_frame
+from jaxlc.render import render_bev, render_rgb
+from jaxlc.sim.dynamics import apply_ego_action, integrate_decision, traffic_collisions
+from jaxlc.sim.params import EnvConfig, EnvParams
+from jaxlc.sim.scenario import spawn_vehicles
+from jaxlc.sim.state import EGO, EnvState
+from jaxlc.sim.traffic import find_leaders, lane_of, mobil_lane_changes
+from jaxlc.sim.ttc import ttc_front_rear
+
+
+@dataclasses.dataclass(frozen=True)
+class LaneChangeEnv:
+    """Pure-functional lane-change task. Hashable, so it can be a static jit argument."""
+
+    config: EnvConfig = EnvConfig()
+
+    def __post_init__(self):
+        self.config.validate()
+
+    # --- gymnax-style metadata -----------------------------------------------------------
+    @property
+    def default_params(self) -> EnvParams:
+        return EnvParams.default()
+
+    @property
+    def num_actions(self) -> int:
+        return actions.NUM_ACTIONS
+
+    @property
+    def observation_shape(self) -> tuple[int, int, int]:
+        return self.config.obs_shape
+
+    @property
+    def name(self) -> str:
+        return "jaxlc-LaneChange-v0"
+
+    # --- core API ----------------------------------------------------------------------------
+    def reset(self, key: jax.Array, params: EnvParams | None = None) -> tuple[jax.Array, EnvState]:
+        return self.reset_env(key, self.default_params if params is None else params)
+
+    def step(
+        self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams | None = None
+    ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, dict[str, Any]]:
+        """One decision; finished episodes restart from a fresh scene drawn from ``key``."""
+        params = self.default_params if params is None else params
+        stepped, reward, terminated, truncated, info = self._decide(state, action, params)
+        done = terminated | truncated
+        # The decision is deterministic; the key draws the scene that replaces a finished
+        # episode. It is drawn every step (under vmap both branches run anyway), only its
+        # first frame is rendered, and the stack is pushed or restarted in one pass.
+        fresh = self._initial_state(key, params)
+        small = lambda r, s: jnp.where(done, r, s)
+        next_state = EnvState(
+            vehicles=jax.tree.map(small, fresh.vehicles, stepped.vehicles),
+            pid_integral=small(fresh.pid_integral, stepped.pid_integral),
+            frames=push_or_restart(state.frames, stepped.frames, done, fresh.frames),
+            step=small(fresh.step, stepped.step),
+            ego_lane_index=small(fresh.ego_lane_index, stepped.ego_lane_index),
+        )
+        info["final_observation"] = push_frame(state.frames, stepped.frames)
+        return next_state.frames, next_state, reward, terminated, truncated, info
+
+    def reset_env(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
+        state = self._initial_state(key, params)
+        state = state.replace(frames=repeat_frame(state.frames, self.config.frame_stack))
+        return state.frames, state
+
+    def _initial_state(self, key: jax.Array, params: EnvParams) -> EnvState:
+        """A fresh episode's state whose ``frames`` is its single first frame (H, W)."""
+        vehicles = spawn_vehicles(key, params, self.config)
+        return EnvState(
+            vehicles=vehicles,
+            pid_integral=jnp.zeros((), jnp.float32),
+            frames=render_bev(vehicles, params, self.config, lane_aligned=True),
+            step=jnp.zeros((), jnp.int32),
+            ego_lane_index=jnp.zeros((), jnp.int32),
+        )
+
+    def step_env(
+        self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams
+    ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, dict[str, Any]]:
+        """One decision without the automatic reset (``key`` is unused: the step is deterministic)."""
+        del key
+        stepped, reward, terminated, truncated, info = self._decide(state, action, params)
+        next_state = stepped.replace(frames=push_frame(state.frames, stepped.frames))
+        return next_state.frames, next_state, reward, terminated, truncated, info
+
+    def _decide(self, state: EnvState, action: jax.Array, params: EnvParams):
+        """Advance one decision; the returned state's ``frames`` is the new frame (H, W)."""
+        cfg = self.config
+        v = apply_ego_action(state.vehicles, jnp.asarray(action, jnp.int32), params, cfg)
+        # MOBIL sides alternate so that no two vehicles enter one lane from both sides at once.
+        direction = jnp.where(state.step % 2 == 0, 1, -1)
+        leader, has_leader = find_leaders(v, cfg)
+        v = mobil_lane_changes(v, leader, has_leader, direction, params, cfg)
+        leader, has_leader = find_leaders(v, cfg)  # new reservations are obstacles at once
+        v, pid_integral, collision = integrate_decision(v, state.pid_integral, leader, has_leader, params, cfg)
+
+        frame = render_bev(v, params, cfg)
+        lane = lane_of(v.y[EGO], cfg)
+        ttc_front, ttc_rear = ttc_front_rear(v, cfg)
+        heading = v.heading[EGO]
+        shoulder_y = cfg.shoulder_lane * cfg.lane_width
+        distance = v.x[EGO]  # the ego starts at x = 0
+        success = (
+            (lane == cfg.shoulder_lane)
+            & ~v.changing[EGO]
+            & (jnp.abs(v.y[EGO] - shoulder_y) < params.success_lateral_tolerance)
+            & (jnp.abs(heading) < params.success_heading_tolerance)
+            & ~collision
+        )
+        failure = (distance >= params.goal_distance) & ~success & ~collision
+        terminated = success | collision | failure
+        step = state.step + 1
+        truncated = (step >= params.max_steps) & ~terminated
+
+        inv_ttc = lambda t: jnp.minimum(1.0 / t, params.ttc_inverse_cap)
+        reward = (
+            params.reward_lane * (lane - state.ego_lane_index).astype(jnp.float32)
+            + params.reward_collision * collision.astype(jnp.float32)
+            - params.reward_ttc * (inv_ttc(ttc_front) + inv_ttc(ttc_rear))
+        )
+        next_state = EnvState(vehicles=v, pid_integral=pid_integral, frames=frame, step=step, ego_lane_index=lane)
+        info = {
+            "collision": collision,
+            "success": success,
+            "failure": failure,
+            "lateral_position": v.y[EGO],
+            "distance": distance,
+            "ego_speed": v.speed[EGO],
+            "ego_lateral_speed": v.lateral_speed[EGO],
+            "target_speed": v.desired_speed[EGO],
+            "lane": lane,
+            "traffic_speed": jnp.mean(v.speed[1:]),
+            "ttc_front": ttc_front,
+            "ttc_rear": ttc_rear,
+            "traffic_collision": traffic_collisions(v, cfg),
+            "episode_length": step,
+        }
+        return next_state, reward, terminated, truncated, info
+
+    # --- rendering ---------------------------------------------------------------------------
+    def render_rgb(self, state: EnvState, params: EnvParams | None = None, collided=False) -> jax.Array:
+        """Colour scene render, (render_height, render_width, 3) uint8."""
+        params = self.default_params if params is None else params
+        return render_rgb(state.vehicles, params, self.config, collided)

@@ -1,0 +1,66 @@
+"""Reference policies with one signature: ``policy(key, obs, state, params) -> action``.
+
+They may read the privileged simulator state as well as the observation, and are
+jittable and vmappable. ``make_policy(name, env)`` builds one by name (the expert needs
+the env's static config); they serve as baselines, demonstrators and viewer drivers.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from jaxlc import actions
+from jaxlc.env import LaneChangeEnv
+from jaxlc.sim.params import EnvParams
+from jaxlc.sim.state import EnvState
+
+Policy = Callable[[jax.Array, jax.Array, EnvState, EnvParams], jax.Array]
+
+
+def maintain_policy(key, obs, state, params):
+    """Never changes anything: drives on in lane 0 and always fails."""
+    del key, obs, params
+    return jnp.full(state.step.shape, actions.MAINTAIN, jnp.int32)
+
+
+def random_policy(key, obs, state, params):
+    """Uniform over the five decisions."""
+    del obs, params
+    return jax.random.randint(key, state.step.shape, 0, actions.NUM_ACTIONS, dtype=jnp.int32)
+
+
+def always_right_policy(key, obs, state, params):
+    """Commands a right lane change at every decision: the careless driver."""
+    del key, obs, params
+    return jnp.full(state.step.shape, actions.LANE_RIGHT, jnp.int32)
+
+
+def expert_policy(env: LaneChangeEnv, human_like: bool = False) -> Policy:
+    """The rule-based expert of ``jaxlc.demos.expert`` as a policy."""
+    from jaxlc.demos.expert import ExpertParams, expert_action
+
+    expert = ExpertParams.human_like() if human_like else ExpertParams.default()
+
+    def policy(key, obs, state, params):
+        del obs
+        return expert_action(state, params, env.config, expert, key if human_like else None)
+
+    return policy
+
+
+POLICIES: dict[str, Callable[[LaneChangeEnv], Policy]] = {
+    "maintain": lambda env: maintain_policy,
+    "random": lambda env: random_policy,
+    "right": lambda env: always_right_policy,
+    "expert": lambda env: expert_policy(env),
+    "human_like": lambda env: expert_policy(env, human_like=True),
+}
+
+
+def make_policy(name: str, env: LaneChangeEnv) -> Policy:
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}")
+    return POLICIES[name](env)

@@ -1,0 +1,155 @@
+"""Rasters of the scene: the agent's BEV frame and a colour render for people.
+
+BEV frame (uint8, obs_height x obs_width): ego-centred, columns run along the road
+(``bev_behind`` m behind the ego on the left to ``bev_ahead`` m ahead on the right),
+rows run across it (lane 0 side at the top, shoulder at the bottom). Every element is
+an axis-aligned box drawn with exact area coverage (outer products of 1-D interval
+coverages), so sub-pixel motion shows as intensity changes and there is no loop over
+pixels or vehicles: the traffic layer is one small matrix product. Vehicle headings
+stay under about 8 degrees and are not drawn in the BEV.
+
+Intensities (``BEV_PALETTE``): off-road 0, road 60, exit marker 100, lane markings
+130 (dashed), road edges 170, ego 200, other vehicles 255.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxlc.sim.geometry import interval_coverage, periodic_coverage
+from jaxlc.sim.params import EnvConfig, EnvParams
+from jaxlc.sim.state import EGO, VehicleState
+
+BEV_PALETTE = {"offroad": 0, "road": 60, "exit": 100, "marking": 130, "edge": 170, "ego": 200, "vehicle": 255}
+DASH_LENGTH, DASH_PERIOD = 3.0, 9.0  # m, lane markings
+MARKING_WIDTH, EDGE_WIDTH = 0.3, 0.4  # m, drawn wider than paint so they survive 0.6 m pixels
+EXIT_MARKER_LENGTH = 2.0  # m, drawn across the shoulder lane just before goal_distance
+
+
+def _road_rows(y_origin, pixel, n, config: EnvConfig):
+    """Row coverages (n,) of the road surface, the dashed markings, the edges and the shoulder lane."""
+    w = config.lane_width
+    left, right = -0.5 * w, (config.num_lanes - 0.5) * w
+    cov = lambda lo, hi: interval_coverage(lo, hi, y_origin, pixel, n)
+    road = cov(jnp.float32(left), jnp.float32(right))
+    band = lambda at, width: cov(jnp.float32(at - 0.5 * width), jnp.float32(at + 0.5 * width))
+    # Python sums (not jnp.sum): reductions would split XLA's single fused pixel loop.
+    markings = sum(band((lane - 0.5) * w, MARKING_WIDTH) for lane in range(1, config.num_lanes))
+    edges = band(left, EDGE_WIDTH) + band(right, EDGE_WIDTH)
+    shoulder = cov(jnp.float32(right - w), jnp.float32(right))
+    return road, markings, edges, shoulder
+
+
+def render_bev(v: VehicleState, params: EnvParams, config: EnvConfig, lane_aligned: bool = False) -> jax.Array:
+    """One BEV frame, (obs_height, obs_width) uint8.
+
+    ``lane_aligned=True`` is a faster path, exact only when every surrounding vehicle is
+    centred in its lane (a freshly spawned scene): vehicles of one lane share their row
+    coverage, so the traffic layer takes one rank-1 term per lane instead of per vehicle.
+    """
+    h, w = config.obs_height, config.obs_width
+    px = (config.bev_ahead + config.bev_behind) / w  # m per column
+    py = config.bev_lateral / h  # m per row
+    x0 = v.x[EGO] - config.bev_behind
+    y0 = v.y[EGO] - 0.5 * config.bev_lateral
+    half_l, half_w = 0.5 * config.vehicle_length, 0.5 * config.vehicle_width
+
+    cols = interval_coverage(v.x - half_l, v.x + half_l, x0, px, w)  # (V, W)
+    rows = interval_coverage(v.y - half_w, v.y + half_w, y0, py, h)  # (V, H)
+    # Max of rank-1 coverages, unrolled over the vehicles: elementwise only, so XLA fuses
+    # the whole frame into one pass over the pixels with no (H, W) temporaries. Several
+    # times faster on CPU than a reduction or a (45 x 15) @ (15 x 80) matmul per frame.
+    if lane_aligned:
+        centres = config.lane_width * jnp.arange(config.num_lanes, dtype=jnp.float32)
+        lane_rows = interval_coverage(centres - half_w, centres + half_w, y0, py, h)  # (L, H)
+        in_lane = v.lane[1:, None] == jnp.arange(config.num_lanes)  # (N, L)
+        lane_cols = jnp.max(jnp.where(in_lane[:, :, None], cols[1:, None, :], 0.0), axis=0)  # (L, W)
+        terms = [(lane_rows[lane], lane_cols[lane]) for lane in range(config.num_lanes)]
+    else:
+        terms = [(rows[i], cols[i]) for i in range(1, v.num)]
+    outer = lambda r, c: r[:, None] * c[None, :]
+    traffic = outer(*terms[0])
+    for r, c in terms[1:]:
+        traffic = jnp.maximum(traffic, outer(r, c))
+    ego = outer(rows[EGO], cols[EGO])
+    vehicles = jnp.maximum(traffic, ego)
+
+    road, markings, edges, shoulder = _road_rows(y0, py, h, config)
+    dashes = periodic_coverage(x0, px, w, DASH_PERIOD, DASH_LENGTH)  # (W,)
+    goal = params.goal_distance
+    exit_cols = interval_coverage(goal - EXIT_MARKER_LENGTH, goal, x0, px, w)
+    p = {k: float(val) for k, val in BEV_PALETTE.items()}
+    background = (
+        p["road"] * road[:, None]
+        + (p["marking"] - p["road"]) * markings[:, None] * dashes[None, :]
+        + (p["exit"] - p["road"]) * shoulder[:, None] * exit_cols[None, :]
+    )
+    background = background + (p["edge"] - background) * edges[:, None]
+    frame = background * (1.0 - vehicles) + jnp.where(ego > traffic, p["ego"], p["vehicle"]) * vehicles
+    return jnp.clip(jnp.round(frame), 0, 255).astype(jnp.uint8)
+
+
+# Colour render -------------------------------------------------------------------------
+
+RGB_PALETTE = {
+    "grass": (64, 104, 58),
+    "road": (88, 88, 94),
+    "marking": (232, 232, 232),
+    "shoulder": (98, 98, 104),
+    "goal": (236, 196, 40),
+    "vehicle": (70, 130, 220),
+    "changing": (238, 160, 50),
+    "ego": (224, 52, 52),
+    "ego_collided": (255, 0, 255),
+}
+
+
+def render_rgb(v: VehicleState, params: EnvParams, config: EnvConfig, collided: jax.Array | bool = False) -> jax.Array:
+    """Colour render of the scene around the ego: (render_height, render_width, 3) uint8.
+
+    Isotropic scale; ``render_behind`` m behind to ``render_ahead`` m ahead of the ego,
+    the whole road width centred vertically. Vehicles are drawn as oriented boxes
+    (headings visible), lane-changing traffic in orange, the goal line in yellow.
+    """
+    hh, ww = config.render_height, config.render_width
+    scale = ww / (config.render_ahead + config.render_behind)  # px per m
+    road_left, road_right = -0.5 * config.lane_width, (config.num_lanes - 0.5) * config.lane_width
+    y_mid = 0.5 * (road_left + road_right)
+    xs = v.x[EGO] - config.render_behind + (jnp.arange(ww, dtype=jnp.float32) + 0.5) / scale  # (W,)
+    ys = y_mid + (jnp.arange(hh, dtype=jnp.float32) + 0.5 - 0.5 * hh) / scale  # (H,)
+    X, Y = xs[None, :], ys[:, None]
+
+    def paint(img, mask, colour):
+        return jnp.where(mask[..., None], jnp.asarray(colour, jnp.float32), img)
+
+    img = jnp.broadcast_to(jnp.asarray(RGB_PALETTE["grass"], jnp.float32), (hh, ww, 3))
+    full = lambda m: jnp.broadcast_to(m, (hh, ww))
+    on_road = full((Y >= road_left) & (Y <= road_right))
+    img = paint(img, on_road, RGB_PALETTE["road"])
+    img = paint(img, on_road & (Y >= road_right - config.lane_width), RGB_PALETTE["shoulder"])
+    line = 1.0 / scale  # one pixel
+    bounds = config.lane_width * (jnp.arange(1, config.num_lanes, dtype=jnp.float32) - 0.5)
+    dash = jnp.mod(X, DASH_PERIOD) < DASH_LENGTH
+    near_bound = jnp.any(jnp.abs(Y[..., None] - bounds) <= 0.75 * line + 0.075, axis=-1)
+    img = paint(img, near_bound & dash, RGB_PALETTE["marking"])
+    edge = (jnp.abs(Y - road_left) <= 0.15 + line) | (jnp.abs(Y - road_right) <= 0.15 + line)
+    img = paint(img, full(edge), RGB_PALETTE["marking"])
+    goal = (jnp.abs(X - params.goal_distance) <= 0.3 + line) & on_road
+    img = paint(img, goal, RGB_PALETTE["goal"])
+
+    # Oriented boxes: pixel centres in each vehicle's frame.
+    c, s = jnp.cos(v.heading), jnp.sin(v.heading)
+    dx = X[None] - v.x[:, None, None]
+    dy = Y[None] - v.y[:, None, None]
+    along = dx * c[:, None, None] + dy * s[:, None, None]
+    across = -dx * s[:, None, None] + dy * c[:, None, None]
+    inside = (jnp.abs(along) <= 0.5 * config.vehicle_length) & (jnp.abs(across) <= 0.5 * config.vehicle_width)
+    traffic = inside[1:]
+    changing = v.changing[1:, None, None]
+    img = paint(img, jnp.any(traffic & ~changing, axis=0), RGB_PALETTE["vehicle"])
+    img = paint(img, jnp.any(traffic & changing, axis=0), RGB_PALETTE["changing"])
+    colour = lambda name: jnp.asarray(RGB_PALETTE[name], jnp.float32)
+    ego_colour = jnp.where(jnp.asarray(collided), colour("ego_collided"), colour("ego"))
+    img = jnp.where(inside[EGO][..., None], ego_colour, img)
+    return jnp.clip(jnp.round(img), 0, 255).astype(jnp.uint8)

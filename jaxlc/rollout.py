@@ -1,0 +1,96 @@
+"""Run whole episodes of a policy, one per environment, fully on device.
+
+``episode_outcomes`` plays exactly one episode in each of ``num_episodes`` environments
+(no auto-reset: a finished environment is frozen), so every episode is counted once and
+the outcome is deterministic in the key. Not jitted here; jit at the call site with
+``num_episodes`` and ``policy`` static.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxlc.env import LaneChangeEnv
+from jaxlc.policies import Policy
+from jaxlc.sim.params import EnvParams
+
+
+@struct.dataclass
+class EpisodeOutcomes:
+    success: jax.Array  # (E,) bool
+    collision: jax.Array  # (E,) bool
+    failure: jax.Array  # (E,) bool, 240 m passed without success
+    truncated: jax.Array  # (E,) bool, time limit
+    episode_return: jax.Array  # (E,) float32
+    length: jax.Array  # (E,) int32 decisions
+    lateral_position: jax.Array  # (E,) m at the end
+    traffic_speed: jax.Array  # (E,) m/s, mean over the episode's decisions
+    traffic_collision: jax.Array  # (E,) bool, two surrounding vehicles overlapped (never expected)
+
+
+def episode_outcomes(
+    env: LaneChangeEnv, policy: Policy, key: jax.Array, params: EnvParams, num_episodes: int
+) -> EpisodeOutcomes:
+    """One episode per environment, ``params.max_steps`` decisions at most."""
+    k_reset, k_run = jax.random.split(key)
+    obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(k_reset, num_episodes), params)
+    step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
+    act = jax.vmap(policy, in_axes=(0, 0, 0, None))
+    zeros = jnp.zeros(num_episodes)
+    false = jnp.zeros(num_episodes, bool)
+    init = {
+        "obs": obs, "state": state, "done": false, "success": false, "collision": false, "failure": false,
+        "truncated": false, "return": zeros, "length": jnp.zeros(num_episodes, jnp.int32),
+        "lateral": zeros, "speed_sum": zeros, "traffic_collision": false,
+    }  # fmt: skip
+
+    def body(c, k):
+        k_act, k_step = jax.random.split(k)
+        action = act(jax.random.split(k_act, num_episodes), c["obs"], c["state"], params)
+        obs, state, reward, terminated, truncated, info = step(
+            jax.random.split(k_step, num_episodes), c["state"], action, params
+        )
+        live = ~c["done"]
+        keep = lambda new, old: jax.tree.map(
+            lambda n, o: jnp.where(live.reshape((-1,) + (1,) * (n.ndim - 1)), n, o), new, old
+        )
+        return {
+            "obs": keep(obs, c["obs"]),
+            "state": keep(state, c["state"]),
+            "done": c["done"] | terminated | truncated,
+            "success": c["success"] | (live & info["success"]),
+            "collision": c["collision"] | (live & info["collision"]),
+            "failure": c["failure"] | (live & info["failure"]),
+            "truncated": c["truncated"] | (live & truncated),
+            "return": c["return"] + jnp.where(live, reward, 0.0),
+            "length": c["length"] + live.astype(jnp.int32),
+            "lateral": jnp.where(live, info["lateral_position"], c["lateral"]),
+            "speed_sum": c["speed_sum"] + jnp.where(live, info["traffic_speed"], 0.0),
+            "traffic_collision": c["traffic_collision"] | (live & info["traffic_collision"]),
+        }, None
+
+    # max_steps is traced, so the loop length cannot be static: run chunks of 32
+    # decisions until every episode has ended (truncation guarantees that it does).
+    def cond(c):
+        return ~jnp.all(c[0]["done"])
+
+    def chunk(c):
+        carry, k = c
+        k, sub = jax.random.split(k)
+        carry, _ = jax.lax.scan(body, carry, jax.random.split(sub, 32))
+        return carry, k
+
+    final, _ = jax.lax.while_loop(cond, chunk, (init, k_run))
+    return EpisodeOutcomes(
+        success=final["success"],
+        collision=final["collision"],
+        failure=final["failure"],
+        truncated=final["truncated"],
+        episode_return=final["return"],
+        length=final["length"],
+        lateral_position=final["lateral"],
+        traffic_speed=final["speed_sum"] / jnp.maximum(final["length"], 1),
+        traffic_collision=final["traffic_collision"],
+    )

@@ -1,0 +1,1 @@
+"""Pure-functional traffic simulation: IDM, MOBIL, lane changes, collisions, rendering."""

@@ -1,0 +1,251 @@
+"""Static configuration and traced parameters of the lane-change scenario.
+
+``EnvConfig`` holds everything that fixes array shapes or loop lengths: it is a frozen,
+hashable dataclass passed as a static argument. ``EnvParams`` holds every number that
+may differ between environments or sweep members: it is a pytree of arrays, so a batch
+of parameter sets can be ``jax.vmap``-ed like any other input.
+
+Defaults reproduce the paper (Wu et al., Section III): a straight 4-lane road of 3.5 m
+lanes, 15 IDM vehicles with desired speeds of 20-50 km/h, decisions every 0.5 s tracked
+at 0.02 s, the shoulder lane to be reached within 240 m, an 80 x 45 x 4 BEV state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxlc.sim.idm import IDMParams
+from jaxlc.sim.lateral import PEAK_SPEED_FACTOR
+
+KMH = 1.0 / 3.6  # m/s per km/h
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Static sizes of the scenario. Changing any field recompiles."""
+
+    num_lanes: int = 4
+    lane_width: float = 3.5  # m
+    num_vehicles: int = 15  # surrounding vehicles (the ego is extra)
+    vehicle_length: float = 4.5  # m, every vehicle
+    vehicle_width: float = 1.8  # m
+    dt: float = 0.02  # s, low-level step
+    substeps: int = 25  # low-level steps per decision (0.5 s)
+    obs_height: int = 45  # pixels across the road
+    obs_width: int = 80  # pixels along the road
+    frame_stack: int = 4  # frames per observation, 0.5 s apart, oldest first
+    bev_ahead: float = 50.0  # m shown ahead of the ego's centre
+    bev_behind: float = 30.0  # m shown behind it
+    bev_lateral: float = 28.0  # m shown across the road, centred on the ego
+    spawn_slots_per_lane: int = 16  # spawn positions are slots of the spawn window
+    min_vehicles_per_lane: int = 2  # every lane gets at least this many vehicles
+    render_width: int = 720  # pixels of the colour scene render
+    render_height: int = 160
+    render_ahead: float = 80.0  # m of road shown ahead of the ego in the colour render
+    render_behind: float = 40.0
+
+    @property
+    def decision_period(self) -> float:
+        return self.dt * self.substeps
+
+    @property
+    def obs_shape(self) -> tuple[int, int, int]:
+        return (self.obs_height, self.obs_width, self.frame_stack)
+
+    @property
+    def shoulder_lane(self) -> int:
+        return self.num_lanes - 1
+
+    def validate(self) -> "EnvConfig":
+        """Raise ValueError naming the first inconsistent field."""
+        positive_ints = (
+            "num_lanes",
+            "num_vehicles",
+            "substeps",
+            "obs_height",
+            "obs_width",
+            "frame_stack",
+            "spawn_slots_per_lane",
+            "render_width",
+            "render_height",
+        )
+        for name in positive_ints:
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"EnvConfig.{name} must be a positive integer, got {value!r}")
+        positive = (
+            "lane_width",
+            "vehicle_length",
+            "vehicle_width",
+            "dt",
+            "bev_ahead",
+            "bev_behind",
+            "bev_lateral",
+            "render_ahead",
+            "render_behind",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"EnvConfig.{name} must be a positive finite number, got {value!r}")
+        if self.num_lanes < 2:
+            raise ValueError(f"EnvConfig.num_lanes must be at least 2 for a lane change, got {self.num_lanes}")
+        if self.vehicle_width >= self.lane_width:
+            raise ValueError(
+                f"EnvConfig.vehicle_width ({self.vehicle_width} m) must be less than lane_width ({self.lane_width} m)"
+            )
+        if self.min_vehicles_per_lane < 0 or self.min_vehicles_per_lane * self.num_lanes > self.num_vehicles:
+            raise ValueError(
+                f"EnvConfig.min_vehicles_per_lane={self.min_vehicles_per_lane} times num_lanes={self.num_lanes} "
+                f"exceeds num_vehicles={self.num_vehicles}"
+            )
+        # Lane 0 loses the slots around the ego; the rest must hold every vehicle.
+        usable = self.spawn_slots_per_lane * (self.num_lanes - 1) + self.spawn_slots_per_lane // 2
+        if self.num_vehicles > usable:
+            raise ValueError(
+                f"EnvConfig.num_vehicles={self.num_vehicles} does not fit on the road: at most about {usable} "
+                f"spawn slots ({self.spawn_slots_per_lane} per lane, some of lane 0 kept free around the ego); "
+                f"raise spawn_slots_per_lane or lower num_vehicles"
+            )
+        if self.min_vehicles_per_lane > self.spawn_slots_per_lane // 2:
+            raise ValueError(
+                f"EnvConfig.min_vehicles_per_lane={self.min_vehicles_per_lane} exceeds the free slots of lane 0 "
+                f"(about {self.spawn_slots_per_lane // 2})"
+            )
+        return self
+
+
+@struct.dataclass
+class EnvParams:
+    """Traced scenario parameters (all float32/int32 arrays; vmappable)."""
+
+    traffic_idm: IDMParams  # IDM of the surrounding vehicles, fields () or (num_vehicles,)
+    ego_idm: IDMParams  # IDM that tracks the ego's target speed, fields ()
+    traffic_speed_min: jax.Array  # () m/s, desired speeds are uniform in [min, max]
+    traffic_speed_max: jax.Array  # () m/s
+    traffic_initial_speed_jitter: jax.Array  # () initial speed = desired * U(1 - jitter, 1)
+    spawn_behind: jax.Array  # () m, spawn window starts this far behind the ego
+    spawn_ahead: jax.Array  # () m, and ends this far ahead
+    spawn_ego_clearance: jax.Array  # () m, no vehicle spawns this close to the ego in its lane
+    ego_initial_speed: jax.Array  # () m/s, also the initial target speed
+    ego_speed_min: jax.Array  # () m/s, bounds of the target speed
+    ego_speed_max: jax.Array  # () m/s
+    speed_step: jax.Array  # () m/s, target-speed change of accelerate / brake
+    ego_lane_change_duration: jax.Array  # () s
+    traffic_lane_change_duration: jax.Array  # () s
+    pid_kp: jax.Array  # () 1/s^2, lateral PID of the ego
+    pid_ki: jax.Array  # () 1/s^3
+    pid_kd: jax.Array  # () 1/s
+    max_lateral_accel: jax.Array  # () m/s^2
+    mobil_politeness: jax.Array  # () p in MOBIL's incentive criterion
+    mobil_threshold: jax.Array  # () m/s^2, minimum advantage to change lane
+    mobil_safe_decel: jax.Array  # () m/s^2, most braking a change may impose on the new follower
+    mobil_cooldown: jax.Array  # () s since the start of a vehicle's last change before the next
+    goal_distance: jax.Array  # () m, shoulder lane must be reached within this distance
+    success_lateral_tolerance: jax.Array  # () m from the shoulder lane centre
+    success_heading_tolerance: jax.Array  # () rad
+    max_steps: jax.Array  # () int32 decisions before truncation
+    reward_lane: jax.Array  # () per lane gained toward the shoulder (minus per lane lost)
+    reward_collision: jax.Array  # () added once on collision (negative)
+    reward_ttc: jax.Array  # () weight of -1/TTC for front and for rear
+    ttc_inverse_cap: jax.Array  # () 1/s, 1/TTC is capped at this value
+
+    @classmethod
+    def default(cls) -> "EnvParams":
+        f = lambda v: jnp.asarray(v, jnp.float32)
+        return cls(
+            traffic_idm=IDMParams.create(),
+            ego_idm=IDMParams.create(),
+            traffic_speed_min=f(20.0 * KMH),
+            traffic_speed_max=f(50.0 * KMH),
+            traffic_initial_speed_jitter=f(0.1),
+            spawn_behind=f(80.0),
+            spawn_ahead=f(120.0),
+            spawn_ego_clearance=f(15.0),
+            ego_initial_speed=f(30.0 * KMH),
+            ego_speed_min=f(0.0),
+            ego_speed_max=f(60.0 * KMH),
+            speed_step=f(2.0 * KMH),
+            ego_lane_change_duration=f(5.5),
+            traffic_lane_change_duration=f(4.0),
+            pid_kp=f(4.0),
+            pid_ki=f(0.5),
+            pid_kd=f(4.0),
+            max_lateral_accel=f(3.0),
+            mobil_politeness=f(0.2),
+            mobil_threshold=f(0.3),
+            mobil_safe_decel=f(2.0),
+            mobil_cooldown=f(6.0),
+            goal_distance=f(240.0),
+            success_lateral_tolerance=f(0.3),
+            success_heading_tolerance=f(0.05),
+            max_steps=jnp.asarray(120, jnp.int32),
+            reward_lane=f(1.0),
+            reward_collision=f(-10.0),
+            reward_ttc=f(0.2),
+            ttc_inverse_cap=f(1.0),
+        )
+
+    def validate(self, config: EnvConfig) -> "EnvParams":
+        """Check concrete (not traced) values; raise ValueError naming the field."""
+        leaves = jax.tree_util.tree_flatten_with_path(self)[0]
+        for path, leaf in leaves:
+            name = jax.tree_util.keystr(path)
+            arr = np.asarray(leaf)
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"EnvParams{name} must be finite, got {arr}")
+        for idm_name in ("traffic_idm", "ego_idm"):
+            idm = getattr(self, idm_name)
+            for field in ("max_accel", "comfort_decel", "time_headway", "min_gap", "delta", "max_decel"):
+                value = np.asarray(getattr(idm, field))
+                if np.any(value <= 0):
+                    raise ValueError(f"EnvParams.{idm_name}.{field} must be > 0, got {value}")
+                if idm_name == "traffic_idm" and value.ndim > 0 and value.shape != (config.num_vehicles,):
+                    raise ValueError(
+                        f"EnvParams.traffic_idm.{field} must be a scalar or shape ({config.num_vehicles},), "
+                        f"got shape {value.shape}"
+                    )
+            if np.any(np.asarray(idm.max_decel) < np.asarray(idm.comfort_decel)):
+                raise ValueError(f"EnvParams.{idm_name}.max_decel must be >= comfort_decel")
+
+        def check(name, ok, expected):
+            if not bool(np.all(ok)):
+                raise ValueError(f"EnvParams.{name} must be {expected}, got {np.asarray(getattr(self, name))}")
+
+        check("traffic_speed_min", self.traffic_speed_min > 0, "> 0")
+        check("traffic_speed_max", self.traffic_speed_max >= self.traffic_speed_min, ">= traffic_speed_min")
+        check("traffic_initial_speed_jitter", (self.traffic_initial_speed_jitter >= 0) & (self.traffic_initial_speed_jitter < 1), "in [0, 1)")
+        check("spawn_behind", self.spawn_behind >= 0, ">= 0")
+        window = np.asarray(self.spawn_behind + self.spawn_ahead)
+        slot = window / config.spawn_slots_per_lane
+        if np.any(slot < config.vehicle_length + 2.0):
+            raise ValueError(
+                f"EnvParams.spawn_behind + spawn_ahead = {window} m gives spawn slots of {slot} m, shorter than "
+                f"vehicle_length + 2 m; widen the window or lower EnvConfig.spawn_slots_per_lane"
+            )
+        check("spawn_ego_clearance", self.spawn_ego_clearance >= config.vehicle_length, ">= vehicle_length")
+        check("ego_speed_max", self.ego_speed_max >= self.ego_speed_min, ">= ego_speed_min")
+        check("ego_speed_min", self.ego_speed_min >= 0, ">= 0")
+        check(
+            "ego_initial_speed",
+            (self.ego_initial_speed >= self.ego_speed_min) & (self.ego_initial_speed <= self.ego_speed_max),
+            "within [ego_speed_min, ego_speed_max]",
+        )
+        check("speed_step", self.speed_step > 0, "> 0")
+        for name in ("ego_lane_change_duration", "traffic_lane_change_duration"):
+            check(name, getattr(self, name) >= config.decision_period, f">= one decision period ({config.decision_period} s)")
+        for name in ("pid_kp", "pid_kd", "max_lateral_accel", "mobil_safe_decel", "goal_distance", "success_lateral_tolerance", "success_heading_tolerance", "ttc_inverse_cap"):
+            check(name, getattr(self, name) > 0, "> 0")
+        check("pid_ki", self.pid_ki >= 0, ">= 0")
+        check("max_steps", self.max_steps >= 1, ">= 1")
+        return self
+
+    def peak_ego_lateral_speed(self, config: EnvConfig) -> jax.Array:
+        """Peak lateral speed (m/s) of the ego's reference lane change."""
+        return PEAK_SPEED_FACTOR * config.lane_width / self.ego_lane_change_duration

@@ -1,0 +1,138 @@
+"""Episode viewer: ``python -m jaxlc.viz --policy random --seed 0 --out episode.gif``.
+
+Writes a GIF of one episode: the colour scene on top, the agent's newest BEV frame
+(scaled up) and a HUD below. One frame per decision (0.5 s), played in real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from PIL import Image, ImageDraw
+
+from jaxlc import actions
+from jaxlc.env import LaneChangeEnv
+from jaxlc.policies import POLICIES, make_policy
+from jaxlc.sim.params import EnvParams
+from jaxlc.sim.state import EGO, EnvState
+
+
+@dataclass
+class EpisodeFrames:
+    scenes: list[np.ndarray]  # (render_height, render_width, 3) uint8 each
+    observations: list[np.ndarray]  # (H, W, K) uint8 each
+    hud: list[dict]  # per frame: step, action, speeds, lane, distance, outcome
+    outcome: str  # "success", "collision", "failure", "truncated"
+
+
+def run_episode(env: LaneChangeEnv, policy_name: str, seed: int, params: EnvParams | None = None) -> EpisodeFrames:
+    """Play one episode on the host, one jitted decision at a time (viewer speed is fine)."""
+    params = env.default_params if params is None else params
+    policy = make_policy(policy_name, env)
+    reset = jax.jit(env.reset_env)
+    step = jax.jit(env.step_env)
+    act = jax.jit(policy)
+    render = jax.jit(env.render_rgb)
+    key = jax.random.key(seed)
+    key, k_reset = jax.random.split(key)
+    obs, state = reset(k_reset, params)
+
+    def hud_of(state: EnvState, action: int | None, info: dict | None, outcome: str) -> dict:
+        v = state.vehicles
+        return {
+            "step": int(state.step),
+            "action": "-" if action is None else actions.ACTION_NAMES[action],
+            "speed_kmh": float(v.speed[EGO]) * 3.6,
+            "target_kmh": float(v.desired_speed[EGO]) * 3.6,
+            "lane": int(v.target_lane[EGO]) if bool(v.changing[EGO]) else int(v.lane[EGO]),
+            "changing": bool(v.changing[EGO]),
+            "to_go_m": float(params.goal_distance - v.x[EGO]),
+            "ttc_front": None if info is None else float(info["ttc_front"]),
+            "ttc_rear": None if info is None else float(info["ttc_rear"]),
+            "outcome": outcome,
+        }
+
+    frames = EpisodeFrames([np.asarray(render(state, params, False))], [np.asarray(obs)], [hud_of(state, None, None, "")], "")
+    outcome = "truncated"
+    for _ in range(int(params.max_steps)):
+        key, k_act, k_step = jax.random.split(key, 3)
+        action = act(k_act, obs, state, params)
+        obs, state, reward, terminated, truncated, info = step(k_step, state, action, params)
+        done = bool(terminated) or bool(truncated)
+        if done:
+            outcome = next((name for name in ("success", "collision", "failure") if bool(info[name])), "truncated")
+        frames.scenes.append(np.asarray(render(state, params, info["collision"])))
+        frames.observations.append(np.asarray(obs))
+        frames.hud.append(hud_of(state, int(action), info, outcome if done else ""))
+        if done:
+            break
+    frames.outcome = outcome
+    return frames
+
+
+def compose_frame(scene: np.ndarray, obs: np.ndarray, hud: dict, bev_scale: int = 4) -> Image.Image:
+    """Scene on top; the newest BEV frame (nearest-neighbour scaled) and the HUD below."""
+    bev = np.repeat(np.repeat(obs[..., -1], bev_scale, axis=0), bev_scale, axis=1)
+    bev_rgb = np.stack([bev] * 3, axis=-1)
+    width = max(scene.shape[1], bev_rgb.shape[1] + 260)
+    height = scene.shape[0] + bev_rgb.shape[0] + 8
+    canvas = Image.new("RGB", (width, height), (24, 24, 28))
+    canvas.paste(Image.fromarray(scene), (0, 0))
+    canvas.paste(Image.fromarray(bev_rgb), (0, scene.shape[0] + 8))
+    ttc = lambda t: "inf" if t is None or not np.isfinite(t) else f"{t:.1f} s"
+    lines = [
+        f"step {hud['step']}   action {hud['action']}",
+        f"speed {hud['speed_kmh']:.1f} km/h  target {hud['target_kmh']:.0f}",
+        f"lane {hud['lane']}{' (changing)' if hud['changing'] else ''}",
+        f"to the exit {max(hud['to_go_m'], 0.0):.0f} m",
+        f"TTC front {ttc(hud['ttc_front'])}  rear {ttc(hud['ttc_rear'])}",
+        "BEV: agent's newest frame",
+    ]
+    if hud["outcome"]:
+        lines.append(f"EPISODE END: {hud['outcome'].upper()}")
+    draw = ImageDraw.Draw(canvas)
+    x0, y0 = bev_rgb.shape[1] + 12, scene.shape[0] + 14
+    for i, line in enumerate(lines):
+        draw.text((x0, y0 + 18 * i), line, fill=(235, 235, 235))
+    return canvas
+
+
+def write_gif(frames: EpisodeFrames, path: str, fps: float = 2.0) -> None:
+    """Write atomically: a temporary file in the target folder, then rename."""
+    images = [compose_frame(s, o, h) for s, o, h in zip(frames.scenes, frames.observations, frames.hud)]
+    images += [images[-1]] * 3  # hold the last frame
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".gif", dir=folder)
+    os.close(fd)
+    try:
+        images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m jaxlc.viz", description=__doc__.splitlines()[0])
+    parser.add_argument("--policy", default="random", choices=sorted(POLICIES))
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="episode.gif")
+    parser.add_argument("--fps", type=float, default=2.0, help="frames per second (2 = real time)")
+    args = parser.parse_args(argv)
+    env = LaneChangeEnv()
+    frames = run_episode(env, args.policy, args.seed)
+    write_gif(frames, args.out, args.fps)
+    print(f"{args.policy} policy, seed {args.seed}: {frames.outcome} after {len(frames.scenes) - 1} decisions -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,70 @@
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from conftest import clear_traffic, place_vehicle
+from jaxlc.render import BEV_PALETTE, render_bev
+
+
+def scene(reset, params):
+    _, state = reset(jax.random.key(0), params)
+    return place_vehicle(clear_traffic(state), 1, x=20.0, lane=1, speed=8.0)
+
+
+def test_bev_draws_ego_traffic_road_and_verge(env, params, reset):
+    state = scene(reset, params)
+    frame = np.asarray(render_bev(state.vehicles, params, env.config))
+    chex.assert_shape(frame, (45, 80))
+    assert frame.dtype == np.uint8
+    # 1 m per column, 30 m behind the ego: its box spans columns 27.75-32.25. 28/45 m per
+    # row, 14 m above it: rows 21.05-23.95. The traffic box at x = 20, y = 3.5: columns
+    # 47.75-52.25, rows 26.7-29.6.
+    assert frame[22, 29] == BEV_PALETTE["ego"] and frame[22, 30] == BEV_PALETTE["ego"]
+    assert frame[28, 50] == BEV_PALETTE["vehicle"] and frame[27, 49] == BEV_PALETTE["vehicle"]
+    assert frame[0, 40] == BEV_PALETTE["offroad"]  # 14 m left of lane 0's centre
+    assert abs(int(frame[20, 5]) - BEV_PALETTE["road"]) <= 3  # lane 0 (y -1.56..-0.93), far behind
+    assert frame[22, 26] < BEV_PALETTE["ego"] and frame[22, 27] > BEV_PALETTE["road"]  # partial cover
+
+
+def test_bev_moves_with_sub_pixel_precision(env, params, reset):
+    state = scene(reset, params)
+    v = state.vehicles
+    nudged = v.replace(x=v.x.at[1].add(0.25))
+    a = np.asarray(render_bev(v, params, env.config), np.int32)
+    b = np.asarray(render_bev(nudged, params, env.config), np.int32)
+    changed = np.argwhere(a != b)
+    assert changed.size > 0 and set(changed[:, 1]) <= {47, 48, 52, 53}  # only the box's end columns
+
+
+def test_bev_shows_the_exit_marker_in_the_shoulder_lane(env, params, reset):
+    _, state = reset(jax.random.key(0), params)
+    state = clear_traffic(state)
+    v = state.vehicles
+    near_goal = v.replace(x=v.x.at[0].set(200.0))
+    frame = np.asarray(render_bev(near_goal, params, env.config))
+    # Goal at 240 m: columns 68-70 (x 238-240). Shoulder centre y = 10.5: row (10.5 + 14) / (28/45) = 39.4.
+    assert frame[39, 69] == BEV_PALETTE["exit"]
+    assert frame[22, 69] != BEV_PALETTE["exit"]  # lane 0 has no marker
+
+
+def test_render_rgb(env, params, reset):
+    state = scene(reset, params)
+    img = np.asarray(jax.jit(env.render_rgb)(state, params))
+    chex.assert_shape(img, (160, 720, 3))
+    assert img.dtype == np.uint8
+    # The ego is at 40 m of 120 m across 720 px: column 240; the road centre is row 80,
+    # lane 0's centre 5.25 m above it: 6 px per m -> row 48.5.
+    np.testing.assert_array_equal(img[48, 240], [224, 52, 52])
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) >= 5
+
+
+def test_lane_aligned_fast_path_equals_the_general_render(env, params):
+    from jaxlc.sim.scenario import spawn_vehicles
+
+    keys = jax.random.split(jax.random.key(3), 64)
+    v = jax.vmap(lambda k: spawn_vehicles(k, params, env.config))(keys)
+    general = jax.jit(jax.vmap(lambda v: render_bev(v, params, env.config)))(v)
+    fast = jax.jit(jax.vmap(lambda v: render_bev(v, params, env.config, lane_aligned=True)))(v)
+    assert np.abs(np.asarray(general, int) - np.asarray(fast, int)).max() <= 1
+    assert np.mean(np.asarray(general) == np.asarray(fast)) > 0.999
