@@ -1,0 +1,101 @@
+"""Demonstrations from the command line.
+
+    python -m jaxlc.demos generate --episodes 50 --seed 0 --out demos/expert.npz [--human-like]
+    python -m jaxlc.demos info demos/expert.npz [more.npz ...]
+    python -m jaxlc.demos record --out demos/me.npz [--turn-based] [--append]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import jax
+import numpy as np
+
+from jaxlc import actions
+from jaxlc.demos import format as demo_format
+
+
+def cmd_generate(args) -> int:
+    from jaxlc.demos.generate import generate_demos
+    from jaxlc.env import LaneChangeEnv
+
+    env = LaneChangeEnv()
+    t0 = time.perf_counter()
+
+    def progress(done):
+        print(f"  {done}/{args.episodes} episodes ({time.perf_counter() - t0:.1f} s)", flush=True)
+
+    demos = generate_demos(
+        env, env.default_params, jax.random.key(args.seed), args.episodes, human_like=args.human_like, progress=progress
+    )
+    demo_format.save(demos, args.out)
+    print(summary(demos, args.out))
+    return 0
+
+
+def summary(demos: demo_format.DemoSet, name: str) -> str:
+    counts = np.bincount(demos.actions, minlength=actions.NUM_ACTIONS)
+    total = max(int(counts.sum()), 1)
+    hist = "  ".join(f"{actions.ACTION_NAMES[a]} {c} ({100 * c / total:.0f} %)" for a, c in enumerate(counts))
+    meta = demos.metadata
+    return "\n".join(
+        [
+            f"{name}: {meta['source']} demos, format v{meta['format_version']}, jaxlc {meta.get('jaxlc_version')}, "
+            f"created {meta.get('created')}",
+            f"  episodes {demos.num_episodes}, transitions {demos.num_transitions}, frames {demos.frames.shape[0]} "
+            f"of {demos.frames.shape[1]}x{demos.frames.shape[2]}",
+            f"  success {int(demos.success.sum())}, collisions {int(demos.collision.sum())}, "
+            f"mean length {demos.lengths.mean():.1f} decisions",
+            f"  actions: {hist}",
+        ]
+    )
+
+
+def cmd_info(args) -> int:
+    sets = [demo_format.load(path) for path in args.files]
+    for path, demos in zip(args.files, sets):
+        print(summary(demos, path))
+    if len(sets) > 1:
+        print(summary(demo_format.merge(sets), f"all {len(sets)} files merged"))
+    return 0
+
+
+def cmd_record(args) -> int:
+    from jaxlc.demos.recorder import record
+
+    record(args.out, turn_based=args.turn_based, append=args.append, seed=args.seed, scale=args.scale)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m jaxlc.demos", description="Demonstrations for jaxlc.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    gen = sub.add_parser("generate", help="expert demonstrations, vmapped")
+    gen.add_argument("--episodes", type=int, default=50)
+    gen.add_argument("--seed", type=int, default=0)
+    gen.add_argument("--out", default="demos/expert.npz")
+    gen.add_argument("--human-like", action="store_true", help="reaction delay and occasional suboptimal choices")
+    info = sub.add_parser("info", help="summarise demo files (and their merge)")
+    info.add_argument("files", nargs="+")
+    rec = sub.add_parser("record", help="drive yourself with the keyboard (W/S/A/D, space; Esc stops)")
+    rec.add_argument("--out", default="demos/me.npz")
+    rec.add_argument("--turn-based", action="store_true", help="wait for a key at each decision")
+    rec.add_argument("--append", action="store_true", help="add to an existing file")
+    rec.add_argument("--seed", type=int, default=None, help="first scenario seed (default: time-based)")
+    rec.add_argument("--scale", type=int, default=4, help="BEV zoom in the window")
+    args = parser.parse_args(argv)
+    if args.command == "generate" and args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    try:
+        return {"generate": cmd_generate, "info": cmd_info, "record": cmd_record}[args.command](args)
+    except (demo_format.DemoFormatError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""A rule-based driver on the simulator's privileged state: the source of bulk demos.
+
+Each decision it looks at the lane to its right (the next lane toward the shoulder):
+
+* gap acceptance - the nearest vehicles ahead of and behind the ego in that lane
+  (vehicles changing into it count) are extrapolated at constant speed over one lane
+  change; both bumper gaps must stay above ``margin + headway * speed`` and both TTCs
+  above ``min_ttc`` throughout. Then it commands the change.
+* speed adjustment - otherwise it opens or reaches a gap: it brakes to drop behind a
+  slower vehicle alongside ahead or to let a faster one from behind pass, and
+  accelerates to pull clear of a slower one alongside behind.
+* no new command while a change is under way; in the shoulder lane and during changes
+  it only steers its target speed toward ``cruise_speed``. When the distance left
+  before the 240 m deadline gets short for the lanes still to cross, it slows down to
+  buy time.
+
+It only returns the five environment actions; ``env.step`` does the rest. With
+``hesitation`` > 0 an acceptable change is postponed with that probability at each
+decision (a geometric reaction delay), and with ``speed_noise`` > 0 a random speed
+command replaces a "maintain" now and then: both keep it safe but make the
+demonstrations inconsistent, like a human's.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxlc import actions
+from jaxlc.sim.params import KMH, EnvConfig, EnvParams
+from jaxlc.sim.state import EGO, EnvState
+from jaxlc.sim.traffic import occupancy
+
+
+@struct.dataclass
+class ExpertParams:
+    front_margin: jax.Array  # () m of bumper gap kept to the target lane's front vehicle
+    rear_margin: jax.Array  # () m kept to its rear vehicle
+    headway: jax.Array  # () s, gaps grow with speed by this much
+    min_ttc: jax.Array  # () s, both TTCs in the target lane must stay above it
+    cruise_speed: jax.Array  # () m/s, target speed when nothing else matters
+    min_speed: jax.Array  # () m/s, it never brakes below this
+    max_speed: jax.Array  # () m/s, nor accelerates above this
+    deadline_margin: jax.Array  # () m kept in hand before the goal distance
+    hesitation: jax.Array  # () probability of postponing an acceptable change
+    speed_noise: jax.Array  # () probability of a random speed command instead of maintain
+
+    @classmethod
+    def default(cls) -> "ExpertParams":
+        f = lambda v: jnp.asarray(v, jnp.float32)
+        return cls(
+            front_margin=f(4.0), rear_margin=f(6.0), headway=f(0.6), min_ttc=f(4.0),
+            cruise_speed=f(32.0 * KMH), min_speed=f(12.0 * KMH), max_speed=f(46.0 * KMH),
+            deadline_margin=f(20.0), hesitation=f(0.0), speed_noise=f(0.0),
+        )  # fmt: skip
+
+    @classmethod
+    def human_like(cls) -> "ExpertParams":
+        """Slower to react (mean delay 1 s once a gap is acceptable) and less consistent."""
+        return cls.default().replace(hesitation=jnp.float32(0.5), speed_noise=jnp.float32(0.1))
+
+
+def target_lane_gaps(state: EnvState, config: EnvConfig):
+    """Front and rear neighbours of the ego in the lane to its right.
+
+    Returns (front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear); gaps in
+    metres bumper to bumper (negative when alongside).
+    """
+    v = state.vehicles
+    target = jnp.clip(v.lane[EGO] + 1, 0, config.num_lanes - 1)
+    in_lane = occupancy(v, config)["seen"][1:, target]  # (N,)
+    dx = v.x[1:] - v.x[EGO]
+    front = in_lane & (dx >= 0)
+    rear = in_lane & (dx < 0)
+    i_front = jnp.argmin(jnp.where(front, dx, jnp.inf))
+    i_rear = jnp.argmax(jnp.where(rear, dx, -jnp.inf))
+    speed = v.speed[1:]
+    return (
+        dx[i_front] - config.vehicle_length, speed[i_front], jnp.any(front),
+        -dx[i_rear] - config.vehicle_length, speed[i_rear], jnp.any(rear),
+    )  # fmt: skip
+
+
+def expert_action(
+    state: EnvState,
+    params: EnvParams,
+    config: EnvConfig = EnvConfig(),
+    expert: ExpertParams | None = None,
+    key: jax.Array | None = None,
+) -> jax.Array:
+    """The expert's decision (int32 in [0, 5)). ``key`` is needed only when the expert is
+    human-like (hesitation or speed noise); without it those options are off."""
+    expert = ExpertParams.default() if expert is None else expert
+    v = state.vehicles
+    speed = v.speed[EGO]
+    target_speed = v.desired_speed[EGO]
+    horizon = params.ego_lane_change_duration
+    front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear = target_lane_gaps(state, config)
+
+    # Constant-speed extrapolation over one lane change: the smallest gap it reaches.
+    worst_front = front_gap + jnp.minimum(0.0, (front_speed - speed) * horizon)
+    worst_rear = rear_gap + jnp.minimum(0.0, (speed - rear_speed) * horizon)
+    closing_front = speed - front_speed
+    closing_rear = rear_speed - speed
+    ttc_ok = lambda gap, closing: (closing <= 0) | (gap > expert.min_ttc * closing)
+    front_ok = ~has_front | (
+        (front_gap > expert.front_margin)
+        & (worst_front > expert.front_margin + expert.headway * speed)
+        & ttc_ok(front_gap, closing_front)
+    )
+    rear_ok = ~has_rear | (
+        (rear_gap > expert.rear_margin)
+        & (worst_rear > expert.rear_margin + expert.headway * rear_speed)
+        & ttc_ok(rear_gap, closing_rear)
+    )
+    can_change = ~v.changing[EGO] & (v.lane[EGO] < config.shoulder_lane)
+    go = can_change & front_ok & rear_ok
+
+    # Speed: open or reach a gap when blocked, otherwise cruise.
+    step = params.speed_step
+    slower = lambda: target_speed - step >= expert.min_speed
+    faster = lambda: target_speed + step <= expert.max_speed
+    blocked_by_rear = can_change & ~rear_ok
+    blocked_by_front = can_change & ~front_ok
+    want_brake = (blocked_by_front & (front_speed <= speed + 0.5)) | (blocked_by_rear & (rear_speed > speed))
+    want_accel = blocked_by_rear & (rear_speed <= speed) & front_ok
+    # Deadline: time left for the lanes still to cross shrinks with speed; slow down.
+    lanes_left = (config.shoulder_lane - v.lane[EGO]).astype(jnp.float32) - v.changing[EGO].astype(jnp.float32)
+    distance_left = params.goal_distance - v.x[EGO] - expert.deadline_margin
+    short_of_room = can_change & (lanes_left * horizon * speed > distance_left)
+    want_brake = want_brake | short_of_room
+    cruise_brake = target_speed > expert.cruise_speed + 0.5 * step
+    cruise_accel = target_speed < expert.cruise_speed - 0.5 * step
+    speed_action = jnp.where(
+        want_brake & slower(),
+        actions.BRAKE,
+        jnp.where(
+            want_accel & faster(),
+            actions.ACCELERATE,
+            jnp.where(
+                ~want_brake & ~want_accel & cruise_brake,
+                actions.BRAKE,
+                jnp.where(~want_brake & ~want_accel & cruise_accel & faster(), actions.ACCELERATE, actions.MAINTAIN),
+            ),
+        ),
+    )
+
+    if key is not None:
+        k_hesitate, k_noise, k_choice = jax.random.split(key, 3)
+        go = go & ~jax.random.bernoulli(k_hesitate, expert.hesitation)
+        noisy = (speed_action == actions.MAINTAIN) & jax.random.bernoulli(k_noise, expert.speed_noise)
+        random_speed = jnp.where(jax.random.bernoulli(k_choice), actions.ACCELERATE, actions.BRAKE)
+        speed_action = jnp.where(noisy, random_speed, speed_action)
+    return jnp.where(go, actions.LANE_RIGHT, speed_action).astype(jnp.int32)

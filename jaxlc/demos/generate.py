@@ -1,0 +1,96 @@
+"""Generate demonstrations in bulk: the expert drives many vmapped episodes at once."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlc.demos.expert import ExpertParams, expert_action
+from jaxlc.demos.format import DemoSet, make_metadata, validate
+from jaxlc.env import LaneChangeEnv
+from jaxlc.sim.params import EnvParams
+
+
+def _record_chunk(env: LaneChangeEnv, params: EnvParams, expert: ExpertParams, stochastic: bool, key, num: int, steps: int):
+    """One episode per env for ``steps`` decisions (finished envs frozen), on device.
+
+    Returns the first frames (num, H, W), per step (steps, num, ...) frames, actions,
+    rewards, terminated, truncated, live flags, and per-env success / collision.
+    """
+    k_reset, k_run = jax.random.split(key)
+    obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(k_reset, num), params)
+    act = jax.vmap(lambda s, k: expert_action(s, params, env.config, expert, k if stochastic else None))
+    step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
+
+    def body(carry, k):
+        state, done = carry
+        action = act(state, jax.random.split(k, num))
+        obs, nxt, reward, terminated, truncated, info = step(jax.random.split(k, num), state, action, params)
+        live = ~done
+        keep = lambda n, o: jnp.where(live.reshape((-1,) + (1,) * (n.ndim - 1)), n, o)
+        state = jax.tree.map(keep, nxt, state)
+        record = (obs[..., -1], action, reward, terminated, truncated, live, info["success"], info["collision"])
+        return (state, done | terminated | truncated), record
+
+    (_, done), rec = jax.lax.scan(body, (state, jnp.zeros(num, bool)), jax.random.split(k_run, steps))
+    return obs[..., 0], rec, done
+
+
+def generate_demos(
+    env: LaneChangeEnv,
+    params: EnvParams,
+    key: jax.Array,
+    num_episodes: int,
+    expert: ExpertParams | None = None,
+    human_like: bool = False,
+    chunk_size: int = 256,
+    progress=None,
+) -> DemoSet:
+    """``num_episodes`` expert episodes as a DemoSet (source "expert").
+
+    Episodes are run ``chunk_size`` at a time in one compiled program each; every
+    episode ends within ``params.max_steps`` decisions, so nothing is cut short.
+    ``progress`` (optional) is called with the number of episodes done so far.
+    """
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
+    expert = (ExpertParams.human_like() if human_like else ExpertParams.default()) if expert is None else expert
+    steps = int(params.max_steps)
+    chunk = min(chunk_size, num_episodes)
+    run = jax.jit(
+        lambda k: _record_chunk(env, params, expert, human_like, k, chunk, steps)
+    )  # one compile for every chunk (the last one is padded and trimmed)
+    parts = {name: [] for name in ("frames", "actions", "rewards", "terminated", "truncated", "lengths", "success", "collision")}
+    done_episodes = 0
+    for i, k in enumerate(jax.random.split(key, -(-num_episodes // chunk))):
+        first, (frames, act, rew, term, trunc, live, succ, coll), done = jax.tree.map(np.asarray, run(k))
+        if not done.all():
+            raise RuntimeError("an episode outlived params.max_steps decisions; this is a bug")
+        take = min(chunk, num_episodes - done_episodes)
+        for e in range(take):
+            n = int(live[:, e].sum())
+            parts["frames"] += [first[e][None], frames[:n, e]]
+            for name, arr in (("actions", act), ("rewards", rew), ("terminated", term), ("truncated", trunc)):
+                parts[name].append(arr[:n, e])
+            parts["lengths"].append(n)
+            parts["success"].append(bool(succ[n - 1, e]))
+            parts["collision"].append(bool(coll[n - 1, e]))
+        done_episodes += take
+        if progress is not None:
+            progress(done_episodes)
+    lengths = np.asarray(parts["lengths"], np.int32)
+    demos = DemoSet(
+        frames=np.concatenate(parts["frames"]).astype(np.uint8),
+        actions=np.concatenate(parts["actions"]).astype(np.int32),
+        rewards=np.concatenate(parts["rewards"]).astype(np.float32),
+        terminated=np.concatenate(parts["terminated"]).astype(bool),
+        truncated=np.concatenate(parts["truncated"]).astype(bool),
+        episode_ids=np.repeat(np.arange(len(lengths), dtype=np.int32), lengths),
+        lengths=lengths,
+        success=np.asarray(parts["success"], bool),
+        collision=np.asarray(parts["collision"], bool),
+        metadata=make_metadata(env.config, params, "expert", notes="human-like expert" if human_like else "expert"),
+    )
+    validate(demos, "generated demos")
+    return demos
