@@ -50,8 +50,8 @@ class ExpertParams:
     def default(cls) -> "ExpertParams":
         f = lambda v: jnp.asarray(v, jnp.float32)
         return cls(
-            front_margin=f(4.0), rear_margin=f(6.0), headway=f(0.6), min_ttc=f(4.0),
-            cruise_speed=f(32.0 * KMH), min_speed=f(12.0 * KMH), max_speed=f(46.0 * KMH),
+            front_margin=f(2.0), rear_margin=f(3.0), headway=f(0.3), min_ttc=f(3.0),
+            cruise_speed=f(6.0), min_speed=f(12.0 * KMH), max_speed=f(46.0 * KMH),
             deadline_margin=f(20.0), hesitation=f(0.0), speed_noise=f(0.0),
         )  # fmt: skip
 

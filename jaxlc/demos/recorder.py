@@ -71,6 +71,7 @@ class Session:
     def act(self, action: int) -> bool:
         """Take one decision; returns True when it ended the episode (a new one starts)."""
         self.obs, self.state, reward, terminated, truncated, info = self._step(self.key, self.state, action, self.params)
+        self.last_final_obs = self.obs  # the observation this decision led to (before any reset)
         ep = self.current
         ep.frames.append(np.asarray(self.obs[..., -1]))
         ep.actions.append(int(action))
@@ -160,6 +161,7 @@ def record(
 ) -> demo_format.DemoSet | None:
     """Run the recorder until Esc, window close, Ctrl-C or ``max_decisions``; save; return the demos."""
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")  # no sound is used
     import pygame
 
     env = LaneChangeEnv() if env is None else env
@@ -206,6 +208,7 @@ def record(
                 held = pygame.key.get_pressed()
                 action = pressed if pressed is not None else next((a for k, a in mapping.items() if held[k]), actions.MAINTAIN)
             session.act(action)
+            _draw(pygame, screen, font, session, scale)
             pressed = None
             decisions += 1
     except KeyboardInterrupt:

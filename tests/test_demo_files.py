@@ -1,0 +1,151 @@
+import dataclasses
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxlc import EnvConfig, actions
+from jaxlc.demos import format as demo_format
+from jaxlc.demos.__main__ import main as demos_main
+from jaxlc.demos.generate import generate_demos
+from jaxlc.demos.recorder import Session
+
+
+@pytest.fixture(scope="module")
+def demos(env, params):
+    return generate_demos(env, params, jax.random.key(0), 6, chunk_size=4)
+
+
+def test_generated_demos_are_consistent(demos):
+    assert demos.num_episodes == 6 and demos.metadata["source"] == "expert"
+    assert demos.frames.shape == (demos.num_transitions + 6, 45, 80)
+    assert demos.success.sum() >= 5 and not demos.collision.any()
+    assert demos.observations().shape == (demos.num_transitions, 45, 80, 4)
+
+
+def test_round_trip_is_identical(demos, tmp_path, env, params):
+    path = tmp_path / "d.npz"
+    demo_format.save(demos, path)
+    back = demo_format.load(path, env.config, params)
+    for f in dataclasses.fields(demo_format.DemoSet):
+        if f.name != "metadata":
+            np.testing.assert_array_equal(getattr(back, f.name), getattr(demos, f.name))
+            assert getattr(back, f.name).dtype == getattr(demos, f.name).dtype
+    assert back.metadata == json.loads(json.dumps(demos.metadata))
+    assert [p.name for p in tmp_path.iterdir()] == ["d.npz"]  # no temporary left
+
+
+def test_frames_rebuild_exactly_the_env_observations(env, params):
+    session = Session(env, params, seed=5)
+    seen, seen_next = [], []
+    for i in range(80):  # crosses at least one episode boundary
+        before = np.asarray(session.obs)
+        ended = session.act([actions.LANE_RIGHT, actions.MAINTAIN, actions.ACCELERATE][i % 3])
+        after = np.asarray(session.last_final_obs) if ended else np.asarray(session.obs)
+        seen.append(before)
+        seen_next.append(after)
+    demos = session.demos()
+    assert demos.num_episodes >= 2
+    np.testing.assert_array_equal(demos.observations(), np.stack(seen))
+    np.testing.assert_array_equal(demos.observations(next_obs=True), np.stack(seen_next))
+    starts = np.concatenate([[0], np.cumsum(demos.lengths)[:-1]])
+    first = demos.observations()[starts]
+    assert all(np.array_equal(o[..., k], o[..., 0]) for o in first for k in range(4))
+
+
+def _write(path, demos, **changes):
+    arrays = {f.name: getattr(demos, f.name) for f in dataclasses.fields(demo_format.DemoSet) if f.name != "metadata"}
+    arrays["metadata"] = np.asarray(json.dumps(demos.metadata))
+    arrays.update(changes)
+    arrays = {k: v for k, v in arrays.items() if v is not None}
+    np.savez(path, **arrays)
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"actions": None}, "missing array 'actions'"),
+        ({"rewards": "float64"}, "'rewards' must be float32"),
+        ({"frames": "flip"}, "'frames' must be"),
+        ({"lengths": "short"}, "'lengths'"),
+        ({"actions": "bad"}, "'actions' must be in"),
+        ({"metadata": "version"}, "unknown format_version 99"),
+    ],
+)
+def test_validation_errors_name_the_field(demos, tmp_path, change, message):
+    (name, how), = change.items()
+    value = getattr(demos, name, None)
+    if how is None:
+        value = None
+    elif how == "float64":
+        value = value.astype(np.float64)
+    elif how == "flip":
+        value = np.ascontiguousarray(np.swapaxes(value, 1, 2))
+    elif how == "short":
+        value = value.copy()
+        value[0] -= 1
+    elif how == "bad":
+        value = value.copy()
+        value[0] = 7
+    elif how == "version":
+        value = np.asarray(json.dumps(dict(demos.metadata, format_version=99)))
+    path = tmp_path / "bad.npz"
+    _write(path, demos, **{name: value})
+    with pytest.raises(demo_format.DemoFormatError, match=message):
+        demo_format.load(path)
+
+
+def test_truncated_file_is_reported(demos, tmp_path):
+    path = tmp_path / "d.npz"
+    demo_format.save(demos, path)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(demo_format.DemoFormatError, match="truncated or corrupt"):
+        demo_format.load(path)
+
+
+def test_scenario_mismatch_is_reported(demos, tmp_path, params):
+    path = tmp_path / "d.npz"
+    demo_format.save(demos, path)
+    with pytest.raises(demo_format.DemoFormatError, match="env_config.num_vehicles"):
+        demo_format.load(path, EnvConfig(num_vehicles=10))
+    with pytest.raises(demo_format.DemoFormatError, match="goal_distance"):
+        demo_format.load(path, EnvConfig(), params.replace(goal_distance=jnp.float32(300.0)))
+
+
+def test_a_crash_while_writing_leaves_the_old_file(demos, tmp_path, monkeypatch):
+    path = tmp_path / "d.npz"
+    demo_format.save(demos, path)
+    before = path.read_bytes()
+
+    def boom(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez_compressed", boom)
+    with pytest.raises(OSError):
+        demo_format.save(demos, path)
+    assert path.read_bytes() == before and os.listdir(tmp_path) == ["d.npz"]
+
+
+def test_merge_and_filter(demos):
+    merged = demo_format.merge([demos, demos])
+    assert merged.num_episodes == 12 and merged.num_transitions == 2 * demos.num_transitions
+    np.testing.assert_array_equal(merged.observations()[demos.num_transitions :], demos.observations())
+    marked = dataclasses.replace(demos, collision=np.array([True] + [False] * 5))
+    safe = marked.without_collisions()
+    assert safe.num_episodes == 5
+    np.testing.assert_array_equal(safe.observations(), demos.observations()[demos.lengths[0] :])
+
+
+def test_cli_generate_and_info(tmp_path, capsys):
+    out = tmp_path / "e.npz"
+    assert demos_main(["generate", "--episodes", "3", "--seed", "1", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert demos_main(["info", str(out), str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "episodes 3" in text and "collisions 0" in text and "lane_right" in text
+    assert "all 2 files merged" in text and "episodes 6" in text
+    assert demos_main(["info", str(tmp_path / "missing.npz")]) == 2

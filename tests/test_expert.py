@@ -1,0 +1,65 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxlc import actions
+from jaxlc.demos.expert import ExpertParams, expert_action
+from jaxlc.policies import make_policy
+from jaxlc.rollout import episode_outcomes
+
+
+@pytest.fixture(scope="module")
+def outcomes(env, params):
+    def run(name, seed):
+        policy = make_policy(name, env)
+        return jax.tree.map(np.asarray, jax.jit(lambda k: episode_outcomes(env, policy, k, params, 256))(jax.random.key(seed)))
+
+    return run
+
+
+def test_expert_is_safe_and_succeeds(outcomes):
+    out = outcomes("expert", 123)
+    assert out.collision.sum() == 0
+    assert out.success.mean() >= 0.95  # 1000-episode figure (benchmarks/policy_baselines.py): >= 97 %
+
+
+def test_human_like_expert_is_safe_too(outcomes):
+    out = outcomes("human_like", 321)
+    assert out.collision.sum() == 0
+    assert out.success.mean() >= 0.9
+
+
+def test_expert_is_vmappable_and_only_uses_env_actions(env, params):
+    keys = jax.random.split(jax.random.key(0), 32)
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    a = jax.jit(jax.vmap(lambda s: expert_action(s, params, env.config)))(states)
+    assert a.dtype == jnp.int32 and a.shape == (32,)
+    assert set(np.unique(np.asarray(a))) <= set(range(actions.NUM_ACTIONS))
+
+
+def test_no_lane_change_command_while_one_is_under_way(env, params):
+    _, state = env.reset(jax.random.key(1), params)
+    v = state.vehicles
+    changing = state.replace(vehicles=v.replace(target_lane=v.target_lane.at[0].set(1), lane_change_elapsed=v.lane_change_elapsed.at[0].set(0.0)))
+    far = changing.replace(vehicles=changing.vehicles.replace(x=changing.vehicles.x.at[1:].add(-1e4)))
+    assert int(expert_action(far, params, env.config)) != actions.LANE_RIGHT
+    # The same scene with the change finished and an empty road: it goes right at once.
+    clear = state.replace(vehicles=v.replace(x=v.x.at[1:].add(-1e4), speed=v.speed.at[1:].set(1.0)))
+    assert int(expert_action(clear, params, env.config)) == actions.LANE_RIGHT
+
+
+def test_expert_waits_for_a_car_alongside(env, params):
+    from conftest import clear_traffic, place_vehicle
+
+    _, state = env.reset(jax.random.key(2), params)
+    alongside = place_vehicle(clear_traffic(state), 1, x=1.0, lane=1, speed=float(state.vehicles.speed[0]))
+    assert int(expert_action(alongside, params, env.config)) != actions.LANE_RIGHT
+
+
+def test_human_like_option_changes_decisions(env, params):
+    keys = jax.random.split(jax.random.key(3), 256)
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    plain = jax.vmap(lambda s: expert_action(s, params, env.config))(states)
+    human = jax.vmap(lambda s, k: expert_action(s, params, env.config, ExpertParams.human_like(), k))(states, keys)
+    assert np.mean(np.asarray(plain) != np.asarray(human)) > 0.05
