@@ -34,6 +34,7 @@ def test_bad_config_names_the_field(change, field):
         (lambda p: p.replace(max_steps=jnp.int32(0)), "max_steps"),
         (lambda p: p.replace(goal_distance=jnp.float32(jnp.nan)), "goal_distance"),
         (lambda p: p.replace(ego_initial_speed=jnp.float32(100.0)), "ego_initial_speed"),
+        (lambda p: p.replace(spawn_ego_clearance=jnp.float32(200.0)), "spawn_ego_clearance"),
     ],
 )
 def test_bad_params_name_the_field(change, field):

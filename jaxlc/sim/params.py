@@ -230,6 +230,18 @@ class EnvParams:
                 f"vehicle_length + 2 m; widen the window or lower EnvConfig.spawn_slots_per_lane"
             )
         check("spawn_ego_clearance", self.spawn_ego_clearance >= config.vehicle_length, ">= vehicle_length")
+        # Slots of lane 0 closed around the ego (the same rule as jaxlc.sim.scenario).
+        start = -np.asarray(self.spawn_behind) + slot[..., None] * np.arange(config.spawn_slots_per_lane)
+        clear = np.asarray(self.spawn_ego_clearance)[..., None]
+        closed = np.sum((start + slot[..., None] > -clear) & (start < clear), axis=-1)
+        open_slots = config.num_lanes * config.spawn_slots_per_lane - closed
+        open_lane0 = config.spawn_slots_per_lane - closed
+        if np.any(open_slots < config.num_vehicles) or np.any(open_lane0 < config.min_vehicles_per_lane):
+            raise ValueError(
+                f"EnvParams.spawn_ego_clearance = {np.asarray(self.spawn_ego_clearance)} m closes {closed} of lane 0's "
+                f"{config.spawn_slots_per_lane} spawn slots: {open_slots} open slots for {config.num_vehicles} vehicles "
+                f"and {open_lane0} in lane 0 for at least {config.min_vehicles_per_lane}"
+            )
         check("ego_speed_max", self.ego_speed_max >= self.ego_speed_min, ">= ego_speed_min")
         check("ego_speed_min", self.ego_speed_min >= 0, ">= 0")
         check(
