@@ -7,7 +7,10 @@
 
 ``step`` resets finished episodes itself; ``info["final_observation"]`` keeps the
 observation the episode ended on, and every other ``info`` entry describes the step
-that was taken (before the reset). Nothing here is jitted: jit, vmap and scan at the
+that was taken (before the reset). While an episode goes on it equals the returned
+observation, except that under jit XLA may fuse the render into both stacks and round
+a few pixels one grey level apart (eager execution is exact); forcing one copy costs
+about 12 % of the step at 4096 environments, so it is not done. Nothing here is jitted: jit, vmap and scan at the
 call site.
 
 Episode outcome, checked after every decision:

@@ -4,9 +4,10 @@ BEV frame (uint8, obs_height x obs_width): ego-centred, columns run along the ro
 (``bev_behind`` m behind the ego on the left to ``bev_ahead`` m ahead on the right),
 rows run across it (lane 0 side at the top, shoulder at the bottom). Every element is
 an axis-aligned box drawn with exact area coverage (outer products of 1-D interval
-coverages), so sub-pixel motion shows as intensity changes and there is no loop over
-pixels or vehicles: the traffic layer is one small matrix product. Vehicle headings
-stay under about 8 degrees and are not drawn in the BEV.
+coverages), so sub-pixel motion shows as intensity changes; the whole frame is one
+fused, vectorised pass over the pixels. Vehicle headings stay small (under about 8
+degrees at cruising speed) and are not drawn in the BEV; collisions use the true
+oriented boxes.
 
 Intensities (``BEV_PALETTE``): off-road 0, road 60, exit marker 100, lane markings
 130 (dashed), road edges 170, ego 200, other vehicles 255.

@@ -159,3 +159,26 @@ def test_reward_lane_term_cannot_be_farmed(env, params, rollout_fn):
     total, lane = jax.jit(jax.vmap(episode_return))(jax.random.split(jax.random.key(5), 64))
     np.testing.assert_allclose(np.asarray(total), np.asarray(lane, np.float32), atol=1e-5)
     assert np.any(np.asarray(lane) > 0)
+
+
+def test_final_observation_matches_the_observation_while_the_episode_goes_on(params, reset, step):
+    # Under jit, XLA may fuse the render into both stacks and round a few pixels
+    # differently (one grey level); eager execution is exact. See jaxlc/env.py.
+    obs, state = reset(jax.random.key(4), params)
+    for i in range(6):
+        obs, state, _, te, tr, info = step(jax.random.key(50 + i), state, jnp.int32(i % 5), params)
+        assert not (bool(te) or bool(tr))
+        diff = np.abs(np.asarray(info["final_observation"], int) - np.asarray(obs, int))
+        assert diff.max() <= 1 and np.mean(diff > 0) < 0.01
+    eager = env_step_eager(params)
+    np.testing.assert_array_equal(eager[0], eager[1])
+
+
+def env_step_eager(params):
+    from jaxlc import LaneChangeEnv
+
+    env = LaneChangeEnv()
+    with jax.disable_jit():
+        obs, state = env.reset(jax.random.key(4), params)
+        obs, state, _, _, _, info = env.step(jax.random.key(50), state, jnp.int32(0), params)
+    return np.asarray(obs), np.asarray(info["final_observation"])
