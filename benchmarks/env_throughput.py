@@ -110,8 +110,7 @@ def bench_render(env: LaneChangeEnv, num_envs: int, repeats: int) -> dict:
 
 
 def bench_peer(steps: int, repeats: int) -> list[dict]:
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from highway_peer import highway_env_available, measure_highway_env
+    from benchmarks.highway_peer import highway_env_available, measure_highway_env
 
     if not highway_env_available():
         return []

@@ -37,27 +37,18 @@ def _summary(samples: list[float]) -> dict:
 
 def synthetic_demos(episodes: int, length: int, h: int, w: int, k: int, seed: int = 0) -> demo_format.DemoSet:
     rng = np.random.default_rng(seed)
-    lengths = np.full(episodes, length, np.int32)
-    n = int(lengths.sum())
-    done = np.zeros(n, bool)
-    done[np.cumsum(lengths) - 1] = True
-    return demo_format.DemoSet(
-        frames=rng.integers(0, 256, (n + episodes, h, w), dtype=np.uint8),
-        actions=rng.integers(0, 5, n).astype(np.int32),
-        rewards=rng.normal(size=n).astype(np.float32),
-        terminated=done,
-        truncated=np.zeros(n, bool),
-        episode_ids=np.repeat(np.arange(episodes, dtype=np.int32), lengths),
-        lengths=lengths,
-        success=np.ones(episodes, bool),
-        collision=np.zeros(episodes, bool),
-        metadata={
-            "format_version": 1,
-            "source": "expert",
-            "frame_stack": k,
-            "env_config": {"obs_height": h, "obs_width": w},
-        },
+    ends = np.arange(length) == length - 1
+    episode = lambda: demo_format.Episode(
+        frames=rng.integers(0, 256, (length + 1, h, w), dtype=np.uint8),
+        actions=rng.integers(0, 5, length),
+        rewards=rng.normal(size=length),
+        terminated=ends,
+        truncated=np.zeros(length, bool),
+        success=True,
+        collision=False,
     )
+    metadata = {"format_version": 1, "source": "expert", "frame_stack": k, "env_config": {"obs_height": h, "obs_width": w}}
+    return demo_format.DemoSet.from_episodes([episode() for _ in range(episodes)], metadata)
 
 
 def make_adder(num_envs: int, steps: int, obs_shape):

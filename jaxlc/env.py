@@ -51,7 +51,7 @@ from jaxlc.render import render_bev, render_rgb
 from jaxlc.sim.dynamics import apply_ego_action, integrate_decision, traffic_collisions
 from jaxlc.sim.params import EnvConfig, EnvParams
 from jaxlc.sim.scenario import spawn_vehicles
-from jaxlc.sim.state import EGO, EnvState
+from jaxlc.sim.state import EGO, EnvState, VehicleState
 from jaxlc.sim.traffic import find_leaders, lane_of, mobil_lane_changes
 from jaxlc.sim.ttc import ttc_front_rear
 
@@ -91,50 +91,45 @@ class LaneChangeEnv:
     ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, dict[str, Any]]:
         """One decision; finished episodes restart from a fresh scene drawn from ``key``."""
         params = self.default_params if params is None else params
-        stepped, reward, terminated, truncated, info = self._decide(state, action, params)
+        stepped, frame, reward, terminated, truncated, info = self._decide(state, action, params)
         done = terminated | truncated
         # The decision is deterministic; the key draws the scene that replaces a finished
         # episode. It is drawn every step (under vmap both branches run anyway), only its
         # first frame is rendered, and the stack is pushed or restarted in one pass.
-        fresh = self._initial_state(key, params)
-        small = lambda r, s: jnp.where(done, r, s)
-        next_state = EnvState(
-            vehicles=jax.tree.map(small, fresh.vehicles, stepped.vehicles),
-            pid_integral=small(fresh.pid_integral, stepped.pid_integral),
-            frames=push_or_restart(state.frames, stepped.frames, done, fresh.frames),
-            step=small(fresh.step, stepped.step),
-            ego_lane_index=small(fresh.ego_lane_index, stepped.ego_lane_index),
-        )
-        info["final_observation"] = push_frame(state.frames, stepped.frames)
+        fresh_vehicles, fresh_frame = self._initial_scene(key, params)
+        fresh = self._episode_start(fresh_vehicles, stepped.frames)  # its stack is set below
+        next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), fresh, stepped)
+        next_state = next_state.replace(frames=push_or_restart(state.frames, frame, done, fresh_frame))
+        info["final_observation"] = stepped.frames
         return next_state.frames, next_state, reward, terminated, truncated, info
 
     def reset_env(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
-        state = self._initial_state(key, params)
-        state = state.replace(frames=repeat_frame(state.frames, self.config.frame_stack))
+        vehicles, frame = self._initial_scene(key, params)
+        state = self._episode_start(vehicles, repeat_frame(frame, self.config.frame_stack))
         return state.frames, state
 
-    def _initial_state(self, key: jax.Array, params: EnvParams) -> EnvState:
-        """A fresh episode's state whose ``frames`` is its single first frame (H, W)."""
+    def _initial_scene(self, key: jax.Array, params: EnvParams) -> tuple[VehicleState, jax.Array]:
+        """A freshly spawned scene and its first frame (H, W) (everyone is lane-centred)."""
         vehicles = spawn_vehicles(key, params, self.config)
-        return EnvState(
-            vehicles=vehicles,
-            pid_integral=jnp.zeros((), jnp.float32),
-            frames=render_bev(vehicles, params, self.config, lane_aligned=True),
-            step=jnp.zeros((), jnp.int32),
-            ego_lane_index=jnp.zeros((), jnp.int32),
-        )
+        return vehicles, render_bev(vehicles, params, self.config, lane_aligned=True)
+
+    @staticmethod
+    def _episode_start(vehicles: VehicleState, frames: jax.Array) -> EnvState:
+        zero = jnp.zeros((), jnp.int32)
+        return EnvState(vehicles=vehicles, pid_integral=jnp.zeros((), jnp.float32), frames=frames, step=zero,
+                        ego_lane_index=zero)  # fmt: skip
 
     def step_env(
         self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams
     ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, dict[str, Any]]:
         """One decision without the automatic reset (``key`` is unused: the step is deterministic)."""
         del key
-        stepped, reward, terminated, truncated, info = self._decide(state, action, params)
-        next_state = stepped.replace(frames=push_frame(state.frames, stepped.frames))
+        next_state, _, reward, terminated, truncated, info = self._decide(state, action, params)
         return next_state.frames, next_state, reward, terminated, truncated, info
 
     def _decide(self, state: EnvState, action: jax.Array, params: EnvParams):
-        """Advance one decision; the returned state's ``frames`` is the new frame (H, W)."""
+        """Advance one decision: (next state, its new frame (H, W), reward, terminated,
+        truncated, info). The next state's stack already holds the new frame."""
         cfg = self.config
         v = apply_ego_action(state.vehicles, jnp.asarray(action, jnp.int32), params, cfg)
         # MOBIL sides alternate so that no two vehicles enter one lane from both sides at once.
@@ -168,7 +163,8 @@ class LaneChangeEnv:
             + params.reward_collision * collision.astype(jnp.float32)
             - params.reward_ttc * (inv_ttc(ttc_front) + inv_ttc(ttc_rear))
         )
-        next_state = EnvState(vehicles=v, pid_integral=pid_integral, frames=frame, step=step, ego_lane_index=lane)
+        frames = push_frame(state.frames, frame)
+        next_state = EnvState(vehicles=v, pid_integral=pid_integral, frames=frames, step=step, ego_lane_index=lane)
         info = {
             "collision": collision,
             "success": success,
@@ -185,7 +181,7 @@ class LaneChangeEnv:
             "traffic_collision": traffic_collisions(v, cfg),
             "episode_length": step,
         }
-        return next_state, reward, terminated, truncated, info
+        return next_state, frame, reward, terminated, truncated, info
 
     # --- rendering ---------------------------------------------------------------------------
     def render_rgb(self, state: EnvState, params: EnvParams | None = None, collided=False) -> jax.Array:

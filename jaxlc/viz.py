@@ -13,7 +13,6 @@ import tempfile
 from dataclasses import dataclass
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from PIL import Image, ImageDraw
 

@@ -170,25 +170,15 @@ def test_d3qn_learns_the_chain_from_the_replay_buffer():
     """The same chain, stored as demonstration episodes and sampled through jaxlc.replay."""
     from jaxlc import EnvConfig, EnvParams
     from jaxlc import replay as R
-    from jaxlc.demos.format import DemoSet, make_metadata
+    from jaxlc.demos.format import DemoSet, Episode, make_metadata
 
     states = np.asarray(chain_batch().obs[:4, ..., 0])  # (4, 7, 7): one frame per state
-    terminal = np.zeros((7, 7), np.uint8)
+    terminal = np.zeros((1, 7, 7), np.uint8)
     # Episode 0 walks the chain with action 0; episodes 1-4 quit at once from s0..s3.
-    frames = [*states, terminal] + [f for s in states for f in (s, terminal)]
-    lengths = np.array([4, 1, 1, 1, 1], np.int32)
-    demos = DemoSet(
-        frames=np.stack(frames).astype(np.uint8),
-        actions=np.array([0, 0, 0, 0, 1, 1, 1, 1], np.int32),
-        rewards=np.array([0, 0, 0, 1, 0, 0, 0, 0], np.float32),
-        terminated=np.array([False, False, False, True, True, True, True, True]),
-        truncated=np.zeros(8, bool),
-        episode_ids=np.repeat(np.arange(5, dtype=np.int32), lengths),
-        lengths=lengths,
-        success=np.ones(5, bool),
-        collision=np.zeros(5, bool),
-        metadata=make_metadata(EnvConfig(obs_height=7, obs_width=7, frame_stack=1), EnvParams.default(), "expert"),
-    )
+    walk = Episode(np.concatenate([states, terminal]), [0, 0, 0, 0], [0, 0, 0, 1], [False] * 3 + [True], [False] * 4, True, False)
+    quits = [Episode(np.concatenate([s[None], terminal]), [1], [0], [True], [False], True, False) for s in states]
+    metadata = make_metadata(EnvConfig(obs_height=7, obs_width=7, frame_stack=1), EnvParams.default(), "expert")
+    demos = DemoSet.from_episodes([walk, *quits], metadata)
     rcfg = R.ReplayConfig(capacity=8, num_envs=1, obs_height=7, obs_width=7, frame_stack=1, prioritized=False)
     store = R.demo_store_from(demos, rcfg)
     replay = R.init(rcfg, jnp.zeros((1, 7, 7, 1), jnp.uint8))  # no agent data: batches are all demos
@@ -197,9 +187,8 @@ def test_d3qn_learns_the_chain_from_the_replay_buffer():
     @jax.jit
     def train(key):
         def body(state, k):
-            b = R.sample(k, replay, store, 16, "ratio", demo_share=1.0, gamma=0.9)
-            batch = d3qn.Batch(b.obs, b.action, b.reward, b.discount, b.next_obs, b.is_demo, b.weight)
-            return d3qn.update(state, batch, hyper, TINY)[0], None
+            batch = R.sample(k, replay, store, 16, "ratio", demo_share=1.0, gamma=0.9)
+            return d3qn.update(state, batch, hyper, TINY)[0], None  # a replay.Batch as it comes
 
         k_init, k_run = jax.random.split(key)
         state = d3qn.init(k_init, TINY, (7, 7, 1))

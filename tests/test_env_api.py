@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from jaxlc import LaneChangeEnv, actions
-from jaxlc.sim.state import EnvState
 
 INFO_KEYS = {
     "collision", "success", "failure", "lateral_position", "distance", "ego_speed", "ego_lateral_speed",
@@ -175,7 +174,6 @@ def test_final_observation_matches_the_observation_while_the_episode_goes_on(par
 
 
 def env_step_eager(params):
-    from jaxlc import LaneChangeEnv
 
     env = LaneChangeEnv()
     with jax.disable_jit():

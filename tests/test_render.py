@@ -1,6 +1,5 @@
 import chex
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from conftest import clear_traffic, place_vehicle

@@ -103,34 +103,25 @@ def reference_n_step(rec, e, t, count, n, gamma):
 
 def make_demoset(lengths, seed=1, terminated_last=None) -> demo_format.DemoSet:
     rng = np.random.default_rng(seed)
-    lengths = np.asarray(lengths, np.int32)
-    n, e = int(lengths.sum()), len(lengths)
-    frames = np.stack([frame_with_id(5000 + i, rng) for i in range(n + e)])
-    ends = np.cumsum(lengths) - 1
-    term = np.zeros(n, bool)
-    trunc = np.zeros(n, bool)
-    terminated_last = [True] * e if terminated_last is None else terminated_last
-    term[ends[np.asarray(terminated_last)]] = True
-    trunc[ends[~np.asarray(terminated_last)]] = True
-    demos = demo_format.DemoSet(
-        frames=frames,
-        actions=rng.integers(0, 5, n).astype(np.int32),
-        rewards=rng.normal(size=n).astype(np.float32),
-        terminated=term,
-        truncated=trunc,
-        episode_ids=np.repeat(np.arange(e, dtype=np.int32), lengths),
-        lengths=lengths,
-        success=np.ones(e, bool),
-        collision=np.zeros(e, bool),
-        metadata={
-            "format_version": 1,
-            "source": "expert",
-            "frame_stack": K,
-            "env_config": {"obs_height": H, "obs_width": W},
-        },
-    )
-    demo_format.validate(demos)
-    return demos
+    lengths = [int(n) for n in lengths]
+    terminated_last = [True] * len(lengths) if terminated_last is None else list(terminated_last)
+    episodes, frame_id = [], 5000
+    for n, term in zip(lengths, terminated_last):
+        ends = np.arange(n) == n - 1
+        episodes.append(
+            demo_format.Episode(
+                frames=np.stack([frame_with_id(frame_id + i, rng) for i in range(n + 1)]),
+                actions=rng.integers(0, 5, n),
+                rewards=rng.normal(size=n),
+                terminated=ends & term,
+                truncated=ends & (not term),
+                success=True,
+                collision=False,
+            )
+        )
+        frame_id += n + 1
+    metadata = {"format_version": 1, "source": "expert", "frame_stack": K, "env_config": {"obs_height": H, "obs_width": W}}
+    return demo_format.DemoSet.from_episodes(episodes, metadata)
 
 
 ADD = jax.jit(R.add)

@@ -95,6 +95,9 @@ class D3QNHyper:
 
 @struct.dataclass
 class Batch:
+    """What the loss reads. ``jaxlc.replay.Batch`` has these fields (and more), so a
+    sampled replay batch goes into ``update`` as it is."""
+
     obs: jax.Array  # (B, H, W, K) uint8
     action: jax.Array  # (B,) int32
     reward: jax.Array  # (B,) float32, n-step discounted return within the episode

@@ -132,18 +132,11 @@ def expert_action(
     want_brake = want_brake | short_of_room
     cruise_brake = target_speed > expert.cruise_speed + 0.5 * step
     cruise_accel = target_speed < expert.cruise_speed - 0.5 * step
-    speed_action = jnp.where(
-        want_brake & slower(),
-        actions.BRAKE,
-        jnp.where(
-            want_accel & faster(),
-            actions.ACCELERATE,
-            jnp.where(
-                ~want_brake & ~want_accel & cruise_brake,
-                actions.BRAKE,
-                jnp.where(~want_brake & ~want_accel & cruise_accel & faster(), actions.ACCELERATE, actions.MAINTAIN),
-            ),
-        ),
+    free = ~want_brake & ~want_accel
+    speed_action = jnp.select(
+        [want_brake & slower(), want_accel & faster(), free & cruise_brake, free & cruise_accel & faster()],
+        [actions.BRAKE, actions.ACCELERATE, actions.BRAKE, actions.ACCELERATE],
+        actions.MAINTAIN,
     )
 
     if key is not None:

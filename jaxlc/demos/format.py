@@ -67,6 +67,19 @@ class DemoFormatError(ValueError):
 
 
 @dataclasses.dataclass(frozen=True)
+class Episode:
+    """One recorded episode, host side: the unit demo sets are built from."""
+
+    frames: np.ndarray  # (L + 1, H, W) uint8: the first frame, then the one after each step
+    actions: np.ndarray  # (L,) int
+    rewards: np.ndarray  # (L,) float
+    terminated: np.ndarray  # (L,) bool
+    truncated: np.ndarray  # (L,) bool
+    success: bool
+    collision: bool
+
+
+@dataclasses.dataclass(frozen=True)
 class DemoSet:
     frames: np.ndarray  # (F, H, W) uint8
     actions: np.ndarray  # (N,) int32
@@ -130,6 +143,28 @@ class DemoSet:
     def without_collisions(self) -> "DemoSet":
         """Only the safe episodes (the paper treats human decisions as safe)."""
         return self.select_episodes(~self.collision)
+
+    @classmethod
+    def from_episodes(cls, episodes: list[Episode], metadata: dict) -> "DemoSet":
+        """Concatenate episodes in order (validated)."""
+        if not episodes:
+            raise ValueError("from_episodes needs at least one episode")
+        lengths = np.asarray([len(e.actions) for e in episodes], np.int32)
+        cat = lambda name, dtype: np.concatenate([np.asarray(getattr(e, name), dtype) for e in episodes])
+        demos = cls(
+            frames=cat("frames", np.uint8),
+            actions=cat("actions", np.int32),
+            rewards=cat("rewards", np.float32),
+            terminated=cat("terminated", np.bool_),
+            truncated=cat("truncated", np.bool_),
+            episode_ids=np.repeat(np.arange(len(episodes), dtype=np.int32), lengths),
+            lengths=lengths,
+            success=np.asarray([e.success for e in episodes], np.bool_),
+            collision=np.asarray([e.collision for e in episodes], np.bool_),
+            metadata=metadata,
+        )
+        validate(demos, "episodes")
+        return demos
 
 
 def _params_dict(params: EnvParams) -> dict:

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlc.demos.expert import ExpertParams, expert_action
-from jaxlc.demos.format import DemoSet, make_metadata, validate
+from jaxlc.demos.format import DemoSet, Episode, make_metadata
 from jaxlc.env import LaneChangeEnv
 from jaxlc.sim.params import EnvParams
 
@@ -61,36 +61,21 @@ def generate_demos(
     run = jax.jit(
         lambda k: _record_chunk(env, params, expert, human_like, k, chunk, steps)
     )  # one compile for every chunk (the last one is padded and trimmed)
-    parts = {name: [] for name in ("frames", "actions", "rewards", "terminated", "truncated", "lengths", "success", "collision")}
-    done_episodes = 0
-    for i, k in enumerate(jax.random.split(key, -(-num_episodes // chunk))):
+    episodes: list[Episode] = []
+    for k in jax.random.split(key, -(-num_episodes // chunk)):
         first, (frames, act, rew, term, trunc, live, succ, coll), done = jax.tree.map(np.asarray, run(k))
         if not done.all():
             raise RuntimeError("an episode outlived params.max_steps decisions; this is a bug")
-        take = min(chunk, num_episodes - done_episodes)
-        for e in range(take):
+        for e in range(min(chunk, num_episodes - len(episodes))):
             n = int(live[:, e].sum())
-            parts["frames"] += [first[e][None], frames[:n, e]]
-            for name, arr in (("actions", act), ("rewards", rew), ("terminated", term), ("truncated", trunc)):
-                parts[name].append(arr[:n, e])
-            parts["lengths"].append(n)
-            parts["success"].append(bool(succ[n - 1, e]))
-            parts["collision"].append(bool(coll[n - 1, e]))
-        done_episodes += take
+            episodes.append(
+                Episode(
+                    frames=np.concatenate([first[e][None], frames[:n, e]]),
+                    actions=act[:n, e], rewards=rew[:n, e], terminated=term[:n, e], truncated=trunc[:n, e],
+                    success=bool(succ[n - 1, e]), collision=bool(coll[n - 1, e]),
+                )  # fmt: skip
+            )
         if progress is not None:
-            progress(done_episodes)
-    lengths = np.asarray(parts["lengths"], np.int32)
-    demos = DemoSet(
-        frames=np.concatenate(parts["frames"]).astype(np.uint8),
-        actions=np.concatenate(parts["actions"]).astype(np.int32),
-        rewards=np.concatenate(parts["rewards"]).astype(np.float32),
-        terminated=np.concatenate(parts["terminated"]).astype(bool),
-        truncated=np.concatenate(parts["truncated"]).astype(bool),
-        episode_ids=np.repeat(np.arange(len(lengths), dtype=np.int32), lengths),
-        lengths=lengths,
-        success=np.asarray(parts["success"], bool),
-        collision=np.asarray(parts["collision"], bool),
-        metadata=make_metadata(env.config, params, "expert", notes="human-like expert" if human_like else "expert"),
-    )
-    validate(demos, "generated demos")
-    return demos
+            progress(len(episodes))
+    notes = "human-like expert" if human_like else "expert"
+    return DemoSet.from_episodes(episodes, make_metadata(env.config, params, "expert", notes=notes))

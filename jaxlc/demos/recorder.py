@@ -39,7 +39,9 @@ def key_actions(pygame) -> dict[int, int]:
 
 
 @dataclass
-class _Episode:
+class _Recording:
+    """An episode as it grows (lists, appended to at each decision)."""
+
     frames: list = field(default_factory=list)
     actions: list = field(default_factory=list)
     rewards: list = field(default_factory=list)
@@ -47,6 +49,14 @@ class _Episode:
     truncated: list = field(default_factory=list)
     success: bool = False
     collision: bool = False
+
+    def episode(self, cut_off: bool = False) -> demo_format.Episode:
+        """As a demo episode; ``cut_off`` marks its last decision truncated (stopped by the user)."""
+        truncated = np.asarray(self.truncated, bool).copy()
+        if cut_off:
+            truncated[-1] = True
+        return demo_format.Episode(np.stack(self.frames), np.asarray(self.actions), np.asarray(self.rewards),
+                                   np.asarray(self.terminated, bool), truncated, self.success, self.collision)  # fmt: skip
 
 
 class Session:
@@ -58,14 +68,14 @@ class Session:
         self._step = jax.jit(env.step_env)
         self._render = jax.jit(env.render_rgb)
         self.key = jax.random.key(seed)
-        self.finished: list[_Episode] = []
+        self.finished: list[_Recording] = []
         self.last_info: dict | None = None
         self._new_episode()
 
     def _new_episode(self):
         self.key, k = jax.random.split(self.key)
         self.obs, self.state = self._reset(k, self.params)
-        self.current = _Episode(frames=[np.asarray(self.obs[..., -1])])
+        self.current = _Recording(frames=[np.asarray(self.obs[..., -1])])
         self.collided = False
 
     def act(self, action: int) -> bool:
@@ -105,27 +115,13 @@ class Session:
 
     def demos(self) -> demo_format.DemoSet | None:
         """Everything so far: finished episodes plus the one in progress (cut off = truncated)."""
-        episodes = list(self.finished)
+        episodes = [e.episode() for e in self.finished]
         if self.current.actions:
-            partial = self.current
-            partial.truncated[-1] = True
-            episodes.append(partial)
+            episodes.append(self.current.episode(cut_off=True))
         if not episodes:
             return None
-        lengths = np.asarray([len(e.actions) for e in episodes], np.int32)
-        cat = lambda name, dtype: np.asarray([x for e in episodes for x in getattr(e, name)], dtype)
-        return demo_format.DemoSet(
-            frames=np.stack([f for e in episodes for f in e.frames]).astype(np.uint8),
-            actions=cat("actions", np.int32),
-            rewards=cat("rewards", np.float32),
-            terminated=cat("terminated", bool),
-            truncated=cat("truncated", bool),
-            episode_ids=np.repeat(np.arange(len(episodes), dtype=np.int32), lengths),
-            lengths=lengths,
-            success=np.asarray([e.success for e in episodes], bool),
-            collision=np.asarray([e.collision for e in episodes], bool),
-            metadata=demo_format.make_metadata(self.env.config, self.params, "human", notes="keyboard recorder"),
-        )
+        metadata = demo_format.make_metadata(self.env.config, self.params, "human", notes="keyboard recorder")
+        return demo_format.DemoSet.from_episodes(episodes, metadata)
 
 
 def save_session(session: Session, out: str, append: bool) -> demo_format.DemoSet | None:
