@@ -9,7 +9,6 @@ collision, failure (240 m passed) and truncation rates with 95 % Wilson interval
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 
@@ -19,16 +18,7 @@ import numpy as np
 from jaxlc import LaneChangeEnv
 from jaxlc.policies import POLICIES, make_policy
 from jaxlc.rollout import episode_outcomes
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
+from jaxlc.stats import wilson
 
 
 def rate(flags: np.ndarray) -> str:

@@ -18,7 +18,7 @@ from PIL import Image, ImageDraw
 
 from jaxlc import actions
 from jaxlc.env import LaneChangeEnv
-from jaxlc.policies import POLICIES, make_policy
+from jaxlc.policies import POLICIES, Policy, make_policy
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EGO, EnvState
 
@@ -31,15 +31,20 @@ class EpisodeFrames:
     outcome: str  # "success", "collision", "failure", "truncated"
 
 
-def run_episode(env: LaneChangeEnv, policy_name: str, seed: int, params: EnvParams | None = None) -> EpisodeFrames:
-    """Play one episode on the host, one jitted decision at a time (viewer speed is fine)."""
+def run_episode(
+    env: LaneChangeEnv, policy: str | Policy, seed: int, params: EnvParams | None = None, key: jax.Array | None = None
+) -> EpisodeFrames:
+    """Play one episode on the host, one jitted decision at a time (viewer speed is fine).
+
+    ``policy``: a name from ``jaxlc.policies`` or any ``policy(key, obs, state, params)``.
+    The episode's scenario comes from ``key`` if given, else from ``jax.random.key(seed)``."""
     params = env.default_params if params is None else params
-    policy = make_policy(policy_name, env)
+    policy = make_policy(policy, env) if isinstance(policy, str) else policy
     reset = jax.jit(env.reset_env)
     step = jax.jit(env.step_env)
     act = jax.jit(policy)
     render = jax.jit(env.render_rgb)
-    key = jax.random.key(seed)
+    key = jax.random.key(seed) if key is None else key
     key, k_reset = jax.random.split(key)
     obs, state = reset(k_reset, params)
 
@@ -55,6 +60,10 @@ def run_episode(env: LaneChangeEnv, policy_name: str, seed: int, params: EnvPara
             "to_go_m": float(params.goal_distance - v.x[EGO]),
             "ttc_front": None if info is None else float(info["ttc_front"]),
             "ttc_rear": None if info is None else float(info["ttc_rear"]),
+            "time_s": int(state.step) * env.config.decision_period,
+            "lateral_m": float(v.y[EGO]),
+            "lateral_speed": float(v.lateral_speed[EGO]),
+            "speed": float(v.speed[EGO]),
             "outcome": outcome,
         }
 

@@ -1,0 +1,411 @@
+"""Experiment configs: TOML files in ``configs/`` loaded into frozen, validated dataclasses.
+
+    cfg = load_config("configs/default.toml", overrides=["train.env_steps=2000"])
+    cfg.train.batch_size, cfg.agent_config(), cfg.hyper(), cfg.env(), cfg.env_params()
+
+Every section of the file is one dataclass below; a key that is not a field, a value of
+the wrong type, or a value out of range is a ``ConfigError`` that names
+``section.key`` and says what is allowed. Sections and keys left out keep their
+defaults, so a config file only says what differs. ``dump_toml`` writes the resolved
+config (every field) so a run directory records exactly what ran.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+import tempfile
+from typing import Any
+
+import jax.numpy as jnp
+
+from jaxlc.agent.d3qn import LOSSES, TARGET_UPDATES, D3QNConfig, D3QNHyper
+from jaxlc.agent.networks import CONV_IMPLS
+from jaxlc.env import LaneChangeEnv
+from jaxlc.replay import MODES
+from jaxlc.sim.params import EnvConfig, EnvParams
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+METHODS = ("d3qn_demo", "d3qn", "bc")
+RL_METHODS = ("d3qn_demo", "d3qn")
+DEMO_SOURCES = ("expert", "human_like")
+
+
+class ConfigError(ValueError):
+    """A config file or override that cannot be used; the message names the key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSection:
+    name: str = "default"
+    seeds: int = 3  # training seeds per method
+    first_seed: int = 0  # seeds are first_seed .. first_seed + seeds - 1
+    methods: tuple[str, ...] = METHODS
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoSection:
+    episodes: int = 50  # expert episodes generated when no files are given
+    source: str = "expert"  # "expert" or "human_like" (the scripted demonstrators)
+    seed: int = 7_000_000  # scenario seed of the generated demonstrations
+    files: tuple[str, ...] = ()  # demo files (human or expert); replace the generated ones
+    drop_collisions: bool = True  # the paper keeps safe demonstrations only
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainSection:
+    num_envs: int = 8  # environments per sweep member
+    env_steps: int = 24_000  # transitions collected per member (all its environments together)
+    learning_starts: int = 512  # transitions collected (epsilon-greedy) before the first update
+    batch_size: int = 32
+    updates_per_step: int = 1  # gradient updates per vector step (num_envs transitions)
+    chunk_steps: int = 50  # vector steps per compiled chunk (one progress / log point)
+    checkpoint_every: int = 4  # chunks between checkpoints (and always at the end)
+    keep_checkpoints: int = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentSection:
+    conv_features: tuple[int, ...] = (16, 32, 64)
+    hidden: tuple[int, ...] = (256, 128)
+    dueling: bool = True
+    conv_impl: str = "auto"
+    loss: str = "squared"
+    twin: bool = False
+    target_update: str = "period"
+    target_period: int = 500
+    max_grad_norm: float = 10.0
+
+
+@dataclasses.dataclass(frozen=True)
+class HyperSection:
+    gamma: float = 0.9
+    learning_rate: float = 0.005
+    lr_decay_steps: float = 1.0
+    lr_final_fraction: float = 1.0
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.1
+    epsilon_decay_steps: float = 10_000.0  # transitions (per member)
+    huber_delta: float = 1.0
+    polyak_tau: float = 0.005
+    margin: float = 0.8
+    margin_weight: float = 0.0
+    l2_weight: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplaySection:
+    capacity: int = 100_000  # agent transitions per member
+    mode: str = "ratio"  # "uniform" | "ratio" | "prioritized"
+    demo_share: float = 0.25  # d3qn_demo's demo fraction of a batch ("ratio", "prioritized")
+    n_step: int = 1
+    alpha: float = 0.6  # prioritized only
+    beta: float = 0.4
+    eps_agent: float = 1e-3
+    eps_demo: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class BCSection:
+    learning_rate: float = 1e-3
+    batch_size: int = 64
+    num_steps: int = 1000
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalSection:
+    episodes: int = 1000  # held-out episodes per method and seed
+    seed: int = 9_000_000  # scenario seed of the held-out episodes (the same for every method)
+    baselines: tuple[str, ...] = ("maintain", "random", "expert")  # reference policies on the same scenarios
+
+
+_SCENARIO_FIELDS = tuple(
+    f.name for f in dataclasses.fields(EnvParams) if f.name not in ("traffic_idm", "ego_idm")
+)
+
+SECTIONS = {
+    "run": RunSection,
+    "env": EnvConfig,
+    "demos": DemoSection,
+    "train": TrainSection,
+    "agent": AgentSection,
+    "hyper": HyperSection,
+    "replay": ReplaySection,
+    "bc": BCSection,
+    "eval": EvalSection,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    run: RunSection = RunSection()
+    env: EnvConfig = EnvConfig()
+    scenario: tuple[tuple[str, float], ...] = ()  # EnvParams overrides, SI units (m, s, m/s)
+    demos: DemoSection = DemoSection()
+    train: TrainSection = TrainSection()
+    agent: AgentSection = AgentSection()
+    hyper: HyperSection = HyperSection()
+    replay: ReplaySection = ReplaySection()
+    bc: BCSection = BCSection()
+    eval: EvalSection = EvalSection()
+
+    # --- what the rest of the code consumes --------------------------------------------
+    def make_env(self) -> LaneChangeEnv:
+        return LaneChangeEnv(self.env)
+
+    def env_params(self) -> EnvParams:
+        params = EnvParams.default()
+        for name, value in self.scenario:
+            dtype = getattr(params, name).dtype
+            params = params.replace(**{name: jnp.asarray(value, dtype)})
+        return params
+
+    def agent_config(self) -> D3QNConfig:
+        return D3QNConfig(**dataclasses.asdict(self.agent)).validate()
+
+    def hyper_params(self) -> D3QNHyper:
+        return D3QNHyper.paper(**dataclasses.asdict(self.hyper))
+
+    @property
+    def rl_methods(self) -> tuple[str, ...]:
+        return tuple(m for m in self.run.methods if m in RL_METHODS)
+
+    @property
+    def seeds(self) -> tuple[int, ...]:
+        return tuple(range(self.run.first_seed, self.run.first_seed + self.run.seeds))
+
+    @property
+    def vector_steps(self) -> int:
+        """Vector steps of training (after the learning_starts warm-up)."""
+        return self.num_chunks * self.train.chunk_steps
+
+    @property
+    def warmup_steps(self) -> int:
+        return -(-self.train.learning_starts // self.train.num_envs)
+
+    @property
+    def num_chunks(self) -> int:
+        t = self.train
+        return max(1, -(-(t.env_steps - self.warmup_steps * t.num_envs) // (t.num_envs * t.chunk_steps)))
+
+    def validate(self) -> Config:
+        _validate(self)
+        return self
+
+
+# --- validation ---------------------------------------------------------------------------
+def _need(ok: bool, key: str, expected: str, value: Any) -> None:
+    if not ok:
+        raise ConfigError(f"{key} = {value!r} is not allowed: expected {expected}")
+
+
+def _validate(cfg: Config) -> None:
+    r, d, t, a, h, rp, b, e = cfg.run, cfg.demos, cfg.train, cfg.agent, cfg.hyper, cfg.replay, cfg.bc, cfg.eval
+    _need(r.seeds >= 1, "run.seeds", "an integer >= 1", r.seeds)
+    _need(r.first_seed >= 0, "run.first_seed", "an integer >= 0", r.first_seed)
+    _need(len(r.methods) >= 1, "run.methods", f"a non-empty list of {METHODS}", list(r.methods))
+    for m in r.methods:
+        _need(m in METHODS, "run.methods", f"names from {METHODS}", m)
+    _need(len(set(r.methods)) == len(r.methods), "run.methods", "no repeated names", list(r.methods))
+    _need(d.episodes >= 1, "demos.episodes", "an integer >= 1", d.episodes)
+    _need(d.source in DEMO_SOURCES, "demos.source", f"one of {DEMO_SOURCES}", d.source)
+    for name in ("num_envs", "env_steps", "batch_size", "updates_per_step", "chunk_steps", "checkpoint_every",
+                 "keep_checkpoints"):  # fmt: skip
+        _need(getattr(t, name) >= 1, f"train.{name}", "an integer >= 1", getattr(t, name))
+    _need(t.learning_starts >= 0, "train.learning_starts", "an integer >= 0", t.learning_starts)
+    _need(t.learning_starts < t.env_steps, "train.learning_starts", f"fewer than train.env_steps = {t.env_steps}",
+          t.learning_starts)  # fmt: skip
+    _need(all(f >= 1 for f in a.conv_features), "agent.conv_features", "positive integers", list(a.conv_features))
+    _need(all(f >= 1 for f in a.hidden), "agent.hidden", "positive integers", list(a.hidden))
+    _need(a.conv_impl in CONV_IMPLS, "agent.conv_impl", f"one of {CONV_IMPLS}", a.conv_impl)
+    _need(a.loss in LOSSES, "agent.loss", f"one of {LOSSES}", a.loss)
+    _need(a.target_update in TARGET_UPDATES, "agent.target_update", f"one of {TARGET_UPDATES}", a.target_update)
+    _need(a.target_period >= 1, "agent.target_period", "an integer >= 1", a.target_period)
+    _need(a.max_grad_norm > 0, "agent.max_grad_norm", "> 0", a.max_grad_norm)
+    _need(0 < h.gamma < 1, "hyper.gamma", "in (0, 1)", h.gamma)
+    _need(h.learning_rate > 0, "hyper.learning_rate", "> 0", h.learning_rate)
+    _need(h.lr_decay_steps >= 1, "hyper.lr_decay_steps", ">= 1", h.lr_decay_steps)
+    _need(0 <= h.lr_final_fraction <= 1, "hyper.lr_final_fraction", "in [0, 1]", h.lr_final_fraction)
+    for name in ("epsilon_start", "epsilon_end"):
+        _need(0 <= getattr(h, name) <= 1, f"hyper.{name}", "in [0, 1]", getattr(h, name))
+    _need(h.epsilon_decay_steps >= 1, "hyper.epsilon_decay_steps", ">= 1", h.epsilon_decay_steps)
+    _need(h.huber_delta > 0, "hyper.huber_delta", "> 0", h.huber_delta)
+    _need(0 < h.polyak_tau <= 1, "hyper.polyak_tau", "in (0, 1]", h.polyak_tau)
+    for name in ("margin", "margin_weight", "l2_weight"):
+        _need(getattr(h, name) >= 0, f"hyper.{name}", ">= 0", getattr(h, name))
+    _need(rp.mode in MODES, "replay.mode", f"one of {MODES}", rp.mode)
+    _need(0 <= rp.demo_share <= 1, "replay.demo_share", "in [0, 1]", rp.demo_share)
+    _need(rp.n_step >= 1, "replay.n_step", "an integer >= 1", rp.n_step)
+    _need(rp.capacity >= t.num_envs, "replay.capacity", f"at least train.num_envs = {t.num_envs}", rp.capacity)
+    _need(rp.alpha >= 0, "replay.alpha", ">= 0", rp.alpha)
+    _need(0 <= rp.beta <= 1, "replay.beta", "in [0, 1]", rp.beta)
+    _need(rp.eps_agent > 0 and rp.eps_demo > 0, "replay.eps_agent / eps_demo", "> 0", (rp.eps_agent, rp.eps_demo))
+    _need(b.learning_rate > 0, "bc.learning_rate", "> 0", b.learning_rate)
+    _need(b.batch_size >= 1, "bc.batch_size", "an integer >= 1", b.batch_size)
+    _need(b.num_steps >= 1, "bc.num_steps", "an integer >= 1", b.num_steps)
+    _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
+    from jaxlc.policies import POLICIES
+
+    for name in e.baselines:
+        _need(name in POLICIES, "eval.baselines", f"names from {sorted(POLICIES)}", name)
+    try:
+        cfg.env.validate()
+    except ValueError as err:
+        raise ConfigError(f"[env]: {err}") from None
+    for name, _ in cfg.scenario:
+        _need(name in _SCENARIO_FIELDS, f"scenario.{name}", f"a field of EnvParams: {_SCENARIO_FIELDS}", name)
+    try:
+        cfg.env_params().validate(cfg.env)
+    except ValueError as err:
+        raise ConfigError(f"[scenario]: {err}") from None
+    # The network's three VALID stride-2 convolutions must leave at least one pixel.
+    size = min(cfg.env.obs_height, cfg.env.obs_width)
+    for _ in a.conv_features:
+        size = (size - 3) // 2 + 1
+    _need(size >= 1, "agent.conv_features",
+          f"at most as many stride-2 layers as the {cfg.env.obs_height} x {cfg.env.obs_width} observation allows",
+          list(a.conv_features))  # fmt: skip
+
+
+# --- reading -------------------------------------------------------------------------------
+def _coerce(key: str, value: Any, default: Any) -> Any:
+    """The TOML value as the type of the field's default, or a ConfigError."""
+    if isinstance(default, bool):
+        _need(isinstance(value, bool), key, "true or false", value)
+        return value
+    if isinstance(default, int):
+        _need(isinstance(value, int) and not isinstance(value, bool), key, "an integer", value)
+        return value
+    if isinstance(default, float):
+        _need(isinstance(value, (int, float)) and not isinstance(value, bool), key, "a number", value)
+        return float(value)
+    if isinstance(default, str):
+        _need(isinstance(value, str), key, "a string", value)
+        return value
+    if isinstance(default, tuple):
+        _need(isinstance(value, list), key, "a list", value)
+        kinds = {type(x) for x in default} or {type(x) for x in value}
+        for x in value:
+            _need(type(x) in kinds or (int in kinds and isinstance(x, int)), key, f"a list of {kinds}", value)
+        return tuple(value)
+    raise ConfigError(f"{key}: unsupported field type {type(default).__name__}")  # pragma: no cover
+
+
+def _section(name: str, cls, table: dict) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{name}] must be a table, got {table!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    defaults = cls()
+    values = {}
+    for key, value in table.items():
+        if key not in fields:
+            raise ConfigError(f"unknown key {name}.{key}; allowed keys of [{name}]: {', '.join(fields)}")
+        values[key] = _coerce(f"{name}.{key}", value, getattr(defaults, key))
+    return cls(**values)
+
+
+def from_dict(data: dict) -> Config:
+    """A validated Config from a nested dict as TOML gives it."""
+    known = set(SECTIONS) | {"scenario"}
+    for name in data:
+        if name not in known:
+            raise ConfigError(f"unknown section [{name}]; allowed sections: {', '.join(sorted(known))}")
+    sections = {name: _section(name, cls, data.get(name, {})) for name, cls in SECTIONS.items()}
+    scenario = data.get("scenario", {})
+    if not isinstance(scenario, dict):
+        raise ConfigError(f"[scenario] must be a table, got {scenario!r}")
+    items = []
+    for key, value in scenario.items():
+        _need(key in _SCENARIO_FIELDS, f"scenario.{key}", f"a field of EnvParams: {', '.join(_SCENARIO_FIELDS)}", key)
+        _need(isinstance(value, (int, float)) and not isinstance(value, bool), f"scenario.{key}", "a number", value)
+        items.append((key, float(value)))
+    return Config(scenario=tuple(sorted(items)), **sections).validate()
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """``section.key=value`` -> (section, key, value); the value is read as TOML, and as a
+    plain string when it is not valid TOML (so ``demos.source=human_like`` works)."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise ConfigError(f"override {text!r} must look like section.key=value")
+    path, raw = text.split("=", 1)
+    section, key = path.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return section, key, value
+
+
+def load_config(path: str | os.PathLike | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Read a TOML file (None: every default), apply ``section.key=value`` overrides, validate."""
+    data: dict = {}
+    if path is not None:
+        try:
+            with open(path, "rb") as f:
+                data = tomllib.load(f)
+        except FileNotFoundError:
+            raise ConfigError(f"config file {os.fspath(path)!r} does not exist") from None
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"config file {os.fspath(path)!r} is not valid TOML: {err}") from None
+    for text in overrides:
+        section, key, value = parse_override(text)
+        data.setdefault(section, {})
+        if not isinstance(data[section], dict):
+            raise ConfigError(f"override {text!r}: [{section}] is not a table")
+        data[section][key] = value
+    try:
+        return from_dict(data)
+    except ConfigError as err:
+        where = os.fspath(path) if path is not None else "the defaults"
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def to_dict(cfg: Config) -> dict:
+    out = {name: dataclasses.asdict(getattr(cfg, name)) for name in SECTIONS}
+    out["scenario"] = dict(cfg.scenario)
+    return out
+
+
+# --- writing -------------------------------------------------------------------------------
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def dumps_toml(cfg: Config) -> str:
+    lines = ["# resolved jaxlc config: every field, as it ran"]
+    for name, table in to_dict(cfg).items():
+        lines.append(f"\n[{name}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def dump_toml(cfg: Config, path: str | os.PathLike) -> None:
+    write_text_atomic(path, dumps_toml(cfg))

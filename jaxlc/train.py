@@ -1,0 +1,83 @@
+"""Train, evaluate and report a sweep: ``python -m jaxlc.train [--config configs/default.toml]``.
+
+    python -m jaxlc.train                                  # the default config (< 15 min, 2 CPU cores)
+    python -m jaxlc.train --config configs/paper.toml      # the paper's protocol
+    python -m jaxlc.train --seeds 5 --methods d3qn_demo,d3qn --set train.env_steps=60000
+    python -m jaxlc.train --demos my_demos.npz             # human (or expert) demonstration files
+    python -m jaxlc.train --resume runs/default            # continue a killed run
+
+Writes config.toml, train_metrics.csv, eval.json, report.md, curves.png, trace.png,
+episode.gif and checkpoints/ into the run directory (``--out``, default
+``runs/<config name>``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+DEFAULT_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "default.toml")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m jaxlc.train", description=__doc__.splitlines()[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n", 2)[2])  # fmt: skip
+    p.add_argument("--config", default=None, help="TOML config (default: configs/default.toml)")
+    p.add_argument("--seeds", type=int, default=None, help="number of seeds (run.seeds)")
+    p.add_argument("--methods", default=None, help="comma-separated: d3qn_demo,d3qn,bc (run.methods)")
+    p.add_argument("--demos", default=None, help="comma-separated demo files (demos.files); default: generated")
+    p.add_argument("--out", default=None, help="run directory (default: runs/<run.name>)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one config value (repeatable), e.g. --set train.env_steps=4000")  # fmt: skip
+    p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
+    return p
+
+
+def resolve_config(args):
+    from jaxlc.config import load_config
+
+    overrides = list(args.overrides)
+    if args.seeds is not None:
+        overrides.append(f"run.seeds={args.seeds}")
+    if args.methods is not None:
+        names = [m.strip() for m in args.methods.split(",") if m.strip()]
+        overrides.append("run.methods=[" + ", ".join(f'"{m}"' for m in names) + "]")
+    if args.demos is not None:
+        files = [os.path.abspath(f.strip()) for f in args.demos.split(",") if f.strip()]
+        overrides.append("demos.files=[" + ", ".join(f'"{f}"' for f in files) + "]")
+    return load_config(args.config or DEFAULT_CONFIG, overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from jaxlc.config import ConfigError
+    from jaxlc.training.run import RunError, run_experiment
+
+    try:
+        given = args.config is not None or args.overrides or args.seeds or args.methods or args.demos
+        if args.resume is not None:
+            cfg = resolve_config(args) if given else None
+            run_dir = args.resume
+        else:
+            cfg = resolve_config(args)
+            run_dir = args.out or os.path.join("runs", cfg.run.name)
+        import jax
+
+        print(f"jaxlc.train: run directory {run_dir}; JAX {jax.__version__} on {jax.default_backend()} "
+              f"({', '.join(str(d) for d in jax.devices())})", flush=True)  # fmt: skip
+        t0 = time.time()
+        evaluation = run_experiment(cfg, run_dir, resume=args.resume is not None)
+    except (ConfigError, RunError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    from jaxlc.training.report import table
+
+    print("\n" + table(evaluation))
+    print(f"\ndone in {(time.time() - t0) / 60:.1f} min; report: {os.path.join(run_dir, 'report.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

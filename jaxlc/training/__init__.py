@@ -1,0 +1,1 @@
+"""Training: the compiled sweep program, its host loop, checkpoints, evaluation and reports."""

@@ -1,0 +1,105 @@
+"""Held-out evaluation of trained greedy policies (the paper's Table 3, with more episodes).
+
+Seed s of every method (and every baseline) plays the same held-out scenarios, drawn
+from ``fold_in(PRNGKey(eval.seed), s)``: a paired comparison between methods, and
+independent episodes across seeds, so rates pooled over seeds have honest intervals.
+Training scenarios come from ``PRNGKey(seed)`` streams and never reuse these keys.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlc.agent import d3qn
+from jaxlc.env import LaneChangeEnv
+from jaxlc.policies import Policy, make_policy
+from jaxlc.rollout import EpisodeOutcomes, episode_outcomes
+from jaxlc.sim.params import EnvParams
+from jaxlc.stats import wilson
+
+
+def eval_key(eval_seed: int, seed: int) -> jax.Array:
+    return jax.random.fold_in(jax.random.PRNGKey(eval_seed), seed)
+
+
+def greedy_policy(net_params, agent_config: d3qn.D3QNConfig) -> Policy:
+    """The trained network's argmax as a ``policy(key, obs, state, params)``."""
+
+    def policy(key, obs, state, params):
+        del key, state, params
+        return d3qn.greedy(net_params, obs[None], agent_config)[0]
+
+    return policy
+
+
+@functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes"))
+def evaluate_networks(
+    env: LaneChangeEnv, env_params: EnvParams, agent_config: d3qn.D3QNConfig, stacked_params, keys: jax.Array,
+    episodes: int,
+) -> EpisodeOutcomes:  # fmt: skip
+    """Greedy outcomes of M networks (params stacked on a leading axis), network i on
+    ``keys[i]``'s scenarios: fields (M, episodes). One compiled program, shared by
+    every call with the same env, network and episode count."""
+
+    def one(net_params, key):
+        return episode_outcomes(env, greedy_policy(net_params, agent_config), key, env_params, episodes)
+
+    return jax.vmap(one)(stacked_params, keys)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "name", "episodes"))
+def evaluate_baseline(env: LaneChangeEnv, env_params: EnvParams, name: str, keys: jax.Array, episodes: int):
+    """A reference policy (maintain, random, expert...) on the same scenarios: (S, episodes)."""
+    policy = make_policy(name, env)
+    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
+
+
+def summarize(outcomes: EpisodeOutcomes, seeds: list[int]) -> dict:
+    """Rates pooled over seeds (with 95 % Wilson intervals) and per seed; fields (S, E)."""
+    o = jax.tree.map(np.asarray, outcomes)
+    n = int(o.success.size)
+
+    def rate(flags):
+        k = int(flags.sum())
+        lo, hi = wilson(k, n)
+        return k / n, [lo, hi]
+
+    success, success_ci = rate(o.success)
+    collision, collision_ci = rate(o.collision)
+    failure, _ = rate(o.failure)
+    truncated, _ = rate(o.truncated)
+    speed = o.traffic_speed.ravel()
+    per_seed = {
+        str(s): {
+            "success_rate": float(o.success[i].mean()),
+            "collision_rate": float(o.collision[i].mean()),
+            "return_mean": float(o.episode_return[i].mean()),
+        }
+        for i, s in enumerate(seeds)
+    }
+    seed_success = np.array([v["success_rate"] for v in per_seed.values()])
+    return {
+        "episodes": n,
+        "seeds": list(seeds),
+        "success_rate": success,
+        "success_ci95": success_ci,
+        "collision_rate": collision,
+        "collision_ci95": collision_ci,
+        "failure_rate": failure,
+        "truncated_rate": truncated,
+        "success_rate_seed_std": float(seed_success.std(ddof=1)) if len(seeds) > 1 else 0.0,
+        "traffic_speed_mean": float(speed.mean()),
+        "traffic_speed_std": float(speed.std()),
+        "return_mean": float(o.episode_return.mean()),
+        "length_mean": float(o.length.mean()),
+        "lateral_mean": float(o.lateral_position.mean()),
+        "per_seed": per_seed,
+    }
+
+
+def stack_keys(eval_seed: int, seeds: list[int]) -> jax.Array:
+    return jnp.stack([eval_key(eval_seed, s) for s in seeds])

@@ -1,0 +1,180 @@
+"""The compiled training program: one sweep member's interaction-and-update loop.
+
+A *member* is one (method, seed) of D3QN training: its own environments, replay
+buffer, networks, optimiser and key. Everything a member needs that may differ between
+members (demo share, learning rate, epsilon schedule...) is in ``MemberHyper``
+(traced), so a whole sweep is ``jax.vmap(train_chunk)`` over stacked members: the
+vanilla D3QN is the same program with demo_share = 0. Static sizes are in ``Program``.
+
+Per vector step (all of a member's ``num_envs`` environments at once):
+
+    action = epsilon-greedy(Q(obs))                 epsilon decays with the env steps
+    obs, ... = env.step(...)                        auto-reset; final_observation kept
+    replay.add(...)
+    updates_per_step x: batch = replay.sample(...); d3qn.update(...); priorities
+
+``train_chunk`` runs ``chunk_steps`` of these in a ``lax.scan`` and returns the state
+and, per step and environment, what is needed to log every finished episode (no host
+round trip inside a chunk). Nothing here is jitted; ``jaxlc.training.sweep`` jits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxlc import replay
+from jaxlc.agent import d3qn
+from jaxlc.env import LaneChangeEnv
+from jaxlc.sim.params import EnvParams
+from jaxlc.sim.state import EnvState
+
+
+@dataclasses.dataclass(frozen=True)
+class Program:
+    """Static sizes and choices (hashable: a jit static argument)."""
+
+    env: LaneChangeEnv
+    agent: d3qn.D3QNConfig
+    replay: replay.ReplayConfig
+    batch_size: int
+    mode: str  # "uniform" | "ratio" | "prioritized"
+    n_step: int
+    updates_per_step: int
+    chunk_steps: int  # vector steps per train_chunk
+
+    @property
+    def num_envs(self) -> int:
+        return self.replay.num_envs
+
+
+@struct.dataclass
+class MemberHyper:
+    """Traced per member: vmap over a stack of these."""
+
+    d3qn: d3qn.D3QNHyper
+    demo_share: jax.Array  # () fraction of each batch from demos (0: vanilla D3QN)
+    alpha: jax.Array  # () priority exponent (prioritized)
+    beta: jax.Array  # () importance-weight exponent (prioritized)
+    eps_agent: jax.Array  # () priority bonus of agent transitions
+    eps_demo: jax.Array  # () priority bonus of demos
+
+
+@struct.dataclass
+class MemberState:
+    agent: d3qn.TrainState
+    buffer: replay.ReplayState
+    env_state: EnvState  # batched over the member's N environments
+    obs: jax.Array  # (N, H, W, K) uint8, what the agent acts on next
+    key: jax.Array  # (2,) uint32
+    env_steps: jax.Array  # () int32 transitions collected (all N environments)
+    ep_return: jax.Array  # (N,) float32 return so far of each running episode
+    ep_length: jax.Array  # (N,) int32 decisions so far
+
+
+@struct.dataclass
+class StepLog:
+    """What one vector step reports; stacked (chunk_steps, ...) by train_chunk."""
+
+    done: jax.Array  # (N,) bool, an episode ended at this step
+    episode_return: jax.Array  # (N,) float32, its return (where done)
+    lateral_position: jax.Array  # (N,) m at its end
+    collision: jax.Array  # (N,) bool
+    success: jax.Array  # (N,) bool
+    length: jax.Array  # (N,) int32 decisions
+    env_steps: jax.Array  # () int32, the member's transitions after this step
+    loss: jax.Array  # () float32 mean loss of this step's updates (nan without updates)
+    q_mean: jax.Array  # () float32
+    epsilon: jax.Array  # () float32
+
+
+def init_member(key: jax.Array, program: Program, env_params: EnvParams, demos: replay.DemoStore) -> MemberState:
+    """A fresh member: networks from ``key``, its environments reset, an empty buffer."""
+    k_net, k_env, k_run = jax.random.split(key, 3)
+    n = program.num_envs
+    obs, env_state = jax.vmap(program.env.reset, in_axes=(0, None))(jax.random.split(k_env, n), env_params)
+    return MemberState(
+        agent=d3qn.init(k_net, program.agent, program.env.observation_shape),
+        buffer=replay.init(program.replay, obs, demos),
+        env_state=env_state,
+        obs=obs,
+        key=k_run,
+        env_steps=jnp.zeros((), jnp.int32),
+        ep_return=jnp.zeros((n,), jnp.float32),
+        ep_length=jnp.zeros((n,), jnp.int32),
+    )
+
+
+def _sample_share(state: MemberState, hyper: MemberHyper, program: Program, demos: replay.DemoStore) -> jax.Array:
+    if program.mode == "uniform":
+        # Uniform over demos + agent data is the ratio sampler at the pool's demo fraction;
+        # writing it that way lets vanilla members (demo_share 0) leave the demos out.
+        d = jnp.float32(demos.size)
+        pool_share = d / jnp.maximum(d + replay.num_valid(state.buffer).astype(jnp.float32), 1.0)
+        return jnp.where(hyper.demo_share > 0, pool_share, 0.0)
+    return hyper.demo_share
+
+
+def _learn(state: MemberState, hyper: MemberHyper, program: Program, demos: replay.DemoStore, key: jax.Array):
+    mode = "ratio" if program.mode == "uniform" else program.mode
+    batch = replay.sample(
+        key, state.buffer, demos, program.batch_size, mode, _sample_share(state, hyper, program, demos),
+        hyper.d3qn.gamma, program.n_step, hyper.beta,
+    )  # fmt: skip
+    agent, td, metrics = d3qn.update(state.agent, batch, hyper.d3qn, program.agent)
+    buffer = state.buffer
+    if program.mode == "prioritized":
+        buffer = replay.update_priorities(
+            buffer, batch.is_demo, batch.env, batch.index, td, hyper.alpha, hyper.eps_agent, hyper.eps_demo
+        )
+    return state.replace(agent=agent, buffer=buffer), metrics
+
+
+def train_step(
+    state: MemberState, hyper: MemberHyper, env_params: EnvParams, demos: replay.DemoStore, program: Program,
+    learn: bool,
+) -> tuple[MemberState, StepLog]:  # fmt: skip
+    """One vector step: act, step the environments, store; then (if learn) update."""
+    n = program.num_envs
+    key, k_act, k_env, k_learn = jax.random.split(state.key, 4)
+    eps = d3qn.epsilon(state.env_steps.astype(jnp.float32), hyper.d3qn)
+    action = d3qn.epsilon_greedy(k_act, state.agent.params, state.obs, eps, program.agent)
+    obs, env_state, reward, terminated, truncated, info = jax.vmap(program.env.step, in_axes=(0, 0, 0, None))(
+        jax.random.split(k_env, n), state.env_state, action, env_params
+    )
+    buffer = replay.add(state.buffer, action, reward, terminated, truncated, info["final_observation"], obs)
+    done = terminated | truncated
+    ep_return = state.ep_return + reward
+    ep_length = state.ep_length + 1
+    env_steps = state.env_steps + n
+    state = state.replace(
+        buffer=buffer, env_state=env_state, obs=obs, key=key, env_steps=env_steps,
+        ep_return=jnp.where(done, 0.0, ep_return), ep_length=jnp.where(done, 0, ep_length),
+    )  # fmt: skip
+    loss = q_mean = jnp.full((), jnp.nan, jnp.float32)
+    if learn:
+        losses, qs = [], []
+        for k in jax.random.split(k_learn, program.updates_per_step):
+            state, metrics = _learn(state, hyper, program, demos, k)
+            losses.append(metrics["loss"])
+            qs.append(metrics["q_mean"])
+        loss, q_mean = jnp.mean(jnp.stack(losses)), jnp.mean(jnp.stack(qs))
+    log = StepLog(
+        done=done, episode_return=ep_return, lateral_position=info["lateral_position"],
+        collision=info["collision"], success=info["success"], length=ep_length, env_steps=env_steps,
+        loss=loss, q_mean=q_mean, epsilon=eps,
+    )  # fmt: skip
+    return state, log
+
+
+def train_chunk(
+    state: MemberState, hyper: MemberHyper, env_params: EnvParams, demos: replay.DemoStore, program: Program,
+    learn: bool = True, num_steps: int | None = None,
+) -> tuple[MemberState, StepLog]:  # fmt: skip
+    """``num_steps`` (default ``program.chunk_steps``) vector steps in one lax.scan."""
+    steps = program.chunk_steps if num_steps is None else num_steps
+    body = lambda s, _: train_step(s, hyper, env_params, demos, program, learn)
+    return jax.lax.scan(body, state, None, length=steps)

@@ -1,0 +1,136 @@
+"""Figures and the markdown report of a run: curves.png (Fig. 3), trace.png (Fig. 4), report.md."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from jaxlc.config import Config, write_text_atomic
+from jaxlc.training.metrics import curves
+
+COLOURS = {"d3qn_demo": "#d62728", "d3qn": "#1f77b4", "bc": "#2ca02c"}
+LABELS = {"d3qn_demo": "D3QN + demonstrations (proposed)", "d3qn": "vanilla D3QN", "bc": "imitation learning (BC)"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only; no display needed
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str) -> None:
+    folder = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(folder, "." + os.path.basename(path) + ".tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    os.replace(tmp, path)
+
+
+def plot_curves(rows: list[dict], methods: list[str], seeds: list[int], path: str, window: int = 20,
+                bc_eval: dict | None = None) -> None:  # fmt: skip
+    """Episode reward, lateral position at the episode's end and collision rate over
+    training episodes: mean over seeds of a trailing ``window``-episode average, +- std.
+    BC has no training episodes; its held-out evaluation is drawn as a dashed level."""
+    plt = _pyplot()
+    panels = [("return", "episode reward"), ("lateral_position", "lateral position at the end (m)"),
+              ("collision", "collision rate")]  # fmt: skip
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for ax, (key, title) in zip(axes, panels):
+        for m in methods:
+            if m == "bc":
+                if bc_eval is not None:
+                    level = {"return": bc_eval["return_mean"], "lateral_position": bc_eval["lateral_mean"],
+                             "collision": bc_eval["collision_rate"]}[key]  # fmt: skip
+                    ax.axhline(level, color=COLOURS[m], ls="--", label=LABELS[m] + " (held-out)")
+                continue
+            mean, std = curves(rows, m, key, seeds, window)
+            x = np.arange(1, mean.size + 1)
+            ax.plot(x, mean, color=COLOURS[m], label=LABELS[m])
+            ax.fill_between(x, mean - std, mean + std, color=COLOURS[m], alpha=0.2)
+        ax.set_xlabel("training episode (per seed)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"training curves: mean +- std over {len(seeds)} seeds, {window}-episode moving average")
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_trace(hud: list[dict], path: str, title: str) -> None:
+    """Lateral displacement, lateral speed and longitudinal speed over one episode."""
+    plt = _pyplot()
+    t = np.array([h["time_s"] for h in hud])
+    series = [("lateral_m", "lateral displacement (m)", 1.0), ("lateral_speed", "lateral speed (m/s)", 1.0),
+              ("speed", "longitudinal speed (km/h)", 3.6)]  # fmt: skip
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for ax, (key, label, scale) in zip(axes, series):
+        ax.plot(t, scale * np.array([h[key] for h in hud]), marker=".", color="#d62728")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[1].axhline(1.3, color="grey", ls=":", label="1.3 m/s (the paper's bound)")
+    axes[1].axhline(-1.3, color="grey", ls=":")
+    axes[1].legend(fontsize=8)
+    axes[2].set_xlabel("time (s), one point per 0.5 s decision")
+    axes[0].invert_yaxis()  # y grows toward the shoulder: draw the shoulder at the bottom, as on a map
+    fig.suptitle(title)
+    _save(fig, path)
+    plt.close(fig)
+
+
+def _pct(rate: float, ci: list[float]) -> str:
+    return f"{100 * rate:.1f} [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
+
+
+def table(evaluation: dict) -> str:
+    """Markdown table of methods and baselines: collision %, success %, traffic speed."""
+    lines = ["| policy | collision % [95 % CI] | success % [95 % CI] | traffic speed m/s | return | episodes x seeds |",
+             "| --- | --- | --- | --- | ---: | --- |"]  # fmt: skip
+    for group in ("methods", "baselines"):
+        for name, r in evaluation.get(group, {}).items():
+            label = LABELS.get(name, f"{name} (reference)")
+            lines.append(
+                f"| {label} | {_pct(r['collision_rate'], r['collision_ci95'])} | {_pct(r['success_rate'], r['success_ci95'])} "
+                f"| {r['traffic_speed_mean']:.2f} +- {r['traffic_speed_std']:.2f} | {r['return_mean']:.2f} "
+                f"| {r['episodes'] // max(len(r['seeds']), 1)} x {len(r['seeds'])} |"
+            )
+    return "\n".join(lines)
+
+
+def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, best: str | None) -> None:
+    t = cfg.train
+    lines = [
+        f"# jaxlc run `{cfg.run.name}`",
+        "",
+        (f"Methods {', '.join(cfg.run.methods)}; seeds {list(cfg.seeds)}; {t.env_steps} environment steps per "
+         f"D3QN member ({t.num_envs} environments each, batch {t.batch_size}, replay mode `{cfg.replay.mode}`, "
+         f"demo share {cfg.replay.demo_share} for d3qn_demo); demonstrations: "
+         f"{evaluation.get('demos', {}).get('summary', 'none')}."),
+        "",
+        "## Held-out evaluation (the paper's Table 3)",
+        "",
+        (f"Greedy policies on {cfg.eval.episodes} held-out episodes per seed (seed s of every policy plays the same "
+         "scenarios); rates pooled over seeds with 95 % Wilson intervals; traffic speed is the mean speed of the "
+         "surrounding vehicles, mean +- std over episodes. Reference policies: `maintain` never changes lane, "
+         "`random` is uniform over the 5 actions, `expert` is the scripted demonstrator (privileged state)."),
+        "",
+        table(evaluation),
+        "",
+        "Per seed (success %):",
+        "",
+    ]
+    for name, r in evaluation.get("methods", {}).items():
+        per = ", ".join(f"seed {s}: {100 * v['success_rate']:.1f}" for s, v in r["per_seed"].items())
+        lines.append(f"- {name}: {per}")
+    lines += ["", "## Training curves (Fig. 3)", "", "![training curves](curves.png)", ""]
+    if best is not None:
+        lines += [
+            "## One held-out episode of the best method (Fig. 4)", "",
+            f"`{best}`, seed {cfg.seeds[0]}: ![trace](trace.png)", "", "![episode](episode.gif)", "",
+        ]  # fmt: skip
+    lines += ["## Wall-clock time", "", "| stage | seconds |", "| --- | ---: |"]
+    lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()]
+    lines += ["", "The resolved configuration is in `config.toml`; per-episode training metrics in `train_metrics.csv`."]
+    write_text_atomic(os.path.join(run_dir, "report.md"), "\n".join(lines) + "\n")

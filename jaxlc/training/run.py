@@ -1,0 +1,375 @@
+"""The whole experiment in one call: demos, BC, the D3QN sweep, evaluation, report.
+
+    result = run_experiment(cfg, "runs/default")          # or resume=True on a killed run
+
+Host loop: the compiled sweep runs ``train.chunk_steps`` vector steps per call; after
+each chunk the episodes that ended are logged, the progress bar moves, and every
+``train.checkpoint_every`` chunks the metrics CSV and then an orbax checkpoint are
+written (in that order, so a resumed run keeps the CSV rows up to its checkpoint's
+env steps and recomputes the rest exactly). Nothing is left on the host that a resume
+could not rebuild.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlc.agent import bc as bc_lib
+from jaxlc.config import Config, dump_toml, dumps_toml, load_config, write_text_atomic
+from jaxlc.demos import format as demo_format
+from jaxlc.demos.generate import generate_demos
+from jaxlc.training import evaluation as ev
+from jaxlc.training.checkpoint import Checkpoints, load_params, save_params
+from jaxlc.training.metrics import episode_rows, read_csv, write_csv
+from jaxlc.training.report import plot_curves, plot_trace, write_report
+from jaxlc.training.sweep import build_sweep
+
+CONFIG_FILE = "config.toml"
+
+
+class RunError(RuntimeError):
+    """A run directory that cannot be used as asked (exists, holds another config...)."""
+
+
+class NonFiniteError(RuntimeError):
+    """The loss became NaN or Inf; the last good checkpoint is kept."""
+
+
+def _say(msg: str) -> None:
+    print(msg, flush=True)
+
+
+# --- demonstrations --------------------------------------------------------------------------
+def prepare_demos(cfg: Config, run_dir: str) -> demo_format.DemoSet | None:
+    """The run's demonstrations, saved in the run directory (reloaded on resume)."""
+    if not ({"d3qn_demo", "bc"} & set(cfg.run.methods)):
+        return None
+    env, params = cfg.make_env(), cfg.env_params()
+    path = os.path.join(run_dir, "demos.npz")
+    if os.path.exists(path):
+        return demo_format.load(path, env.config, params)
+    if cfg.demos.files:
+        demos = demo_format.merge([demo_format.load(f, env.config, params) for f in cfg.demos.files])
+    else:
+        t0 = time.time()
+        demos = generate_demos(env, params, jax.random.PRNGKey(cfg.demos.seed), cfg.demos.episodes,
+                               human_like=cfg.demos.source == "human_like")  # fmt: skip
+        _say(f"generated {demos.num_episodes} {cfg.demos.source} demonstrations in {time.time() - t0:.1f} s")
+    if cfg.demos.drop_collisions:
+        demos = demos.without_collisions()
+    if demos.num_transitions == 0:
+        raise RunError("no demonstration is left (all collided?): d3qn_demo and bc need some")
+    demo_format.save(demos, path)
+    return demos
+
+
+def _demo_summary(demos) -> str:
+    if demos is None:
+        return "none"
+    return (f"{demos.num_episodes} episodes, {demos.num_transitions} transitions, source "
+            f"{demos.metadata.get('source')}, {int(demos.success.sum())} successful")  # fmt: skip
+
+
+# --- behaviour cloning -----------------------------------------------------------------------
+def _bc_agent(cfg: Config):
+    """BC trains one network of the D3QN architecture (never a twin pair)."""
+    return dataclasses.replace(cfg.agent_config(), twin=False)
+
+
+@functools.partial(jax.jit, static_argnames=("agent", "batch_size", "num_steps"))
+def _train_bc_members(keys, obs, actions, learning_rate, agent, batch_size: int, num_steps: int):
+    hyper = bc_lib.BCHyper(learning_rate, batch_size, num_steps)
+    return jax.vmap(lambda k: bc_lib.train_bc(k, obs, actions, agent, hyper))(keys)
+
+
+def train_bc_seeds(cfg: Config, demos) -> tuple:
+    """BC networks for every seed, stacked (one vmapped program); and the final accuracies."""
+    obs = jnp.asarray(demos.observations())
+    acts = jnp.asarray(demos.actions, jnp.int32)
+    keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), 1) for s in cfg.seeds])
+    b = cfg.bc
+    params, _, accs = _train_bc_members(keys, obs, acts, jnp.float32(b.learning_rate), _bc_agent(cfg), b.batch_size,
+                                        b.num_steps)  # fmt: skip
+    return params, np.asarray(accs[:, -100:].mean(axis=1))
+
+
+def _bc_like(cfg: Config, demos):
+    agent = _bc_agent(cfg)
+    obs = jnp.zeros((1,) + cfg.make_env().observation_shape, jnp.uint8)
+    one = jax.eval_shape(lambda k: agent.network().init(k, obs), jax.random.PRNGKey(0))
+    return jax.tree.map(lambda x: jnp.zeros((len(cfg.seeds),) + x.shape, x.dtype), one)
+
+
+# --- the run directory -----------------------------------------------------------------------
+def open_run_dir(cfg: Config | None, run_dir: str, resume: bool) -> Config:
+    """Create (or, with resume, reopen) a run directory; returns the config it runs."""
+    path = os.path.join(run_dir, CONFIG_FILE)
+    if resume:
+        if not os.path.exists(path):
+            raise RunError(f"--resume {run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
+        saved = load_config(path)
+        if cfg is not None and dumps_toml(cfg) != dumps_toml(saved):
+            raise RunError(f"--resume {run_dir}: that run holds another config than the one given; "
+                           f"resume without --config/--set, or use another --out")  # fmt: skip
+        return saved
+    if cfg is None:
+        raise ValueError("a config is needed for a new run")
+    if os.path.exists(path):
+        raise RunError(f"{run_dir} already holds a run; pass --resume {run_dir} to continue it, or another --out")
+    os.makedirs(run_dir, exist_ok=True)
+    dump_toml(cfg, path)
+    return cfg
+
+
+# --- the D3QN sweep --------------------------------------------------------------------------
+def _progress(total: int, initial: int):
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency; stay usable without it
+        return None
+    return tqdm(total=total, initial=initial, unit="chunk", dynamic_ncols=True, file=sys.stdout)
+
+
+def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, stop_after: int | None = None):
+    """Train every D3QN member; returns (sweep, final state, rows, seconds)."""
+    sweep = build_sweep(cfg, demos)
+    ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"), keep=cfg.train.keep_checkpoints)
+    csv_path = os.path.join(run_dir, "train_metrics.csv")
+    state = sweep.init()
+    chunk_done, rows, elapsed = 0, [], 0.0
+    restored = ckpts.restore_latest(state) if resume else None
+    if restored is not None:
+        chunk_done, state, meta = restored
+        env_steps = int(meta["env_steps"])
+        rows = [r for r in read_csv(csv_path) if r["env_steps"] <= env_steps] if os.path.exists(csv_path) else []
+        elapsed = float(meta.get("seconds", 0.0))
+        _say(f"resumed from checkpoint {chunk_done} ({env_steps} env steps per member, {len(rows)} episodes logged)")
+    episodes = {}
+    for r in rows:
+        key = (r["method"], r["seed"])
+        episodes[key] = max(episodes.get(key, 0), r["episode"])
+
+    def checkpoint(done: int):
+        write_csv(csv_path, rows)
+        env_steps = int(np.asarray(state.env_steps)[0])
+        ckpts.save(done, state, {"env_steps": env_steps, "seconds": elapsed, "chunks": done})
+
+    members = sweep.members
+    t, n_chunks = cfg.train, cfg.num_chunks
+    _say(f"D3QN sweep: {len(members)} members ({', '.join(f'{m}/{s}' for m, s in members)}), {t.num_envs} envs each, "
+         f"{n_chunks} chunks of {t.chunk_steps} steps after {cfg.warmup_steps} warm-up steps; "
+         f"{n_chunks * t.chunk_steps * t.updates_per_step} updates of batch {t.batch_size} per member")  # fmt: skip
+    if chunk_done == 0 and restored is None:
+        t0 = time.time()
+        if cfg.warmup_steps:
+            state, logs = sweep.warmup(state)
+            rows += episode_rows(jax.tree.map(np.asarray, logs), members, episodes)
+        elapsed += time.time() - t0
+        checkpoint(0)
+    bar = _progress(n_chunks, chunk_done)
+    try:
+        for c in range(chunk_done, n_chunks):
+            t0 = time.time()
+            state, logs = sweep.chunk(state)
+            logs = jax.tree.map(np.asarray, logs)
+            dt = time.time() - t0
+            elapsed += dt
+            bad = ~np.isfinite(logs.loss)
+            if bad.any():
+                m, step = np.argwhere(bad)[0]
+                method, seed = members[m]
+                raise NonFiniteError(
+                    f"non-finite loss for {method} seed {seed} at env step {int(logs.env_steps[m, step])} "
+                    f"(chunk {c + 1}); the last good checkpoint is kept in {ckpts.directory}"
+                )
+            new = episode_rows(logs, members, episodes)
+            rows += new
+            if c == chunk_done and c + 1 < n_chunks:
+                _say(f"first chunk (compile included) took {dt:.1f} s; the D3QN sweep should take about "
+                     f"{(n_chunks - c - 1) * dt / 60 + dt / 60:.1f} min or less")  # fmt: skip
+            if bar is not None:
+                recent = [r for r in rows if r["env_steps"] > int(logs.env_steps[0, 0]) - t.num_envs * 4 * t.chunk_steps]
+                steps_per_s = len(members) * t.num_envs * t.chunk_steps / dt
+                bar.set_postfix_str(
+                    f"{steps_per_s:,.0f} env steps/s, {sum(episodes.values())} episodes, "
+                    + ", ".join(
+                        f"{m}: R {np.mean([r['return'] for r in recent if r['method'] == m] or [np.nan]):.2f} "
+                        f"succ {np.mean([r['success'] for r in recent if r['method'] == m] or [np.nan]):.2f} "
+                        f"coll {np.mean([r['collision'] for r in recent if r['method'] == m] or [np.nan]):.2f}"
+                        for m in cfg.rl_methods
+                    ),
+                    refresh=False,
+                )
+                bar.update(1)
+            if (c + 1) % t.checkpoint_every == 0 or c + 1 == n_chunks:
+                checkpoint(c + 1)
+            if stop_after is not None and c + 1 >= stop_after:
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+        ckpts.close()
+    return sweep, state, rows, elapsed
+
+
+# --- evaluation ------------------------------------------------------------------------------
+def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> dict:
+    """eval.json's content: per method (pooled over seeds) and per reference policy."""
+    env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
+    seeds = list(cfg.seeds)
+    out = {"methods": {}, "baselines": {}, "eval_seed": cfg.eval.seed, "episodes_per_seed": episodes}
+    if rl_params is not None:
+        keys = jnp.stack([ev.eval_key(cfg.eval.seed, s) for _, s in members])
+        outcomes = jax.tree.map(np.asarray, ev.evaluate_networks(env, params, agent, rl_params, keys, episodes))
+        for method in cfg.rl_methods:
+            idx = [i for i, (m, _) in enumerate(members) if m == method]
+            out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
+    if bc_params is not None:
+        keys = ev.stack_keys(cfg.eval.seed, seeds)
+        outcomes = ev.evaluate_networks(env, params, _bc_agent(cfg), bc_params, keys, episodes)
+        out["methods"]["bc"] = ev.summarize(outcomes, seeds)
+    keys = ev.stack_keys(cfg.eval.seed, seeds)
+    for name in cfg.eval.baselines:
+        out["baselines"][name] = ev.summarize(ev.evaluate_baseline(env, params, name, keys, episodes), seeds)
+    return out
+
+
+def best_method(evaluation: dict) -> str | None:
+    methods = evaluation.get("methods", {})
+    if not methods:
+        return None
+    return max(methods, key=lambda m: (methods[m]["success_rate"], -methods[m]["collision_rate"]))
+
+
+def member_params(state, index: int):
+    return jax.tree.map(lambda x: x[index], state.agent.params)
+
+
+def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict], timings: dict, rl_params,
+                  bc_params, members) -> None:  # fmt: skip
+    """eval.json, curves.png, trace.png, episode.gif and report.md."""
+    from jaxlc import viz
+
+    evaluation["timings_s"] = timings
+    write_text_atomic(os.path.join(run_dir, "eval.json"), json.dumps(evaluation, indent=2) + "\n")
+    plot_curves(rows, list(cfg.run.methods), list(cfg.seeds), os.path.join(run_dir, "curves.png"),
+                bc_eval=evaluation["methods"].get("bc"))  # fmt: skip
+    best = best_method(evaluation)
+    if best is not None:
+        seed = cfg.seeds[0]
+        if best == "bc":
+            net, agent = jax.tree.map(lambda x: x[0], bc_params), _bc_agent(cfg)
+        else:
+            net, agent = member_params_of(rl_params, members.index((best, seed))), cfg.agent_config()
+        key = jax.random.fold_in(ev.eval_key(cfg.eval.seed, seed), 10**6)
+        frames = viz.run_episode(cfg.make_env(), ev.greedy_policy(net, agent), seed, cfg.env_params(), key=key)
+        plot_trace([h for h in frames.hud], os.path.join(run_dir, "trace.png"),
+                   f"{best}, seed {seed}: one held-out episode ({frames.outcome})")  # fmt: skip
+        viz.write_gif(frames, os.path.join(run_dir, "episode.gif"))
+    write_report(run_dir, cfg, evaluation, timings, best)
+
+
+def member_params_of(stacked, index: int):
+    return jax.tree.map(lambda x: x[index], stacked)
+
+
+# --- everything --------------------------------------------------------------------------------
+def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False, stop_after: int | None = None) -> dict:
+    """Train (or resume), evaluate and report; returns the evaluation dict.
+
+    ``stop_after`` (chunks, for tests of resuming) stops the sweep early without
+    evaluating, as a killed run would."""
+    cfg = open_run_dir(cfg, run_dir, resume)
+    timings = {}
+    t0 = time.time()
+    demos = prepare_demos(cfg, run_dir)
+    timings["demonstrations"] = time.time() - t0
+
+    bc_params = None
+    if "bc" in cfg.run.methods:
+        t0 = time.time()
+        bc_dir = os.path.join(run_dir, "checkpoints", "bc")
+        if os.path.exists(bc_dir):
+            bc_params = load_params(bc_dir, _bc_like(cfg, demos))
+        else:
+            bc_params, acc = train_bc_seeds(cfg, demos)
+            save_params(bc_dir, bc_params)
+            _say(f"behaviour cloning: {cfg.bc.num_steps} steps x {len(cfg.seeds)} seeds, training accuracy "
+                 f"{', '.join(f'{a:.3f}' for a in acc)} ({time.time() - t0:.1f} s)")  # fmt: skip
+        timings["behaviour cloning"] = time.time() - t0
+
+    rl_params, rows, members = None, [], []
+    if cfg.rl_methods:
+        sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume, stop_after)
+        timings["D3QN sweep (this and earlier sessions)"] = seconds
+        members = sweep.members
+        rl_params = state.agent.params
+        if stop_after is not None and stop_after < cfg.num_chunks:
+            return {"stopped_after_chunks": stop_after}
+
+    t0 = time.time()
+    evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval.episodes, members)
+    evaluation["demos"] = {"summary": _demo_summary(demos)}
+    timings["evaluation"] = time.time() - t0
+    t0 = time.time()
+    write_outputs(cfg, run_dir, evaluation, rows, timings, rl_params, bc_params, members)
+    timings["report"] = time.time() - t0
+    return evaluation
+
+
+def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None) -> dict:
+    """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs."""
+    path = os.path.join(run_dir, CONFIG_FILE)
+    if not os.path.exists(path):
+        raise RunError(f"{run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
+    cfg = load_config(path)
+    if eval_seed is not None:
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, seed=eval_seed))
+    episodes = cfg.eval.episodes if episodes is None else episodes
+    if episodes < 1:
+        raise RunError(f"--episodes must be >= 1, got {episodes}")
+    demos_path = os.path.join(run_dir, "demos.npz")
+    demos = demo_format.load(demos_path, cfg.make_env().config, cfg.env_params()) if os.path.exists(demos_path) else None
+    rl_params, members, rows = None, [], []
+    if cfg.rl_methods:
+        sweep = build_sweep(cfg, demos)
+        ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"), keep=cfg.train.keep_checkpoints)
+        restored = ckpts.restore_latest(sweep.init())
+        ckpts.close()
+        if restored is None:
+            raise RunError(f"{run_dir}: no readable checkpoint in {ckpts.directory}")
+        step, state, _ = restored
+        if step < cfg.num_chunks:
+            print(f"warning: the newest checkpoint is chunk {step} of {cfg.num_chunks}: the run did not finish; "
+                  f"evaluating it as it stands (resume it with python -m jaxlc.train --resume {run_dir})")  # fmt: skip
+        rl_params, members = state.agent.params, sweep.members
+        csv_path = os.path.join(run_dir, "train_metrics.csv")
+        rows = read_csv(csv_path) if os.path.exists(csv_path) else []
+    bc_params = None
+    if "bc" in cfg.run.methods:
+        bc_dir = os.path.join(run_dir, "checkpoints", "bc")
+        if not os.path.exists(bc_dir):
+            raise RunError(f"{run_dir}: the run lists bc but {bc_dir} is missing")
+        bc_params = load_params(bc_dir, _bc_like(cfg, demos))
+    t0 = time.time()
+    evaluation = evaluate_run(cfg, rl_params, bc_params, episodes, members)
+    evaluation["demos"] = {"summary": _demo_summary(demos)}
+    old = os.path.join(run_dir, "eval.json")
+    timings = {}
+    if os.path.exists(old):
+        with open(old) as f:
+            timings = json.load(f).get("timings_s", {})
+    timings["evaluation"] = time.time() - t0
+    if episodes != cfg.eval.episodes:
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, episodes=episodes))
+    write_outputs(cfg, run_dir, evaluation, rows, timings, rl_params, bc_params, members)
+    return evaluation

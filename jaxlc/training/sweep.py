@@ -1,0 +1,108 @@
+"""A sweep: every (method, seed) member of D3QN training stacked and run as one program.
+
+    sweep = build_sweep(cfg, demo_set)
+    state = sweep.init()                       # stacked MemberState, leading axis = members
+    state, logs = sweep.chunk(state)           # chunk_steps vector steps of every member
+
+Members are ordered method-major: ``sweep.members[i] = (method, seed)``. Member keys
+are ``PRNGKey(seed)``, so ``d3qn_demo`` and ``d3qn`` of one seed start from the same
+network weights and the same first scenarios (a paired comparison), and different
+seeds differ. All members share one demonstration store (vanilla members sample none
+of it: their demo share is 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from jaxlc import replay
+from jaxlc.config import Config
+from jaxlc.sim.params import EnvParams
+from jaxlc.training.program import MemberHyper, MemberState, Program, StepLog, init_member, train_chunk
+
+
+def make_program(cfg: Config) -> Program:
+    t, r = cfg.train, cfg.replay
+    env = cfg.make_env()
+    h, w, k = env.observation_shape
+    buffer = replay.ReplayConfig(
+        capacity=r.capacity, num_envs=t.num_envs, obs_height=h, obs_width=w, frame_stack=k,
+        prioritized=r.mode == "prioritized",
+    )  # fmt: skip
+    return Program(
+        env=env, agent=cfg.agent_config(), replay=buffer.validate(), batch_size=t.batch_size, mode=r.mode,
+        n_step=r.n_step, updates_per_step=t.updates_per_step, chunk_steps=t.chunk_steps,
+    )  # fmt: skip
+
+
+def member_hyper(cfg: Config, method: str) -> MemberHyper:
+    r = cfg.replay
+    f = lambda v: jnp.asarray(v, jnp.float32)
+    share = r.demo_share if method == "d3qn_demo" else 0.0
+    return MemberHyper(
+        d3qn=cfg.hyper_params(), demo_share=f(share), alpha=f(r.alpha), beta=f(r.beta), eps_agent=f(r.eps_agent),
+        eps_demo=f(r.eps_demo),
+    )  # fmt: skip
+
+
+def member_key(seed: int) -> jax.Array:
+    return jax.random.PRNGKey(seed)
+
+
+@functools.partial(jax.jit, static_argnames=("program",))
+def init_members(keys: jax.Array, env_params: EnvParams, demos: replay.DemoStore, program: Program) -> MemberState:
+    """Fresh members, one per key (stacked)."""
+    return jax.vmap(lambda k: init_member(k, program, env_params, demos))(keys)
+
+
+@functools.partial(jax.jit, static_argnames=("program", "learn", "num_steps"), donate_argnums=0)
+def run_members(state: MemberState, hyper: MemberHyper, env_params: EnvParams, demos: replay.DemoStore,
+                program: Program, learn: bool, num_steps: int) -> tuple[MemberState, StepLog]:  # fmt: skip
+    """``num_steps`` vector steps of every member; the input state's buffers are donated.
+    Module-level, so every sweep of one Program shares the compiled program."""
+    return jax.vmap(lambda s, h: train_chunk(s, h, env_params, demos, program, learn, num_steps))(state, hyper)
+
+
+@dataclasses.dataclass
+class Sweep:
+    cfg: Config
+    program: Program
+    members: list[tuple[str, int]]  # (method, seed), method-major
+    hyper: MemberHyper  # stacked, leading axis = members
+    demos: replay.DemoStore
+    env_params: EnvParams
+
+    @property
+    def size(self) -> int:
+        return len(self.members)
+
+    def init(self) -> MemberState:
+        keys = jnp.stack([member_key(seed) for _, seed in self.members])
+        return init_members(keys, self.env_params, self.demos, self.program)
+
+    def warmup(self, state: MemberState) -> tuple[MemberState, StepLog]:
+        """``cfg.warmup_steps`` vector steps without updates (fills the buffers)."""
+        if self.cfg.warmup_steps == 0:
+            raise ValueError("no warm-up configured (train.learning_starts = 0)")
+        return run_members(state, self.hyper, self.env_params, self.demos, self.program, False, self.cfg.warmup_steps)
+
+    def chunk(self, state: MemberState) -> tuple[MemberState, StepLog]:
+        """``train.chunk_steps`` vector steps with updates, every member at once."""
+        return run_members(state, self.hyper, self.env_params, self.demos, self.program, True, self.program.chunk_steps)
+
+
+def build_sweep(cfg: Config, demo_set=None) -> Sweep:
+    """The sweep of cfg's RL methods x seeds; ``demo_set`` (a DemoSet) feeds d3qn_demo."""
+    program = make_program(cfg)
+    members = [(m, s) for m in cfg.rl_methods for s in cfg.seeds]
+    if not members:
+        raise ValueError("the config has no RL method (run.methods holds only 'bc')")
+    if "d3qn_demo" in cfg.rl_methods and (demo_set is None or demo_set.num_transitions == 0):
+        raise ValueError("d3qn_demo needs demonstrations, got none")
+    demos = replay.demo_store_from(demo_set if "d3qn_demo" in cfg.rl_methods else None, program.replay)
+    hyper = jax.tree.map(lambda *xs: jnp.stack(xs), *[member_hyper(cfg, m) for m, _ in members])
+    return Sweep(cfg=cfg, program=program, members=members, hyper=hyper, demos=demos, env_params=cfg.env_params())

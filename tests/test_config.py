@@ -1,0 +1,92 @@
+"""Config files: loading, validation errors that name the key, overrides, round trip."""
+
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+
+from jaxlc.config import Config, ConfigError, dump_toml, load_config, parse_override
+
+CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
+
+
+@pytest.mark.parametrize("name", ["default", "paper", "smoke"])
+def test_shipped_configs_load_and_validate(name):
+    cfg = load_config(os.path.join(CONFIGS, f"{name}.toml"))
+    assert cfg.run.name == name
+    assert cfg.num_chunks >= 1
+    cfg.agent_config()  # builds a valid D3QNConfig
+    assert cfg.replay.capacity >= cfg.train.num_envs
+
+
+def test_paper_config_has_table_2_values():
+    cfg = load_config(os.path.join(CONFIGS, "paper.toml"))
+    assert (cfg.train.batch_size, cfg.hyper.learning_rate, cfg.hyper.gamma) == (64, 0.005, 0.9)
+    assert (cfg.hyper.epsilon_start, cfg.hyper.epsilon_end) == (1.0, 0.1)
+    assert cfg.run.seeds == 5 and cfg.agent.conv_features == (16, 32, 64) and cfg.agent.hidden == (256, 128)
+
+
+def write(tmp_path, text):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("[train]\nbatchsize = 3\n", ["unknown key train.batchsize", "batch_size"]),
+        ("[trian]\n", ["unknown section [trian]", "train"]),
+        ("[train]\nbatch_size = 0\n", ["train.batch_size", ">= 1"]),
+        ("[train]\nbatch_size = 2.5\n", ["train.batch_size", "an integer"]),
+        ("[replay]\ndemo_share = 1.5\n", ["replay.demo_share", "[0, 1]"]),
+        ("[replay]\nmode = 'greedy'\n", ["replay.mode", "prioritized"]),
+        ("[run]\nmethods = ['d3qn', 'ppo']\n", ["run.methods", "d3qn_demo"]),
+        ("[hyper]\ngamma = 1.0\n", ["hyper.gamma", "(0, 1)"]),
+        ("[agent]\nconv_features = [4, 4, 4, 4, 4, 4]\n", ["agent.conv_features", "45 x 80"]),
+        ("[scenario]\ngoal_distnce = 3\n", ["scenario.goal_distnce", "goal_distance"]),
+        ("[env]\nnum_vehicles = 200\n", ["[env]", "num_vehicles"]),
+        ("[eval]\nbaselines = ['nobody']\n", ["eval.baselines", "expert"]),
+        ("[train]\nnum_envs = 8\n[replay]\ncapacity = 4\n", ["replay.capacity", "num_envs"]),
+        ("[train\n", ["not valid TOML"]),
+    ],
+)
+def test_bad_values_name_the_key(tmp_path, text, words):
+    with pytest.raises(ConfigError) as err:
+        load_config(write(tmp_path, text))
+    for w in words:
+        assert w in str(err.value), str(err.value)
+    assert "c.toml" in str(err.value)  # the file is named too
+
+
+def test_missing_file_is_named():
+    with pytest.raises(ConfigError, match="nowhere.toml"):
+        load_config("nowhere.toml")
+
+
+def test_overrides_are_typed_and_checked():
+    assert parse_override("demos.source=human_like") == ("demos", "source", "human_like")
+    assert parse_override("train.env_steps=100") == ("train", "env_steps", 100)
+    assert parse_override('run.methods=["bc"]') == ("run", "methods", ["bc"])
+    cfg = load_config(None, ["train.env_steps=2000", "demos.source=human_like", "scenario.goal_distance=300"])
+    assert cfg.train.env_steps == 2000 and cfg.demos.source == "human_like"
+    assert float(cfg.env_params().goal_distance) == 300.0
+    with pytest.raises(ConfigError, match="section.key=value"):
+        parse_override("env_steps=3")
+    with pytest.raises(ConfigError, match="demos.source"):
+        load_config(None, ["demos.source=keyboard"])
+
+
+def test_round_trip_through_toml(tmp_path):
+    cfg = load_config(os.path.join(CONFIGS, "smoke.toml"), ["scenario.traffic_speed_max=12.5", "hyper.l2_weight=1e-5"])
+    dump_toml(cfg, tmp_path / "out.toml")
+    again = load_config(tmp_path / "out.toml")
+    assert again == cfg
+    np.testing.assert_allclose(float(again.env_params().traffic_speed_max), 12.5)
+
+
+def test_defaults_are_frozen():
+    cfg = Config()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.train.batch_size = 3  # type: ignore[misc]
