@@ -119,7 +119,7 @@ class BCSection:
 
 @dataclasses.dataclass(frozen=True)
 class EvalSection:
-    episodes: int = 1000  # held-out episodes per method and seed
+    episodes: int = 1000  # held-out episodes per method, split evenly over its seeds (rounded up)
     seed: int = 9_000_000  # scenario seed of the held-out episodes (the same for every method)
     baselines: tuple[str, ...] = ("maintain", "random", "expert")  # reference policies on the same scenarios
 
@@ -187,6 +187,10 @@ class Config:
     @property
     def warmup_steps(self) -> int:
         return -(-self.train.learning_starts // self.train.num_envs)
+
+    @property
+    def eval_episodes_per_seed(self) -> int:
+        return -(-self.eval.episodes // self.run.seeds)
 
     @property
     def num_chunks(self) -> int:

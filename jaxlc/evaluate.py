@@ -16,7 +16,7 @@ import time
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m jaxlc.evaluate", description=__doc__.splitlines()[0])
     p.add_argument("run_dir")
-    p.add_argument("--episodes", type=int, default=None, help="held-out episodes per seed (default: eval.episodes)")
+    p.add_argument("--episodes", type=int, default=None, help="held-out episodes per method, split over its seeds (default: eval.episodes)")
     p.add_argument("--seed", type=int, default=None, help="held-out scenario seed (default: eval.seed)")
     args = p.parse_args(argv)
     from jaxlc.training.run import RunError, reevaluate

@@ -58,7 +58,7 @@ def test_outputs_are_present_and_well_formed(smoke_run):
     evaluation = json.load(open(os.path.join(smoke_run, "eval.json")))
     assert set(evaluation["methods"]) == {"d3qn_demo", "d3qn", "bc"}
     for name, r in {**evaluation["methods"], **evaluation["baselines"]}.items():
-        assert r["episodes"] == cfg.eval.episodes * cfg.run.seeds, name
+        assert r["episodes"] == cfg.eval_episodes_per_seed * cfg.run.seeds >= cfg.eval.episodes, name
         assert r["seeds"] == [0, 1]
         for key in ("collision_rate", "success_rate"):
             lo, hi = r[key.replace("rate", "ci95")]
@@ -116,8 +116,8 @@ def test_run_directory_is_never_overwritten_or_mixed(smoke_run, capsys):
 def test_evaluate_cli_reevaluates_a_saved_run(smoke_run):
     assert evaluate_cli.main([smoke_run, "--episodes", "3"]) == 0
     evaluation = json.load(open(os.path.join(smoke_run, "eval.json")))
-    assert evaluation["episodes_per_seed"] == 3
-    assert all(r["episodes"] == 6 for r in evaluation["methods"].values())
+    assert evaluation["episodes_per_seed"] == 2  # 3 per method over 2 seeds, rounded up
+    assert all(r["episodes"] == 4 for r in evaluation["methods"].values())
     assert evaluate_cli.main([os.path.dirname(smoke_run)]) == 2
 
 
@@ -125,3 +125,18 @@ def test_bad_command_line_values_are_reported(tmp_path, capsys):
     assert train_cli.main(["--config", SMOKE, "--methods", "d3qn,ppo", "--out", str(tmp_path / "x")]) == 2
     assert "run.methods" in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "x")
+
+
+def test_chunks_compile_once_and_vanilla_takes_no_demos(smoke_run):
+    from jaxlc.training.sweep import run_members
+
+    cfg, sweep, _, state, _ = final_state(smoke_run)
+    shares = np.asarray(sweep.hyper.demo_share)
+    for (method, _), share in zip(sweep.members, shares):
+        assert share == (cfg.replay.demo_share if method == "d3qn_demo" else 0.0)
+    state, _ = sweep.chunk(state)  # compiled by the run already (same Program, same shapes)
+    size = run_members._cache_size()
+    state, logs = sweep.chunk(state)
+    state, logs = sweep.chunk(state)
+    assert run_members._cache_size() == size  # no retracing from chunk to chunk
+    assert np.isfinite(np.asarray(logs.loss)).all()

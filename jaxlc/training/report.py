@@ -111,7 +111,7 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
         "",
         "## Held-out evaluation (the paper's Table 3)",
         "",
-        (f"Greedy policies on {cfg.eval.episodes} held-out episodes per seed (seed s of every policy plays the same "
+        (f"Greedy policies on {cfg.eval_episodes_per_seed} held-out episodes per seed (seed s of every policy plays the same "
          "scenarios); rates pooled over seeds with 95 % Wilson intervals; traffic speed is the mean speed of the "
          "surrounding vehicles, mean +- std over episodes. Reference policies: `maintain` never changes lane, "
          "`random` is uniform over the 5 actions, `expert` is the scripted demonstrator (privileged state)."),

@@ -193,9 +193,11 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, stop_after: int 
                 )
             new = episode_rows(logs, members, episodes)
             rows += new
-            if c == chunk_done and c + 1 < n_chunks:
-                _say(f"first chunk (compile included) took {dt:.1f} s; the D3QN sweep should take about "
-                     f"{(n_chunks - c - 1) * dt / 60 + dt / 60:.1f} min or less")  # fmt: skip
+            if c == chunk_done:
+                compile_s = dt
+            elif c == chunk_done + 1:  # the first chunk includes compiling; the second is a fair clock
+                _say(f"\nfirst chunk (with compiling) {compile_s:.1f} s, then {dt:.1f} s per chunk: about "
+                     f"{(n_chunks - c - 1) * dt / 60:.1f} min of D3QN training left")  # fmt: skip
             if bar is not None:
                 recent = [r for r in rows if r["env_steps"] > int(logs.env_steps[0, 0]) - t.num_envs * 4 * t.chunk_steps]
                 steps_per_s = len(members) * t.num_envs * t.chunk_steps / dt
@@ -223,7 +225,8 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, stop_after: int 
 
 # --- evaluation ------------------------------------------------------------------------------
 def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> dict:
-    """eval.json's content: per method (pooled over seeds) and per reference policy."""
+    """eval.json's content: per method (pooled over seeds) and per reference policy;
+    ``episodes`` per seed."""
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
     seeds = list(cfg.seeds)
     out = {"methods": {}, "baselines": {}, "eval_seed": cfg.eval.seed, "episodes_per_seed": episodes}
@@ -317,7 +320,7 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False, stop_
             return {"stopped_after_chunks": stop_after}
 
     t0 = time.time()
-    evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval.episodes, members)
+    evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval_episodes_per_seed, members)
     evaluation["demos"] = {"summary": _demo_summary(demos)}
     timings["evaluation"] = time.time() - t0
     t0 = time.time()
@@ -334,9 +337,10 @@ def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None 
     cfg = load_config(path)
     if eval_seed is not None:
         cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, seed=eval_seed))
-    episodes = cfg.eval.episodes if episodes is None else episodes
-    if episodes < 1:
-        raise RunError(f"--episodes must be >= 1, got {episodes}")
+    if episodes is not None:
+        if episodes < 1:
+            raise RunError(f"--episodes must be >= 1, got {episodes}")
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, episodes=episodes))
     demos_path = os.path.join(run_dir, "demos.npz")
     demos = demo_format.load(demos_path, cfg.make_env().config, cfg.env_params()) if os.path.exists(demos_path) else None
     rl_params, members, rows = None, [], []
@@ -361,7 +365,7 @@ def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None 
             raise RunError(f"{run_dir}: the run lists bc but {bc_dir} is missing")
         bc_params = load_params(bc_dir, _bc_like(cfg, demos))
     t0 = time.time()
-    evaluation = evaluate_run(cfg, rl_params, bc_params, episodes, members)
+    evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval_episodes_per_seed, members)
     evaluation["demos"] = {"summary": _demo_summary(demos)}
     old = os.path.join(run_dir, "eval.json")
     timings = {}
@@ -369,7 +373,5 @@ def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None 
         with open(old) as f:
             timings = json.load(f).get("timings_s", {})
     timings["evaluation"] = time.time() - t0
-    if episodes != cfg.eval.episodes:
-        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, episodes=episodes))
     write_outputs(cfg, run_dir, evaluation, rows, timings, rl_params, bc_params, members)
     return evaluation
