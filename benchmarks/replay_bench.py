@@ -111,25 +111,19 @@ def _timed(fn, state, key, repeats: int, donate: bool):
     return compile_s, times, state
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="small buffer, few steps (what a smoke test runs)")
-    ap.add_argument("--num-envs", type=int, default=16)
-    ap.add_argument("--capacity", type=int, default=None, help="agent transitions (default 100k, 4k with --quick)")
-    ap.add_argument("--batch-size", type=int, default=64)
-    ap.add_argument("--repeats", type=int, default=None)
-    ap.add_argument("--out", default=None, help="also write the results as JSON here")
-    args = ap.parse_args(argv)
-    quick = args.quick
-    n, b = args.num_envs, args.batch_size
-    capacity = args.capacity or (4_000 if quick else 100_000)
-    repeats = args.repeats or (3 if quick else 7)
+def measure(quick: bool = False, num_envs: int = 16, capacity: int | None = None, batch_size: int = 64,
+            repeats: int | None = None) -> dict:  # fmt: skip
+    """Every replay figure (a full buffer, steady state) as a dict."""
+    n, b = num_envs, batch_size
+    capacity = capacity or (4_000 if quick else 100_000)
+    repeats = repeats or (3 if quick else 7)
     add_steps, sample_steps = (20, 10) if quick else (200, 100)
     h, w, k = 45, 80, 4
     config = R.ReplayConfig(capacity=capacity, num_envs=n, obs_height=h, obs_width=w, frame_stack=k)
     demoset = synthetic_demos(*((4, 20) if quick else (50, 60)), h, w, k)
     demos = R.demo_store_from(demoset, config)
-    results = {"machine": machine_info(), "config": {"capacity": capacity, "num_envs": n, "obs": [h, w, k]}}
+    results = {"machine": machine_info(), "config": {"capacity": capacity, "num_envs": n, "obs": [h, w, k],
+                                                     "batch_size": b}}  # fmt: skip
 
     sizes = []
     for cap, prio in ((1_000_000, True), (1_000_000, False), (capacity, True)):
@@ -153,32 +147,49 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = []
     for mode in R.MODES:
-        for n_step in (1, 3):
+        for n_step in (1,) if quick else (1, 3):
             sampler = make_sampler(demos, b, sample_steps, mode, n_step)
             compile_s, times, _ = _timed(sampler, state, key, repeats, donate=False)
             rows.append({"mode": mode, "n_step": n_step, "compile_s": compile_s,
-                         "batches_per_s": _summary([sample_steps / t for t in times])})
+                         "batches_per_s": _summary([sample_steps / t for t in times])})  # fmt: skip
     results["sample"] = rows
     updater = make_updater(b, sample_steps)
     compile_s, times, state = _timed(updater, state, key, repeats, donate=True)
     results["update"] = {"compile_s": compile_s, "batches_per_s": _summary([sample_steps / t for t in times])}
+    return results
 
-    m = results["machine"]
-    print(f"jaxlc replay buffer on {m['backend']} ({m['device']}, {m['cpu_count']} CPUs, jax {m['jax']}); "
-          f"45x80x4 frames, {n} envs, {capacity:,} agent transitions (full), {demos.size:,} demo transitions\n")
-    print("| stored transition (45x80x4) | bytes |")
-    print("| --- | ---: |")
-    for s in sizes:
+
+def markdown(results: dict) -> str:
+    m, c = results["machine"], results["config"]
+    n, b, (h, w, k) = c["num_envs"], c["batch_size"], c["obs"]
+    lines = [f"jaxlc replay buffer on {m['backend']} ({m['device']}, {m['cpu_count']} CPUs, jax {m['jax']}); "
+             f"45x80x4 frames, {n} envs, {c['capacity']:,} agent transitions (full), "
+             f"{results['filled']['demos']:,} demo transitions", "",
+             "| stored transition (45x80x4) | bytes |", "| --- | ---: |"]  # fmt: skip
+    for s in results["bytes_per_transition"]:
         tree = "with" if s["prioritized"] else "no"
-        print(f"| capacity {s['capacity']:,}, {s['num_envs']} envs, {tree} sum tree | {s['bytes']:,.0f} |")
-    print(f"\n(a 45x80x4 stack is {h * w * k:,} bytes; an obs + next_obs pair {2 * h * w * k:,})\n")
+        lines.append(f"| capacity {s['capacity']:,}, {s['num_envs']} envs, {tree} sum tree | {s['bytes']:,.0f} |")
+    lines += ["", f"(a 45x80x4 stack is {h * w * k:,} bytes; an obs + next_obs pair {2 * h * w * k:,})", ""]
     fmt = lambda s: f"{s['median']:,.0f} | {s['min']:,.0f} | {s['max']:,.0f}"
-    print("| operation | per second (median) | min | max |")
-    print("| --- | ---: | ---: | ---: |")
-    print(f"| add, {n} envs (transitions/s) | {fmt(results['add']['transitions_per_s'])} |")
-    for r in rows:
-        print(f"| sample {r['mode']}, batch {b}, n_step {r['n_step']} (batches/s) | {fmt(r['batches_per_s'])} |")
-    print(f"| update_priorities, batch {b} (batches/s) | {fmt(results['update']['batches_per_s'])} |")
+    lines += ["| operation | per second (median) | min | max |", "| --- | ---: | ---: | ---: |",
+              f"| add, {n} envs (transitions/s) | {fmt(results['add']['transitions_per_s'])} |"]  # fmt: skip
+    for r in results["sample"]:
+        lines.append(f"| sample {r['mode']}, batch {b}, n_step {r['n_step']} (batches/s) | {fmt(r['batches_per_s'])} |")
+    lines.append(f"| update_priorities, batch {b} (batches/s) | {fmt(results['update']['batches_per_s'])} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="small buffer, few steps (what a smoke test runs)")
+    ap.add_argument("--num-envs", type=int, default=16)
+    ap.add_argument("--capacity", type=int, default=None, help="agent transitions (default 100k, 4k with --quick)")
+    ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--repeats", type=int, default=None)
+    ap.add_argument("--out", default=None, help="also write the results as JSON here")
+    args = ap.parse_args(argv)
+    results = measure(args.quick, args.num_envs, args.capacity, args.batch_size, args.repeats)
+    print(markdown(results))
     if args.out:
         with open(args.out, "w") as f:
             json.dump(results, f, indent=2)

@@ -12,3 +12,31 @@ def test_env_throughput_quick_runs_and_writes_json(tmp_path, capsys):
     assert all(r["steps_per_s"]["median"] > 0 for r in data["env"])
     assert data["render"]["frames_per_s"]["median"] > 0
     assert "| jaxlc, 8 envs |" in capsys.readouterr().out
+
+
+def test_suite_quick_runs_every_section(tmp_path, capsys):
+    from benchmarks import suite
+
+    assert suite.main(["--quick", "--no-peer", "--out", str(tmp_path)]) == 0
+    backend = json.loads((tmp_path / next(p.name for p in tmp_path.glob("suite_*.json"))).read_text())
+    assert backend["machine"]["backend"] and backend["machine"]["cpu_count"] >= 1
+    assert set(backend["sections"]) == set(suite.SECTIONS) - {"peer"}
+    assert backend["train"]["runs"][0]["env_steps_per_s"]["median"] > 0
+    assert [r["seeds"] for r in backend["scaling"]["runs"]] == [1, 2]
+    assert backend["scaling"]["runs"][0]["cost_vs_1_seed"] == 1.0
+    assert backend["ttr"]["history"], "time to result evaluated at least once"
+    mem = backend["memory"]["runs"][0]
+    assert mem["state_bytes"] > mem["replay_bytes"] > 0
+    assert backend["replay"]["bytes_per_transition"][0]["bytes"] > 0
+    out = capsys.readouterr().out
+    assert "## Sweep scaling" in out and "## Training program memory" in out
+    assert list(tmp_path.glob("sweep_scaling_*.png")) and list(tmp_path.glob("suite_*.md"))
+
+
+def test_suite_rejects_unknown_sections():
+    import pytest
+
+    from benchmarks import suite
+
+    with pytest.raises(SystemExit):
+        suite.main(["--quick", "--only", "env,warp"])
