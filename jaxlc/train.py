@@ -53,7 +53,7 @@ def resolve_config(args):
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from jaxlc.config import ConfigError
-    from jaxlc.training.run import RunError, run_experiment
+    from jaxlc.training.run import NonFiniteError, RunError, run_experiment
 
     try:
         given = args.config is not None or args.overrides or args.seeds or args.methods or args.demos
@@ -72,6 +72,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, RunError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except NonFiniteError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
     from jaxlc.training.report import table
 
     print("\n" + table(evaluation))

@@ -140,3 +140,21 @@ def test_chunks_compile_once_and_vanilla_takes_no_demos(smoke_run):
     state, logs = sweep.chunk(state)
     assert run_members._cache_size() == size  # no retracing from chunk to chunk
     assert np.isfinite(np.asarray(logs.loss)).all()
+
+
+def test_a_sweep_that_cannot_fit_is_refused_before_anything_runs(tmp_path, capsys):
+    out = tmp_path / "huge"
+    assert train_cli.main(["--config", SMOKE, "--set", "replay.capacity=100000000", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "replay.capacity" in err and "GiB" in err and "lower" in err
+    assert not out.exists()  # refused before the run directory was made
+
+
+def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
+    run_dir = str(tmp_path / "nan")
+    # Adam steps of size 1e30 overflow the network at once: the loss becomes inf / nan.
+    assert train_cli.main(["--config", SMOKE, "--set", "hyper.learning_rate=1e30", "--out", run_dir]) == 3
+    err = capsys.readouterr().err
+    assert "non-finite loss" in err and "seed" in err and "env step" in err
+    assert Checkpoints(os.path.join(run_dir, "checkpoints")).steps() == [0]  # the warm-up checkpoint, intact
+    assert not os.path.exists(os.path.join(run_dir, "eval.json"))

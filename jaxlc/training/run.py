@@ -29,6 +29,7 @@ from jaxlc.demos import format as demo_format
 from jaxlc.demos.generate import generate_demos
 from jaxlc.training import evaluation as ev
 from jaxlc.training.checkpoint import Checkpoints, load_params, save_params
+from jaxlc.training.memory import check_fits
 from jaxlc.training.metrics import episode_rows, read_csv, write_csv
 from jaxlc.training.report import plot_curves, plot_trace, write_report
 from jaxlc.training.sweep import build_sweep
@@ -291,6 +292,11 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False, stop_
 
     ``stop_after`` (chunks, for tests of resuming) stops the sweep early without
     evaluating, as a killed run would."""
+    if cfg is not None and cfg.rl_methods:
+        try:  # before anything is written or compiled
+            check_fits(cfg)
+        except MemoryError as err:
+            raise RunError(str(err)) from None
     cfg = open_run_dir(cfg, run_dir, resume)
     timings = {}
     t0 = time.time()

@@ -1,0 +1,74 @@
+"""How much device memory a sweep needs, known from shapes alone (nothing is allocated).
+
+``check_fits`` runs before anything is compiled: a config whose training state cannot
+fit the device is refused with the figures and what to lower, instead of failing deep
+inside XLA (or swapping a CPU machine to a halt).
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+GiB = 2**30
+
+
+def tree_bytes(tree) -> int:
+    return int(sum(np.prod(x.shape, dtype=np.int64) * x.dtype.itemsize for x in jax.tree.leaves(tree)))
+
+
+def config_state_bytes(cfg) -> dict:
+    """Bytes of the stacked D3QN training state that ``cfg`` would create, and of its
+    demonstrations (estimated from demos.episodes at 120 decisions each, an upper bound)."""
+    from jaxlc import replay
+    from jaxlc.training.sweep import init_members, make_program
+
+    program = make_program(cfg)
+    members = len(cfg.rl_methods) * len(cfg.seeds)
+    if members == 0:
+        return {"state": 0, "replay": 0, "demos": 0, "members": 0}
+    no_demos = replay.demo_store_from(None, program.replay)
+    keys = jax.ShapeDtypeStruct((members, 2), jnp.uint32)
+    shapes = jax.eval_shape(lambda k: init_members(k, cfg.env_params(), no_demos, program), keys)
+    h, w, _ = program.env.observation_shape
+    demos = cfg.demos.episodes * 121 * h * w if "d3qn_demo" in cfg.rl_methods else 0
+    return {"state": tree_bytes(shapes) + demos, "replay": tree_bytes(shapes.buffer), "demos": demos, "members": members}
+
+
+def device_memory_bytes(device=None) -> tuple[int, str]:
+    """(bytes, where the figure comes from) of the device's memory: the allocator's limit
+    on accelerators, the machine's available RAM on CPU."""
+    device = jax.devices()[0] if device is None else device
+    stats = None
+    try:
+        stats = device.memory_stats()
+    except Exception:  # noqa: BLE001 - not every backend implements memory_stats
+        stats = None
+    if stats and stats.get("bytes_limit"):
+        return int(stats["bytes_limit"]), f"{device.device_kind} allocator limit"
+    try:
+        pages = os.sysconf("SC_AVPHYS_PAGES")
+        return int(pages * os.sysconf("SC_PAGE_SIZE")), "available RAM"
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return 0, "unknown"
+
+
+def check_fits(cfg, headroom: float = 1.5, limit_bytes: int | None = None) -> dict:
+    """Raise MemoryError (with the figures) if ``headroom`` x the training state ``cfg``
+    would create (donated, so updated in place; the factor covers temporaries and the
+    host-side copy made at checkpoints) exceeds the device memory. Nothing is allocated
+    or compiled. Returns the figures otherwise."""
+    need = config_state_bytes(cfg)
+    have, source = (limit_bytes, "given limit") if limit_bytes is not None else device_memory_bytes()
+    figures = need | {"device": have, "device_source": source}
+    if have and headroom * need["state"] > have:
+        raise MemoryError(
+            f"the training state of this sweep needs {need['state'] / GiB:.2f} GiB ({need['replay'] / GiB:.2f} GiB "
+            f"of it replay: {need['members']} members x replay.capacity {cfg.replay.capacity:,} transitions), "
+            f"{headroom:g}x that with temporaries, but the device has {have / GiB:.2f} GiB ({source}); lower "
+            f"replay.capacity, run.seeds, run.methods or train.num_envs"
+        )
+    return figures
