@@ -104,8 +104,9 @@ def _time_chunks(sweep, state, repeats: int):
 def bench_train(quick: bool, demos) -> dict:
     """The training program of the default config: one member, and the default sweep."""
     rows = []
-    for label, overrides in (("1 member (d3qn_demo, 1 seed)", ('run.methods=["d3qn_demo"]', "run.seeds=1")),
-                             ("default sweep (2 methods x 3 seeds)", ('run.methods=["d3qn_demo", "d3qn"]',))):  # fmt: skip
+    settings = [("1 member (d3qn_demo, 1 seed)", ('run.methods=["d3qn_demo"]', "run.seeds=1")),
+                ("default sweep (2 methods x 3 seeds)", ('run.methods=["d3qn_demo", "d3qn"]',))]  # fmt: skip
+    for label, overrides in settings[:1] if quick else settings:
         cfg = _config("default", quick, overrides)
         sweep = build_sweep(cfg, demos)
         compile_s, times, _ = _time_chunks(sweep, sweep.init(), 2 if quick else 5)

@@ -67,6 +67,7 @@ class TrainSection:
     chunk_steps: int = 50  # vector steps per compiled chunk (one progress / log point)
     checkpoint_every: int = 4  # chunks between checkpoints (and always at the end)
     keep_checkpoints: int = 2
+    shard_members: bool = True  # spread the members over all local devices (when they divide evenly)
 
 
 @dataclasses.dataclass(frozen=True)

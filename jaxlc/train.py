@@ -8,7 +8,7 @@
 
 Writes config.toml, train_metrics.csv, eval.json, report.md, curves.png, trace.png,
 episode.gif and checkpoints/ into the run directory (``--out``, default
-``runs/<config name>``).
+``runs/<config name>``, or ``runs/<config name>-2``... if that holds a run already).
 """
 
 from __future__ import annotations
@@ -33,6 +33,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override one config value (repeatable), e.g. --set train.env_steps=4000")  # fmt: skip
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     return p
+
+
+def fresh_run_dir(base: str) -> str:
+    """``base``, or ``base-2``, ``base-3``... : the first that holds no run (for runs
+    without --out, so the main command can be run again; an explicit --out never is)."""
+    candidate, n = base, 1
+    while os.path.exists(os.path.join(candidate, "config.toml")):
+        n += 1
+        candidate = f"{base}-{n}"
+    return candidate
 
 
 def resolve_config(args):
@@ -62,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = args.resume
         else:
             cfg = resolve_config(args)
-            run_dir = args.out or os.path.join("runs", cfg.run.name)
+            run_dir = args.out or fresh_run_dir(os.path.join("runs", cfg.run.name))
         import jax
 
         print(f"jaxlc.train: run directory {run_dir}; JAX {jax.__version__} on {jax.default_backend()} "

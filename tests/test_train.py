@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -55,7 +56,7 @@ def test_outputs_are_present_and_well_formed(smoke_run):
         eps = [r["episode"] for r in rows if (r["method"], r["seed"]) == member]
         assert eps == list(range(1, len(eps) + 1))
 
-    evaluation = json.load(open(os.path.join(smoke_run, "eval.json")))
+    evaluation = json.loads(Path(smoke_run, "eval.json").read_text())
     assert set(evaluation["methods"]) == {"d3qn_demo", "d3qn", "bc"}
     for name, r in {**evaluation["methods"], **evaluation["baselines"]}.items():
         assert r["episodes"] == cfg.eval_episodes_per_seed * cfg.run.seeds >= cfg.eval.episodes, name
@@ -66,7 +67,7 @@ def test_outputs_are_present_and_well_formed(smoke_run):
         assert r["traffic_speed_mean"] > 0 and r["traffic_speed_std"] >= 0
     assert evaluation["baselines"]["maintain"]["success_rate"] == 0.0  # never changes lane
 
-    report = open(os.path.join(smoke_run, "report.md")).read()
+    report = Path(smoke_run, "report.md").read_text()
     assert "| policy | collision %" in report and "curves.png" in report
     for name in ("curves.png", "trace.png"):
         with Image.open(os.path.join(smoke_run, name)) as im:
@@ -89,21 +90,6 @@ def test_seeds_differ_and_methods_share_a_start(smoke_run):
     assert not np.array_equal(np.asarray(state.obs[i0]), np.asarray(state.obs[i1]))  # different scenarios
 
 
-def test_resume_after_a_stop_gives_the_same_run(smoke_run, tmp_path):
-    run_dir = str(tmp_path / "killed")
-    cfg = load_config(SMOKE)
-    # Stop after chunk 3; the newest checkpoint is chunk 2, so chunk 3 is recomputed on resume.
-    assert run_experiment(cfg, run_dir, stop_after=3) == {"stopped_after_chunks": 3}
-    assert not os.path.exists(os.path.join(run_dir, "eval.json"))
-    assert train_cli.main(["--resume", run_dir]) == 0
-    assert read_csv(os.path.join(run_dir, "train_metrics.csv")) == read_csv(os.path.join(smoke_run, "train_metrics.csv"))
-    a, b = final_state(run_dir)[3], final_state(smoke_run)[3]
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    ea, eb = (json.load(open(os.path.join(d, "eval.json"))) for d in (run_dir, smoke_run))
-    assert ea["methods"] == eb["methods"]
-
-
 def test_run_directory_is_never_overwritten_or_mixed(smoke_run, capsys):
     assert train_cli.main(["--config", SMOKE, "--out", smoke_run]) == 2
     assert "already holds a run" in capsys.readouterr().err
@@ -115,7 +101,7 @@ def test_run_directory_is_never_overwritten_or_mixed(smoke_run, capsys):
 
 def test_evaluate_cli_reevaluates_a_saved_run(smoke_run):
     assert evaluate_cli.main([smoke_run, "--episodes", "3"]) == 0
-    evaluation = json.load(open(os.path.join(smoke_run, "eval.json")))
+    evaluation = json.loads(Path(smoke_run, "eval.json").read_text())
     assert evaluation["episodes_per_seed"] == 2  # 3 per method over 2 seeds, rounded up
     assert all(r["episodes"] == 4 for r in evaluation["methods"].values())
     assert evaluate_cli.main([os.path.dirname(smoke_run)]) == 2
@@ -158,3 +144,74 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_pa
     assert "non-finite loss" in err and "seed" in err and "env step" in err
     assert Checkpoints(os.path.join(run_dir, "checkpoints")).steps() == [0]  # the warm-up checkpoint, intact
     assert not os.path.exists(os.path.join(run_dir, "eval.json"))
+
+
+def test_default_run_directory_never_collides(tmp_path):
+    base = tmp_path / "runs" / "smoke"
+    assert train_cli.fresh_run_dir(str(base)) == str(base)
+    (base).mkdir(parents=True)
+    (base / "config.toml").write_text("")
+    assert train_cli.fresh_run_dir(str(base)) == str(base) + "-2"
+
+
+def test_sigkill_then_resume_ends_like_an_uninterrupted_run(smoke_run, tmp_path):
+    """A real kill -9 of `python -m jaxlc.train` after its first checkpoints, then --resume."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    overrides = ["--set", "train.env_steps=400", "--set", "train.checkpoint_every=1", "--set", "eval.baselines=[]"]
+    killed = str(tmp_path / "killed")
+    root = os.path.dirname(os.path.dirname(SMOKE))
+    # The two processes share a persistent compilation cache: the resumed one loads the
+    # killed one's compiled training program instead of compiling it again.
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")  # fmt: skip
+    cmd = [sys.executable, "-m", "jaxlc.train", "--config", SMOKE, *overrides]
+    proc = subprocess.Popen([*cmd, "--out", killed], cwd=root, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    ckpt_dir = os.path.join(killed, "checkpoints")
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        done = [d for d in os.listdir(ckpt_dir) if d.isdigit()] if os.path.isdir(ckpt_dir) else []
+        if any(int(d) >= 2 for d in done):
+            break
+        time.sleep(0.01)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not os.path.exists(os.path.join(killed, "eval.json"))
+    resumed = subprocess.run([sys.executable, "-m", "jaxlc.train", "--resume", killed], cwd=root, env=env,
+                             capture_output=True, text=True, check=False)  # fmt: skip
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resumed from checkpoint" in resumed.stdout
+
+    whole = str(tmp_path / "whole")  # the same config, uninterrupted (compiled programs shared in-process)
+    assert train_cli.main([*cmd[3:], "--out", whole]) == 0
+    assert read_csv(os.path.join(killed, "train_metrics.csv")) == read_csv(os.path.join(whole, "train_metrics.csv"))
+    for x, y in zip(jax.tree.leaves(final_state(killed)[3]), jax.tree.leaves(final_state(whole)[3])):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    ea, eb = (json.loads(Path(d, "eval.json").read_text()) for d in (killed, whole))
+    assert ea["methods"] == eb["methods"]
+
+
+def test_a_damaged_checkpoint_is_reported_and_skipped(smoke_run, tmp_path, capsys):
+    import shutil
+
+    run_dir = str(tmp_path / "copy")
+    shutil.copytree(smoke_run, run_dir)
+    cfg, sweep, newest, _, _ = final_state(run_dir)
+    ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"))
+    steps = ckpts.steps()
+    assert steps[-1] == newest and len(steps) == 2
+    for folder, _, files in os.walk(os.path.join(ckpts.directory, str(newest))):
+        for name in files:  # damage every array file of the newest checkpoint
+            if "state" in folder:
+                with open(os.path.join(folder, name), "r+b") as f:
+                    f.truncate(max(os.path.getsize(os.path.join(folder, name)) // 3, 1))
+    step, state, _ = ckpts.restore_latest(sweep.init())
+    ckpts.close()
+    assert step == steps[0] < newest  # the older, intact one
+    assert "cannot be read" in capsys.readouterr().err
+    assert int(np.asarray(state.env_steps)[0]) < cfg.train.env_steps

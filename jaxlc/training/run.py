@@ -140,7 +140,7 @@ def _progress(total: int, initial: int):
     return tqdm(total=total, initial=initial, unit="chunk", dynamic_ncols=True, file=sys.stdout)
 
 
-def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, stop_after: int | None = None):
+def train_sweep(cfg: Config, run_dir: str, demos, resume: bool):
     """Train every D3QN member; returns (sweep, final state, rows, seconds)."""
     sweep = build_sweep(cfg, demos)
     ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"), keep=cfg.train.keep_checkpoints)
@@ -166,7 +166,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, stop_after: int 
 
     members = sweep.members
     t, n_chunks = cfg.train, cfg.num_chunks
-    _say(f"D3QN sweep: {len(members)} members ({', '.join(f'{m}/{s}' for m, s in members)}), {t.num_envs} envs each, "
+    _say(f"D3QN sweep on {sweep.num_devices} device(s): {len(members)} members ({', '.join(f'{m}/{s}' for m, s in members)}), {t.num_envs} envs each, "
          f"{n_chunks} chunks of {t.chunk_steps} steps after {cfg.warmup_steps} warm-up steps; "
          f"{n_chunks * t.chunk_steps * t.updates_per_step} updates of batch {t.batch_size} per member")  # fmt: skip
     if chunk_done == 0 and restored is None:
@@ -215,8 +215,6 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, stop_after: int 
                 bar.update(1)
             if (c + 1) % t.checkpoint_every == 0 or c + 1 == n_chunks:
                 checkpoint(c + 1)
-            if stop_after is not None and c + 1 >= stop_after:
-                break
     finally:
         if bar is not None:
             bar.close()
@@ -287,11 +285,8 @@ def member_params_of(stacked, index: int):
 
 
 # --- everything --------------------------------------------------------------------------------
-def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False, stop_after: int | None = None) -> dict:
-    """Train (or resume), evaluate and report; returns the evaluation dict.
-
-    ``stop_after`` (chunks, for tests of resuming) stops the sweep early without
-    evaluating, as a killed run would."""
+def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> dict:
+    """Train (or resume), evaluate and report; returns the evaluation dict."""
     if cfg is not None and cfg.rl_methods:
         try:  # before anything is written or compiled
             check_fits(cfg)
@@ -318,12 +313,10 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False, stop_
 
     rl_params, rows, members = None, [], []
     if cfg.rl_methods:
-        sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume, stop_after)
+        sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume)
         timings["D3QN sweep (this and earlier sessions)"] = seconds
         members = sweep.members
         rl_params = state.agent.params
-        if stop_after is not None and stop_after < cfg.num_chunks:
-            return {"stopped_after_chunks": stop_after}
 
     t0 = time.time()
     evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval_episodes_per_seed, members)

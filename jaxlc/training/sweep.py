@@ -8,13 +8,15 @@ Members are ordered method-major: ``sweep.members[i] = (method, seed)``. Member 
 are ``PRNGKey(seed)``, so ``d3qn_demo`` and ``d3qn`` of one seed start from the same
 network weights and the same first scenarios (a paired comparison), and different
 seeds differ. All members share one demonstration store (vanilla members sample none
-of it: their demo share is 0).
+of it: their demo share is 0). With several local devices the member axis is sharded
+over them (``jaxlc.training.devices``): still one program.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +24,7 @@ import jax.numpy as jnp
 from jaxlc import replay
 from jaxlc.config import Config
 from jaxlc.sim.params import EnvParams
+from jaxlc.training.devices import member_shardings
 from jaxlc.training.program import MemberHyper, MemberState, Program, StepLog, init_member, train_chunk
 
 
@@ -75,14 +78,22 @@ class Sweep:
     hyper: MemberHyper  # stacked, leading axis = members
     demos: replay.DemoStore
     env_params: EnvParams
+    member_sharding: Any = None  # NamedSharding of the member axis over all devices, or None
 
     @property
     def size(self) -> int:
         return len(self.members)
 
+    @property
+    def num_devices(self) -> int:
+        return 1 if self.member_sharding is None else len(self.member_sharding.mesh.devices.flat)
+
     def init(self) -> MemberState:
         keys = jnp.stack([member_key(seed) for _, seed in self.members])
-        return init_members(keys, self.env_params, self.demos, self.program)
+        if self.member_sharding is not None:
+            keys = jax.device_put(keys, self.member_sharding)
+        state = init_members(keys, self.env_params, self.demos, self.program)
+        return state if self.member_sharding is None else jax.device_put(state, self.member_sharding)
 
     def warmup(self, state: MemberState) -> tuple[MemberState, StepLog]:
         """``cfg.warmup_steps`` vector steps without updates (fills the buffers)."""
@@ -105,4 +116,10 @@ def build_sweep(cfg: Config, demo_set=None) -> Sweep:
         raise ValueError("d3qn_demo needs demonstrations, got none")
     demos = replay.demo_store_from(demo_set if "d3qn_demo" in cfg.rl_methods else None, program.replay)
     hyper = jax.tree.map(lambda *xs: jnp.stack(xs), *[member_hyper(cfg, m) for m, _ in members])
-    return Sweep(cfg=cfg, program=program, members=members, hyper=hyper, demos=demos, env_params=cfg.env_params())
+    env_params = cfg.env_params()
+    shard, replicated = member_shardings(len(members), cfg.train.shard_members)
+    if shard is not None:
+        hyper = jax.device_put(hyper, shard)
+        demos, env_params = jax.device_put((demos, env_params), replicated)
+    return Sweep(cfg=cfg, program=program, members=members, hyper=hyper, demos=demos, env_params=env_params,
+                 member_sharding=shard)  # fmt: skip
