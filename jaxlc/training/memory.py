@@ -49,11 +49,25 @@ def device_memory_bytes(device=None) -> tuple[int, str]:
         stats = None
     if stats and stats.get("bytes_limit"):
         return int(stats["bytes_limit"]), f"{device.device_kind} allocator limit"
+    available = _mem_available()
+    if available:
+        return available, "available RAM"
+    return 0, "unknown"
+
+
+def _mem_available() -> int:
+    """MemAvailable (free + reclaimable page cache) on Linux; else the free pages."""
     try:
-        pages = os.sysconf("SC_AVPHYS_PAGES")
-        return int(pages * os.sysconf("SC_PAGE_SIZE")), "available RAM"
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:  # MemFree only: an underestimate where the page cache is large
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
-        return 0, "unknown"
+        return 0
 
 
 def check_fits(cfg, headroom: float = 1.5, limit_bytes: int | None = None) -> dict:
