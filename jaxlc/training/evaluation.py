@@ -3,7 +3,7 @@
 Seed s of every method (and every baseline) plays the same held-out scenarios, drawn
 from ``fold_in(PRNGKey(eval.seed), s)``: a paired comparison between methods, and
 independent episodes across seeds, so rates pooled over seeds have honest intervals.
-Training scenarios come from ``PRNGKey(seed)`` streams and never reuse these keys.
+Training scenarios come from ``PRNGKey(seed)`` streams, independent of these.
 """
 
 from __future__ import annotations

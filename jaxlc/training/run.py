@@ -12,6 +12,7 @@ could not rebuild.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import functools
 import json
@@ -177,6 +178,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool):
         elapsed += time.time() - t0
         checkpoint(0)
     bar = _progress(n_chunks, chunk_done)
+    recent_chunks = collections.deque(maxlen=4)  # the progress bar's figures: the last 4 chunks' episodes
     try:
         for c in range(chunk_done, n_chunks):
             t0 = time.time()
@@ -200,7 +202,8 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool):
                 _say(f"\nfirst chunk (with compiling) {compile_s:.1f} s, then {dt:.1f} s per chunk: about "
                      f"{(n_chunks - c - 1) * dt / 60:.1f} min of D3QN training left")  # fmt: skip
             if bar is not None:
-                recent = [r for r in rows if r["env_steps"] > int(logs.env_steps[0, 0]) - t.num_envs * 4 * t.chunk_steps]
+                recent_chunks.append(new)
+                recent = [r for chunk_rows in recent_chunks for r in chunk_rows]
                 steps_per_s = len(members) * t.num_envs * t.chunk_steps / dt
                 bar.set_postfix_str(
                     f"{steps_per_s:,.0f} env steps/s, {sum(episodes.values())} episodes, "
@@ -252,10 +255,6 @@ def best_method(evaluation: dict) -> str | None:
     return max(methods, key=lambda m: (methods[m]["success_rate"], -methods[m]["collision_rate"]))
 
 
-def member_params(state, index: int):
-    return jax.tree.map(lambda x: x[index], state.agent.params)
-
-
 def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict], timings: dict, rl_params,
                   bc_params, members) -> None:  # fmt: skip
     """eval.json, curves.png, trace.png, episode.gif and report.md."""
@@ -271,17 +270,14 @@ def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict],
         if best == "bc":
             net, agent = jax.tree.map(lambda x: x[0], bc_params), _bc_agent(cfg)
         else:
-            net, agent = member_params_of(rl_params, members.index((best, seed))), cfg.agent_config()
+            i = members.index((best, seed))
+            net, agent = jax.tree.map(lambda x: x[i], rl_params), cfg.agent_config()
         key = jax.random.fold_in(ev.eval_key(cfg.eval.seed, seed), 10**6)
         frames = viz.run_episode(cfg.make_env(), ev.greedy_policy(net, agent), seed, cfg.env_params(), key=key)
-        plot_trace([h for h in frames.hud], os.path.join(run_dir, "trace.png"),
+        plot_trace(frames.hud, os.path.join(run_dir, "trace.png"),
                    f"{best}, seed {seed}: one held-out episode ({frames.outcome})")  # fmt: skip
         viz.write_gif(frames, os.path.join(run_dir, "episode.gif"))
     write_report(run_dir, cfg, evaluation, timings, best)
-
-
-def member_params_of(stacked, index: int):
-    return jax.tree.map(lambda x: x[index], stacked)
 
 
 # --- everything --------------------------------------------------------------------------------
