@@ -48,7 +48,8 @@ def machine_info() -> dict:
     }
 
 
-def _summary(samples: list[float]) -> dict:
+def summary(samples: list[float]) -> dict:
+    """Median, min, max and every sample of a list of timings or rates."""
     return {"median": statistics.median(samples), "min": min(samples), "max": max(samples), "samples": samples}
 
 
@@ -97,7 +98,7 @@ def bench_env(env: LaneChangeEnv, num_envs: int, steps: int, repeats: int) -> di
         rates.append(num_envs * steps / (time.perf_counter() - t0))
         episodes += int(done)
     return {"num_envs": num_envs, "steps": steps, "compile_s": compile_s, "episodes_ended": episodes,
-            "steps_per_s": _summary(rates)}  # fmt: skip
+            "steps_per_s": summary(rates)}  # fmt: skip
 
 
 def bench_render(env: LaneChangeEnv, num_envs: int, repeats: int) -> dict:
@@ -106,7 +107,7 @@ def bench_render(env: LaneChangeEnv, num_envs: int, repeats: int) -> dict:
     _, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
     render = jax.jit(jax.vmap(lambda v: render_bev(v, params, env.config)))
     compile_s, times = time_compiled(render, state.vehicles, repeats=repeats)
-    return {"num_envs": num_envs, "compile_s": compile_s, "frames_per_s": _summary([num_envs / t for t in times])}
+    return {"num_envs": num_envs, "compile_s": compile_s, "frames_per_s": summary([num_envs / t for t in times])}
 
 
 def bench_peer(steps: int, repeats: int) -> list[dict]:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import time
 
@@ -26,13 +25,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.env_throughput import machine_info
+from benchmarks.env_throughput import machine_info, summary
 from jaxlc import replay as R
 from jaxlc.demos import format as demo_format
-
-
-def _summary(samples: list[float]) -> dict:
-    return {"median": statistics.median(samples), "min": min(samples), "max": max(samples), "samples": samples}
 
 
 def synthetic_demos(episodes: int, length: int, h: int, w: int, k: int, seed: int = 0) -> demo_format.DemoSet:
@@ -142,7 +137,7 @@ def measure(quick: bool = False, num_envs: int = 16, capacity: int | None = None
         state = adder(state, jax.random.fold_in(key, int(state.count)))
     _, times, state = _timed(adder, state, key, repeats, donate=True)
     per_s = [add_steps * n / t for t in times]
-    results["add"] = {"steps": add_steps, "compile_s": add_compile_s, "transitions_per_s": _summary(per_s)}
+    results["add"] = {"steps": add_steps, "compile_s": add_compile_s, "transitions_per_s": summary(per_s)}
     results["filled"] = {"valid": int(R.num_valid(state)), "demos": demos.size}
 
     rows = []
@@ -151,11 +146,11 @@ def measure(quick: bool = False, num_envs: int = 16, capacity: int | None = None
             sampler = make_sampler(demos, b, sample_steps, mode, n_step)
             compile_s, times, _ = _timed(sampler, state, key, repeats, donate=False)
             rows.append({"mode": mode, "n_step": n_step, "compile_s": compile_s,
-                         "batches_per_s": _summary([sample_steps / t for t in times])})  # fmt: skip
+                         "batches_per_s": summary([sample_steps / t for t in times])})  # fmt: skip
     results["sample"] = rows
     updater = make_updater(b, sample_steps)
     compile_s, times, state = _timed(updater, state, key, repeats, donate=True)
-    results["update"] = {"compile_s": compile_s, "batches_per_s": _summary([sample_steps / t for t in times])}
+    results["update"] = {"compile_s": compile_s, "batches_per_s": summary([sample_steps / t for t in times])}
     return results
 
 

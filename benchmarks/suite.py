@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import sys
 import time
 
@@ -38,19 +37,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks import env_throughput, replay_bench, update_in_scan
-from benchmarks.env_throughput import RESULTS_DIR, machine_info
+from benchmarks.env_throughput import RESULTS_DIR, machine_info, summary
 from jaxlc import LaneChangeEnv
 from jaxlc.agent.networks import resolve_conv_impl
-from jaxlc.config import Config, load_config
+from jaxlc.config import Config, load_config, write_text_atomic
 from jaxlc.training import evaluation as ev
+from jaxlc.training.memory import tree_bytes
 from jaxlc.training.sweep import build_sweep, init_members, run_members
 
 SECTIONS = ("env", "peer", "replay", "update", "train", "scaling", "ttr", "memory")
 CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
-
-
-def _summary(samples: list[float]) -> dict:
-    return {"median": statistics.median(samples), "min": min(samples), "max": max(samples), "samples": samples}
 
 
 def _config(name: str, quick: bool, overrides: tuple[str, ...] = ()) -> Config:
@@ -115,8 +111,8 @@ def bench_train(quick: bool, demos) -> dict:
         rows.append({
             "setting": label, "members": sweep.size, "num_envs": t.num_envs, "chunk_steps": t.chunk_steps,
             "batch_size": t.batch_size, "compile_s": compile_s,
-            "env_steps_per_s": _summary([steps / x for x in times]),
-            "updates_per_s": _summary([sweep.size * t.chunk_steps * t.updates_per_step / x for x in times]),
+            "env_steps_per_s": summary([steps / x for x in times]),
+            "updates_per_s": summary([sweep.size * t.chunk_steps * t.updates_per_step / x for x in times]),
         })  # fmt: skip
         print(f"  train {label}: {rows[-1]['env_steps_per_s']['median']:,.0f} env steps/s, "
               f"{rows[-1]['updates_per_s']['median']:,.1f} member-updates/s", flush=True)  # fmt: skip
@@ -129,7 +125,7 @@ def bench_scaling(quick: bool, demos, seeds=(1, 2, 4, 8)) -> dict:
         cfg = _config("default", quick, ('run.methods=["d3qn_demo"]', f"run.seeds={n}"))
         sweep = build_sweep(cfg, demos)
         compile_s, times, _ = _time_chunks(sweep, sweep.init(), 2 if quick else 3)
-        rows.append({"seeds": n, "compile_s": compile_s, "chunk_s": _summary(times),
+        rows.append({"seeds": n, "compile_s": compile_s, "chunk_s": summary(times),
                      "vector_steps_per_chunk": cfg.train.chunk_steps})  # fmt: skip
         print(f"  scaling {n} seeds: {rows[-1]['chunk_s']['median']:.2f} s per chunk", flush=True)
     base = rows[0]["chunk_s"]["median"]
@@ -171,10 +167,6 @@ def bench_time_to_result(quick: bool, demos, target: float = 0.8) -> dict:
             "max_env_steps": cfg.train.env_steps}  # fmt: skip
 
 
-def _tree_bytes(tree) -> int:
-    return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(tree)))
-
-
 def bench_memory(quick: bool) -> dict:
     """Device memory of the compiled training chunk (no buffers are allocated: shapes only)."""
     rows = []
@@ -186,8 +178,8 @@ def bench_memory(quick: bool) -> dict:
         compiled = run_members.lower(state, sweep.hyper, sweep.env_params, sweep.demos, sweep.program, True,
                                      sweep.program.chunk_steps).compile()  # fmt: skip
         analysis = compiled.memory_analysis()
-        row = {"config": name, "members": sweep.size, "state_bytes": _tree_bytes(state),
-               "replay_bytes": _tree_bytes(state.buffer), "demo_bytes": _tree_bytes(sweep.demos)}  # fmt: skip
+        row = {"config": name, "members": sweep.size, "state_bytes": tree_bytes(state),
+               "replay_bytes": tree_bytes(state.buffer), "demo_bytes": tree_bytes(sweep.demos)}  # fmt: skip
         if analysis is not None:
             for field in ("argument_size_in_bytes", "output_size_in_bytes", "temp_size_in_bytes",
                           "alias_size_in_bytes", "generated_code_size_in_bytes"):  # fmt: skip
@@ -298,13 +290,6 @@ def plot_scaling(results: dict, path: str) -> None:
     plt.close(fig)
 
 
-def _write(path: str, text: str) -> None:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path + ".tmp", "w") as f:
-        f.write(text)
-    os.replace(path + ".tmp", path)
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="tiny settings (what the tests run; figures meaningless)")
@@ -349,8 +334,8 @@ def main(argv: list[str] | None = None) -> int:
     tag = results["machine"]["backend"] + ("_quick" if args.quick else "")
     table = markdown(results)
     print("\n" + table)
-    _write(os.path.join(folder, f"suite_{tag}.json"), json.dumps(results, indent=2) + "\n")
-    _write(os.path.join(folder, f"suite_{tag}.md"), table + "\n")
+    write_text_atomic(os.path.join(folder, f"suite_{tag}.json"), json.dumps(results, indent=2) + "\n")
+    write_text_atomic(os.path.join(folder, f"suite_{tag}.md"), table + "\n")
     if "scaling" in results:
         plot_scaling(results, os.path.join(folder, f"sweep_scaling_{tag}.png"))
     print(f"\nwritten {os.path.join(folder, f'suite_{tag}.json')} ({results['seconds']['total']:.0f} s)")
