@@ -321,6 +321,26 @@ def test_uniform_mode_is_proportional_to_pool_sizes(rec, demos):
     assert stats.chisquare(counts).pvalue > 1e-4
 
 
+@pytest.mark.parametrize("mode", ["ratio", "uniform"])
+def test_demo_limit_keeps_to_the_first_demos(rec, demos, mode):
+    """demo_limit = 9 (the first three demo episodes: 3 + 1 + 5) never draws demo 9 or
+    later, draws each of the nine; demo_limit = 0 draws no demo at all."""
+    state = fill(cfg(capacity=30), rec, demos)
+    draw = jax.jit(jax.vmap(lambda k, lim: R.sample(k, state, demos, 64, mode, 0.5, 0.9, demo_limit=lim),
+                            in_axes=(0, None)))  # fmt: skip
+    b = draw(jax.random.split(jax.random.key(7), 200), 9)
+    demo_idx = np.asarray(b.index)[np.asarray(b.is_demo)]
+    assert set(demo_idx.tolist()) == set(range(9))
+    if mode == "uniform":  # 9 of 39 items are demos
+        p, n = 9 / 39, b.is_demo.size
+        assert abs(float(b.is_demo.mean()) - p) < 5 * np.sqrt(p * (1 - p) / n)
+    b = draw(jax.random.split(jax.random.key(8), 20), 0)
+    assert not bool(b.is_demo.any())
+    with pytest.raises(ValueError, match="demo_limit is for modes"):
+        R.sample(jax.random.key(0), fill(cfg(capacity=30, prioritized=True), rec, demos), demos, 8, "prioritized",
+                 0.5, demo_limit=3)  # fmt: skip
+
+
 def test_prioritized_sampling_follows_the_priorities(rec, demos):
     state = fill(cfg(capacity=30), rec, demos)
     envs, ts = np.meshgrid(np.arange(3), np.arange(40, 50), indexing="ij")

@@ -31,6 +31,10 @@ prioritized
     DQfD (the eps_demo bonus alone sets how often demos come back); it is traced, so it
     can be passed as ``demo_share``.
 
+``demo_limit`` (traced, ratio and uniform) restricts the demos to the first ``demo_limit``
+transitions of the store (its first episodes): one store serves sweep members that
+each see a different number of demonstration episodes.
+
 In every mode an empty pool gives its share to the other (no agent data yet: all demos;
 no demos: all agent data); sampling needs at least one transition in one pool.
 
@@ -239,28 +243,34 @@ def sample(
     n_step: int = 1,
     beta=0.4,
     one_step_too: bool = False,
+    demo_limit=None,
 ) -> Batch:
     """A batch of ``batch_size`` transitions (see the module docstring for the modes).
 
     Static: batch_size, mode, n_step, one_step_too. Traced: demo_share (ratio and
-    prioritized), gamma, beta (prioritized). With one_step_too (n_step > 1, DQfD's
+    prioritized), gamma, beta (prioritized), demo_limit (ratio and uniform; None = all
+    demos). With one_step_too (n_step > 1, DQfD's
     combined loss) the batch also holds the one-step reward, discount and next_obs."""
     _check(state, demos, mode)
     if not isinstance(batch_size, int) or batch_size < 1:
         raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+    if demo_limit is not None and mode == "prioritized":
+        raise ValueError("demo_limit is for modes 'ratio' and 'uniform'; the prioritized sum tree holds every demo")
     b, d = batch_size, demos.size
+    # d_use: demos this call may draw from (traced with demo_limit, else the static d)
+    d_use = d if demo_limit is None else jnp.clip(jnp.asarray(demo_limit, jnp.int32), 0, d)
     t_cap = state.config.transitions_per_env
     k_pool, k_round, k_demo, k_agent = jax.random.split(key, 4)
     a = num_valid(state)
     weight = jnp.ones((b,), jnp.float32)
     if mode == "uniform":
-        u = jax.random.randint(k_pool, (b,), 0, jnp.maximum(a + d, 1))
-        is_demo = u < d
+        u = jax.random.randint(k_pool, (b,), 0, jnp.maximum(a + d_use, 1))
+        is_demo = u < d_use
         demo_i = jnp.clip(u, 0, max(d - 1, 0))
-        env, index = _agent_from_rank(state, jnp.clip(u - d, 0, jnp.maximum(a - 1, 0)))
+        env, index = _agent_from_rank(state, jnp.clip(u - d_use, 0, jnp.maximum(a - 1, 0)))
     else:
         if mode == "ratio":
-            demo_ok, agent_ok = jnp.bool_(d > 0), a > 0
+            demo_ok, agent_ok = jnp.asarray(d_use) > 0, a > 0
         else:
             s_d, s_a = tree_total(state.demo_tree), tree_total(state.agent_tree)
             demo_ok, agent_ok = (s_d > 0) & (d > 0), s_a > 0
@@ -270,7 +280,7 @@ def sample(
         n1 = jnp.floor(x) + (jax.random.uniform(k_round) < x - jnp.floor(x))
         is_demo = jnp.arange(b) < n1
         if mode == "ratio":
-            demo_i = jax.random.randint(k_demo, (b,), 0, max(d, 1))
+            demo_i = jax.random.randint(k_demo, (b,), 0, jnp.maximum(d_use, 1))
             env, index = _agent_from_rank(state, jax.random.randint(k_agent, (b,), 0, jnp.maximum(a, 1)))
         else:
             demo_i = jnp.clip(tree_sample(state.demo_tree, jax.random.uniform(k_demo, (b,))), 0, max(d - 1, 0))

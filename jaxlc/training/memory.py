@@ -20,21 +20,22 @@ def tree_bytes(tree) -> int:
     return int(sum(np.prod(x.shape, dtype=np.int64) * x.dtype.itemsize for x in jax.tree.leaves(tree)))
 
 
-def config_state_bytes(cfg) -> dict:
-    """Bytes of the stacked D3QN training state that ``cfg`` would create, and of its
+def config_state_bytes(cfg, num_arms: int | None = None) -> dict:
+    """Bytes of the stacked D3QN training state that ``cfg`` would create (with
+    ``num_arms`` ablation arms of d3qn_demo instead of its methods, if given), and of its
     demonstrations (estimated from demos.episodes at 120 decisions each, an upper bound)."""
     from jaxlc import replay
     from jaxlc.training.sweep import init_members, make_program
 
     program = make_program(cfg)
-    members = len(cfg.rl_methods) * len(cfg.seeds)
+    members = (len(cfg.rl_methods) if num_arms is None else num_arms) * len(cfg.seeds)
     if members == 0:
         return {"state": 0, "replay": 0, "demos": 0, "members": 0}
     no_demos = replay.demo_store_from(None, program.replay)
     keys = jax.ShapeDtypeStruct((members, 2), jnp.uint32)
     shapes = jax.eval_shape(lambda k: init_members(k, cfg.env_params(), no_demos, program), keys)
     h, w, _ = program.env.observation_shape
-    demos = cfg.demos.episodes * 121 * h * w if "d3qn_demo" in cfg.rl_methods else 0
+    demos = cfg.demos.episodes * 121 * h * w if num_arms or "d3qn_demo" in cfg.rl_methods else 0
     return {"state": tree_bytes(shapes) + demos, "replay": tree_bytes(shapes.buffer), "demos": demos, "members": members}
 
 
@@ -70,12 +71,12 @@ def _mem_available() -> int:
         return 0
 
 
-def check_fits(cfg, headroom: float = 1.5, limit_bytes: int | None = None) -> dict:
+def check_fits(cfg, headroom: float = 1.5, limit_bytes: int | None = None, num_arms: int | None = None) -> dict:
     """Raise MemoryError (with the figures) if ``headroom`` x the training state ``cfg``
     would create (donated, so updated in place; the factor covers temporaries and the
     host-side copy made at checkpoints) exceeds the device memory. Nothing is allocated
     or compiled. Returns the figures otherwise."""
-    need = config_state_bytes(cfg)
+    need = config_state_bytes(cfg, num_arms)
     have, source = (limit_bytes, "given limit") if limit_bytes is not None else device_memory_bytes()
     figures = need | {"device": have, "device_source": source}
     if have and headroom * need["state"] > have:

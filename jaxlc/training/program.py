@@ -41,7 +41,7 @@ class Program:
     agent: d3qn.D3QNConfig
     replay: replay.ReplayConfig
     batch_size: int
-    mode: str  # "uniform" | "ratio" | "prioritized"
+    mode: str  # "prioritized" (sum trees in the buffer), or "uniform" / "ratio" (MemberHyper.pool_share picks)
     n_step: int
     updates_per_step: int
     chunk_steps: int  # vector steps per train_chunk
@@ -57,6 +57,8 @@ class MemberHyper:
 
     d3qn: d3qn.D3QNHyper
     demo_share: jax.Array  # () fraction of each batch from demos (0: vanilla D3QN)
+    pool_share: jax.Array  # () bool, demo share = the demos' fraction of the pool (uniform sampling)
+    demo_limit: jax.Array  # () int32, demos this member may sample: the store's first ones
     alpha: jax.Array  # () priority exponent (prioritized)
     beta: jax.Array  # () importance-weight exponent (prioritized)
     eps_agent: jax.Array  # () priority bonus of agent transitions
@@ -108,25 +110,25 @@ def init_member(key: jax.Array, program: Program, env_params: EnvParams, demos: 
     )
 
 
-def _sample_share(state: MemberState, hyper: MemberHyper, program: Program, demos: replay.DemoStore) -> jax.Array:
-    if program.mode == "uniform":
-        # Uniform over demos + agent data is the ratio sampler at the pool's demo fraction;
-        # writing it that way lets vanilla members (demo_share 0) leave the demos out.
-        d = jnp.float32(demos.size)
-        pool_share = d / jnp.maximum(d + replay.num_valid(state.buffer).astype(jnp.float32), 1.0)
-        return jnp.where(hyper.demo_share > 0, pool_share, 0.0)
-    return hyper.demo_share
+def _sample_share(state: MemberState, hyper: MemberHyper, demos: replay.DemoStore) -> jax.Array:
+    # Uniform over demos + agent data is the ratio sampler at the pool's demo fraction;
+    # writing it that way lets vanilla members (demo_share 0) leave the demos out, and lets
+    # uniform and ratio members share one vmapped program.
+    d = jnp.minimum(hyper.demo_limit, demos.size).astype(jnp.float32)
+    pool = d / jnp.maximum(d + replay.num_valid(state.buffer).astype(jnp.float32), 1.0)
+    return jnp.where(hyper.pool_share, jnp.where(hyper.demo_share > 0, pool, 0.0), hyper.demo_share)
 
 
 def _learn(state: MemberState, hyper: MemberHyper, program: Program, demos: replay.DemoStore, key: jax.Array):
-    mode = "ratio" if program.mode == "uniform" else program.mode
+    prioritized = program.mode == "prioritized"
     batch = replay.sample(
-        key, state.buffer, demos, program.batch_size, mode, _sample_share(state, hyper, program, demos),
-        hyper.d3qn.gamma, program.n_step, hyper.beta,
+        key, state.buffer, demos, program.batch_size, "prioritized" if prioritized else "ratio",
+        _sample_share(state, hyper, demos), hyper.d3qn.gamma, program.n_step, hyper.beta,
+        demo_limit=None if prioritized else hyper.demo_limit,
     )  # fmt: skip
     agent, td, metrics = d3qn.update(state.agent, batch, hyper.d3qn, program.agent)
     buffer = state.buffer
-    if program.mode == "prioritized":
+    if prioritized:
         buffer = replay.update_priorities(
             buffer, batch.is_demo, batch.env, batch.index, td, hyper.alpha, hyper.eps_agent, hyper.eps_demo
         )

@@ -13,6 +13,10 @@ COLOURS = {"d3qn_demo": "#d62728", "d3qn": "#1f77b4", "bc": "#2ca02c"}
 LABELS = {"d3qn_demo": "D3QN + demonstrations (proposed)", "d3qn": "vanilla D3QN", "bc": "imitation learning (BC)"}
 
 
+def _colour(name: str, i: int) -> str:
+    return COLOURS.get(name, f"C{i}")
+
+
 def _pyplot():
     import matplotlib
 
@@ -39,17 +43,18 @@ def plot_curves(rows: list[dict], methods: list[str], seeds: list[int], path: st
               ("collision", "collision rate")]  # fmt: skip
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for ax, (key, title) in zip(axes, panels):
-        for m in methods:
+        for i, m in enumerate(methods):
+            colour = _colour(m, i)
             if m == "bc":
                 if bc_eval is not None:
                     level = {"return": bc_eval["return_mean"], "lateral_position": bc_eval["lateral_mean"],
                              "collision": bc_eval["collision_rate"]}[key]  # fmt: skip
-                    ax.axhline(level, color=COLOURS[m], ls="--", label=LABELS[m] + " (held-out)")
+                    ax.axhline(level, color=colour, ls="--", label=LABELS[m] + " (held-out)")
                 continue
             mean, std = curves(rows, m, key, seeds, window)
             x = np.arange(1, mean.size + 1)
-            ax.plot(x, mean, color=COLOURS[m], label=LABELS[m])
-            ax.fill_between(x, mean - std, mean + std, color=COLOURS[m], alpha=0.2)
+            ax.plot(x, mean, color=colour, label=LABELS.get(m, m))
+            ax.fill_between(x, mean - std, mean + std, color=colour, alpha=0.2)
         ax.set_xlabel("training episode (per seed)")
         ax.set_title(title)
         ax.grid(alpha=0.3)
@@ -80,6 +85,63 @@ def plot_trace(hud: list[dict], path: str, title: str) -> None:
     plt.close(fig)
 
 
+def plot_rates(results: dict[str, dict], path: str, title: str) -> None:
+    """Held-out success and collision rates (95 % Wilson intervals) of named policies,
+    side by side: the ablation and robustness figures."""
+    plt = _pyplot()
+    names = list(results)
+    fig, axes = plt.subplots(1, 2, figsize=(max(8, 1.6 * len(names) + 4), 4))
+    for ax, (key, label) in zip(axes, [("success", "success %"), ("collision", "collision %")]):
+        rate = np.array([100 * results[n][f"{key}_rate"] for n in names])
+        ci = np.array([[100 * v for v in results[n][f"{key}_ci95"]] for n in names]).reshape(len(names), 2)
+        err = np.stack([rate - ci[:, 0], ci[:, 1] - rate])
+        ax.bar(np.arange(len(names)), rate, yerr=err, capsize=4, color=[_colour(n, i) for i, n in enumerate(names)])
+        for x, r in enumerate(rate):
+            ax.annotate(f"{r:.1f}", (x, r), textcoords="offset points", xytext=(8, 2), fontsize=8)
+        ax.set_xticks(np.arange(len(names)), names, rotation=20, ha="right")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, axis="y")
+    fig.suptitle(title)
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_robustness(result: dict, path: str) -> None:
+    """Success and collision rates of every policy under every condition (grouped bars)."""
+    plt = _pyplot()
+    conditions = list(result["conditions"])
+    policies = [k for k in result["conditions"][conditions[0]] if k != "overrides"]
+    fig, axes = plt.subplots(1, 2, figsize=(14, 4.5))
+    width = 0.8 / len(policies)
+    for ax, (key, label) in zip(axes, [("success", "success %"), ("collision", "collision %")]):
+        for j, p in enumerate(policies):
+            rows = [result["conditions"][c][p] for c in conditions]
+            rate = np.array([100 * r[f"{key}_rate"] for r in rows])
+            ci = np.array([[100 * v for v in r[f"{key}_ci95"]] for r in rows])
+            x = np.arange(len(conditions)) + (j - (len(policies) - 1) / 2) * width
+            ax.bar(x, rate, width, yerr=np.stack([rate - ci[:, 0], ci[:, 1] - rate]), capsize=3,
+                   color=_colour(p, j), label=LABELS.get(p, p))  # fmt: skip
+        ax.set_xticks(np.arange(len(conditions)), conditions, rotation=12, ha="right")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("held-out rates without retraining (95 % intervals)")
+    _save(fig, path)
+    plt.close(fig)
+
+
+def robustness_table(result: dict) -> str:
+    conditions = list(result["conditions"])
+    policies = [k for k in result["conditions"][conditions[0]] if k != "overrides"]
+    lines = ["| condition | " + " | ".join(f"{p} collision % / success %" for p in policies) + " |",
+             "| --- |" + " --- |" * len(policies)]  # fmt: skip
+    for c in conditions:
+        cells = [f"{100 * r['collision_rate']:.1f} / {100 * r['success_rate']:.1f}"
+                 for r in (result["conditions"][c][p] for p in policies)]  # fmt: skip
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _pct(rate: float, ci: list[float]) -> str:
     return f"{100 * rate:.1f} [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
 
@@ -90,7 +152,7 @@ def table(evaluation: dict) -> str:
              "| --- | --- | --- | --- | ---: | --- |"]  # fmt: skip
     for group in ("methods", "baselines"):
         for name, r in evaluation.get(group, {}).items():
-            label = LABELS.get(name, f"{name} (reference)")
+            label = LABELS.get(name, name if group == "methods" else f"{name} (reference)")
             lines.append(
                 f"| {label} | {_pct(r['collision_rate'], r['collision_ci95'])} | {_pct(r['success_rate'], r['success_ci95'])} "
                 f"| {r['traffic_speed_mean']:.2f} +- {r['traffic_speed_std']:.2f} | {r['return_mean']:.2f} "

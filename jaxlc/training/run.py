@@ -141,9 +141,15 @@ def _progress(total: int, initial: int):
     return tqdm(total=total, initial=initial, unit="chunk", dynamic_ncols=True, file=sys.stdout)
 
 
-def train_sweep(cfg: Config, run_dir: str, demos, resume: bool):
-    """Train every D3QN member; returns (sweep, final state, rows, seconds)."""
-    sweep = build_sweep(cfg, demos)
+def arms(members) -> list[str]:
+    """The methods (or ablation arms) of a sweep's members, in order."""
+    return list(dict.fromkeys(m for m, _ in members))
+
+
+def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
+    """Train every D3QN member (of cfg's methods, or of the ablation ``variants``);
+    returns (sweep, final state, rows, seconds)."""
+    sweep = build_sweep(cfg, demos, variants)
     ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"), keep=cfg.train.keep_checkpoints)
     csv_path = os.path.join(run_dir, "train_metrics.csv")
     state = sweep.init()
@@ -211,7 +217,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool):
                         f"{m}: R {np.mean([r['return'] for r in recent if r['method'] == m] or [np.nan]):.2f} "
                         f"succ {np.mean([r['success'] for r in recent if r['method'] == m] or [np.nan]):.2f} "
                         f"coll {np.mean([r['collision'] for r in recent if r['method'] == m] or [np.nan]):.2f}"
-                        for m in cfg.rl_methods
+                        for m in arms(members)
                     ),
                     refresh=False,
                 )
@@ -235,7 +241,7 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     if rl_params is not None:
         keys = jnp.stack([ev.eval_key(cfg.eval.seed, s) for _, s in members])
         outcomes = jax.tree.map(np.asarray, ev.evaluate_networks(env, params, agent, rl_params, keys, episodes))
-        for method in cfg.rl_methods:
+        for method in arms(members):
             idx = [i for i, (m, _) in enumerate(members) if m == method]
             out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
     if bc_params is not None:
@@ -324,23 +330,41 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
     return evaluation
 
 
-def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None) -> dict:
-    """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs."""
+@dataclasses.dataclass
+class TrainedRun:
+    """A saved run's config and its trained networks (newest checkpoint)."""
+
+    cfg: Config
+    demos: object  # DemoSet or None
+    rl_params: object  # stacked over members, or None
+    members: list
+    rows: list[dict]
+    bc_params: object  # stacked over seeds, or None
+
+
+def _study_arms(run_dir: str):
+    """The ablation arms of an ablation run directory (None for a training run)."""
+    path = os.path.join(run_dir, "study.json")
+    if not os.path.exists(path):
+        return None
+    from jaxlc.training.ablation import study_arms
+
+    with open(path) as f:
+        study = json.load(f)
+    return study_arms(study["study"], tuple(study["values"]))
+
+
+def load_trained(run_dir: str) -> TrainedRun:
+    """Read a run directory: config, demos, the newest readable checkpoint, BC networks."""
     path = os.path.join(run_dir, CONFIG_FILE)
     if not os.path.exists(path):
         raise RunError(f"{run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
     cfg = load_config(path)
-    if eval_seed is not None:
-        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, seed=eval_seed))
-    if episodes is not None:
-        if episodes < 1:
-            raise RunError(f"--episodes must be >= 1, got {episodes}")
-        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, episodes=episodes))
     demos_path = os.path.join(run_dir, "demos.npz")
     demos = demo_format.load(demos_path, cfg.make_env().config, cfg.env_params()) if os.path.exists(demos_path) else None
     rl_params, members, rows = None, [], []
     if cfg.rl_methods:
-        sweep = build_sweep(cfg, demos)
+        sweep = build_sweep(cfg, demos, _study_arms(run_dir))
         ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"), keep=cfg.train.keep_checkpoints)
         restored = ckpts.restore_latest(sweep.init())
         ckpts.close()
@@ -359,14 +383,27 @@ def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None 
         if not os.path.exists(bc_dir):
             raise RunError(f"{run_dir}: the run lists bc but {bc_dir} is missing")
         bc_params = load_params(bc_dir, _bc_like(cfg, demos))
+    return TrainedRun(cfg, demos, rl_params, members, rows, bc_params)
+
+
+def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None) -> dict:
+    """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs."""
+    if episodes is not None and episodes < 1:
+        raise RunError(f"--episodes must be >= 1, got {episodes}")
+    run = load_trained(run_dir)
+    cfg = run.cfg
+    if eval_seed is not None:
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, seed=eval_seed))
+    if episodes is not None:
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, episodes=episodes))
     t0 = time.time()
-    evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval_episodes_per_seed, members)
-    evaluation["demos"] = {"summary": _demo_summary(demos)}
+    evaluation = evaluate_run(cfg, run.rl_params, run.bc_params, cfg.eval_episodes_per_seed, run.members)
+    evaluation["demos"] = {"summary": _demo_summary(run.demos)}
     old = os.path.join(run_dir, "eval.json")
     timings = {}
     if os.path.exists(old):
         with open(old) as f:
             timings = json.load(f).get("timings_s", {})
     timings["evaluation"] = time.time() - t0
-    write_outputs(cfg, run_dir, evaluation, rows, timings, rl_params, bc_params, members)
+    write_outputs(cfg, run_dir, evaluation, run.rows, timings, run.rl_params, run.bc_params, run.members)
     return evaluation

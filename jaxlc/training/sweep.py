@@ -10,6 +10,11 @@ network weights and the same first scenarios (a paired comparison), and differen
 seeds differ. All members share one demonstration store (vanilla members sample none
 of it: their demo share is 0). With several local devices the member axis is sharded
 over them (``jaxlc.training.devices``): still one program.
+
+An ablation is the same sweep with ``Variant`` arms instead of methods: each arm is a
+d3qn_demo member with some ``MemberHyper`` fields changed (demo share, number of demo
+episodes, sampling, D3QN hyperparameters), ``members[i] = (arm name, seed)``, all arms
+in one program.
 """
 
 from __future__ import annotations
@@ -42,13 +47,45 @@ def make_program(cfg: Config) -> Program:
     )  # fmt: skip
 
 
-def member_hyper(cfg: Config, method: str) -> MemberHyper:
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """One arm of an ablation: a d3qn_demo member with these changes.
+
+    demo_share, alpha, beta: MemberHyper values; pool_share: sample uniformly over
+    demos + agent data; demo_episodes: use only the first that many demo episodes;
+    d3qn: (field, value) pairs of D3QNHyper (gamma, learning_rate...)."""
+
+    name: str
+    demo_share: float | None = None
+    pool_share: bool | None = None
+    demo_episodes: int | None = None
+    alpha: float | None = None
+    beta: float | None = None
+    d3qn: tuple[tuple[str, float], ...] = ()
+
+
+def member_hyper(cfg: Config, method: str, demo_set=None, variant: Variant | None = None) -> MemberHyper:
     r = cfg.replay
     f = lambda v: jnp.asarray(v, jnp.float32)
+    v = variant or Variant(method)
     share = r.demo_share if method == "d3qn_demo" else 0.0
+    demo_limit = 0 if demo_set is None else demo_set.num_transitions
+    if v.demo_episodes is not None:
+        available = 0 if demo_set is None else demo_set.num_episodes
+        if not 0 <= v.demo_episodes <= available:
+            raise ValueError(f"variant {v.name!r} asks for {v.demo_episodes} demo episodes; the run has {available}")
+        demo_limit = int(demo_set.lengths[: v.demo_episodes].sum())
+    pick = lambda value, default: default if value is None else value
+    d3qn_hyper = cfg.hyper_params()
+    unknown = [k for k, _ in v.d3qn if not hasattr(d3qn_hyper, k)]
+    if unknown:
+        raise ValueError(f"variant {v.name!r}: {unknown} are not D3QNHyper fields")
+    d3qn_hyper = d3qn_hyper.replace(**{k: f(x) for k, x in v.d3qn})
     return MemberHyper(
-        d3qn=cfg.hyper_params(), demo_share=f(share), alpha=f(r.alpha), beta=f(r.beta), eps_agent=f(r.eps_agent),
-        eps_demo=f(r.eps_demo),
+        d3qn=d3qn_hyper, demo_share=f(pick(v.demo_share, share)),
+        pool_share=jnp.asarray(pick(v.pool_share, r.mode == "uniform"), jnp.bool_),
+        demo_limit=jnp.asarray(demo_limit, jnp.int32), alpha=f(pick(v.alpha, r.alpha)), beta=f(pick(v.beta, r.beta)),
+        eps_agent=f(r.eps_agent), eps_demo=f(r.eps_demo),
     )  # fmt: skip
 
 
@@ -106,16 +143,28 @@ class Sweep:
         return run_members(state, self.hyper, self.env_params, self.demos, self.program, True, self.program.chunk_steps)
 
 
-def build_sweep(cfg: Config, demo_set=None) -> Sweep:
-    """The sweep of cfg's RL methods x seeds; ``demo_set`` (a DemoSet) feeds d3qn_demo."""
+def build_sweep(cfg: Config, demo_set=None, variants: list[Variant] | None = None) -> Sweep:
+    """The sweep of cfg's RL methods x seeds (or of ``variants`` x seeds); ``demo_set``
+    (a DemoSet) feeds d3qn_demo."""
     program = make_program(cfg)
-    members = [(m, s) for m in cfg.rl_methods for s in cfg.seeds]
+    if variants is not None:
+        names = [v.name for v in variants]
+        if not variants or len(set(names)) != len(names):
+            raise ValueError(f"variants need distinct names, got {names}")
+        arms = {v.name: ("d3qn_demo", v) for v in variants}
+    else:
+        arms = {m: (m, None) for m in cfg.rl_methods}
+    members = [(a, s) for a in arms for s in cfg.seeds]
     if not members:
         raise ValueError("the config has no RL method (run.methods holds only 'bc')")
-    if "d3qn_demo" in cfg.rl_methods and (demo_set is None or demo_set.num_transitions == 0):
+    wants_demos = any(method == "d3qn_demo" for method, _ in arms.values())
+    if wants_demos and (demo_set is None or demo_set.num_transitions == 0):
         raise ValueError("d3qn_demo needs demonstrations, got none")
-    demos = replay.demo_store_from(demo_set if "d3qn_demo" in cfg.rl_methods else None, program.replay)
-    hyper = jax.tree.map(lambda *xs: jnp.stack(xs), *[member_hyper(cfg, m) for m, _ in members])
+    demo_set = demo_set if wants_demos else None
+    demos = replay.demo_store_from(demo_set, program.replay)
+    hyper = jax.tree.map(
+        lambda *xs: jnp.stack(xs), *[member_hyper(cfg, arms[a][0], demo_set, arms[a][1]) for a, _ in members]
+    )
     env_params = cfg.env_params()
     shard, replicated = member_shardings(len(members), cfg.train.shard_members)
     if shard is not None:

@@ -1,0 +1,237 @@
+"""Ablations of d3qn_demo, each one vmapped sweep: arms x seeds in one compiled program.
+
+    result = run_ablation(cfg, "demo_share", "runs/ablate-demo_share")
+
+Studies (the arms' default values; ``values`` replaces them):
+
+demo_share      the demos' share of every batch: 0 (vanilla D3QN), 0.1, 0.25, 0.5
+demo_episodes   demonstration episodes the member may sample: 5, 20, 50 (the first
+                episodes of one generated pool, so the smaller sets are subsets)
+sampling        uniform over demos + agent data (the paper's Algorithm 1), a fixed
+                demo share per batch (``ratio``), prioritized replay (DQfD)
+hyper           any traced D3QN hyperparameters (no defaults): arms separated by ";",
+                each a comma-separated list of field=value, e.g.
+                "config;gamma=0.95,lr_final_fraction=0.1" (a tuning sweep; the arm
+                "config" keeps the config's values)
+
+Every arm of a seed starts from the same network weights and plays the same first
+scenarios (member key = PRNGKey(seed)), so differences between arms are paired. The
+sampling study runs all three arms in a prioritized program (the sum trees exist for
+every member): ``uniform`` and ``ratio`` there are prioritized sampling with alpha = 0
+and beta = 0 (every priority 1, every weight 1), which is exactly uniform sampling
+within each pool, drawn from other random numbers than the ratio sampler uses.
+
+Outputs in the run directory: config.toml, study.json, train_metrics.csv, curves.png,
+ablation.json (held-out rates per arm, pooled over seeds, with 95 % intervals),
+ablation.png and report.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+
+from jaxlc.config import Config, write_text_atomic
+from jaxlc.training.memory import check_fits
+from jaxlc.training.run import (
+    RunError,
+    evaluate_run,
+    open_run_dir,
+    prepare_demos,
+    train_sweep,
+)
+from jaxlc.training.sweep import Variant
+
+STUDIES = ("demo_share", "demo_episodes", "sampling", "hyper")
+DEFAULT_VALUES = {
+    "demo_share": (0.0, 0.1, 0.25, 0.5),
+    "demo_episodes": (5, 20, 50),
+    "sampling": ("uniform", "ratio", "prioritized"),
+    "hyper": None,
+}
+SAMPLING = {
+    "uniform": dict(pool_share=True, alpha=0.0, beta=0.0),
+    "ratio": dict(pool_share=False, alpha=0.0, beta=0.0),
+    "prioritized": dict(pool_share=False),
+}
+STUDY_FILE = "study.json"
+
+
+def parse_values(study: str, text: str | None) -> tuple:
+    """``--values`` of a study ("0,0.1,0.5"), checked; None gives the defaults."""
+    if study not in STUDIES:
+        raise RunError(f"unknown study {study!r}; choose one of {', '.join(STUDIES)}")
+    if text is None:
+        if DEFAULT_VALUES[study] is None:
+            raise RunError(f"the {study} study has no default arms: give --values")
+        return DEFAULT_VALUES[study]
+    if study == "hyper":
+        return _parse_hyper_arms(text)
+    items = [v.strip() for v in text.split(",") if v.strip()]
+    if not items:
+        raise RunError(f"--values for {study}: give at least one value")
+    try:
+        if study == "demo_share":
+            values = tuple(float(v) for v in items)
+            bad = [v for v in values if not 0.0 <= v <= 1.0]
+        elif study == "demo_episodes":
+            values = tuple(int(v) for v in items)
+            bad = [v for v in values if v < 1]
+        else:
+            values, bad = tuple(items), [v for v in items if v not in SAMPLING]
+    except ValueError:
+        raise RunError(f"--values for {study}: cannot read {text!r} as a comma-separated list") from None
+    if bad:
+        allowed = {"demo_share": "in [0, 1]", "demo_episodes": ">= 1", "sampling": f"one of {', '.join(SAMPLING)}"}
+        raise RunError(f"--values for {study}: {bad} not {allowed[study]}")
+    if len(set(values)) != len(values):
+        raise RunError(f"--values for {study}: {list(values)} repeats a value")
+    return values
+
+
+def _parse_hyper_arms(text: str) -> tuple[str, ...]:
+    """'gamma=0.9;gamma=0.95,learning_rate=1e-3' -> one normalised spec per arm."""
+    from jaxlc.agent.d3qn import D3QNHyper
+
+    fields = [f.name for f in dataclasses.fields(D3QNHyper)]
+    arms = []
+    for arm in (a.strip() for a in text.split(";") if a.strip()):
+        if arm == "config":
+            arms.append(arm)
+            continue
+        pairs = []
+        for item in (i.strip() for i in arm.split(",") if i.strip()):
+            name, _, value = item.partition("=")
+            if name.strip() not in fields:
+                raise RunError(f"--values for hyper: {name.strip()!r} is not a D3QN hyperparameter; "
+                               f"one of {', '.join(fields)}")  # fmt: skip
+            try:
+                pairs.append(f"{name.strip()}={float(value):g}")
+            except ValueError:
+                raise RunError(f"--values for hyper: {item!r} is not field=number") from None
+        arms.append(",".join(pairs))
+    if len(set(arms)) != len(arms):
+        raise RunError(f"--values for hyper: {arms} repeats an arm")
+    return tuple(arms)
+
+
+def study_arms(study: str, values: tuple) -> list[Variant]:
+    if study == "demo_share":
+        return [Variant(f"share {v:g}", demo_share=float(v)) for v in values]
+    if study == "demo_episodes":
+        return [Variant(f"{n} episodes", demo_episodes=int(n)) for n in values]
+    if study == "hyper":
+        pairs = lambda spec: tuple((k, float(x)) for k, x in (p.split("=") for p in spec.split(",") if "=" in p))
+        return [Variant(v, d3qn=pairs(v)) for v in values]
+    return [Variant(v, **SAMPLING[v]) for v in values]
+
+
+def study_config(cfg: Config, study: str, values: tuple) -> Config:
+    """cfg as the study runs it: d3qn_demo only, no BC or reference policies; the
+    sampling study in a prioritized program; enough demo episodes for demo_episodes."""
+    run = dataclasses.replace(cfg.run, methods=("d3qn_demo",))
+    replay, demos = cfg.replay, cfg.demos
+    if study == "sampling":
+        replay = dataclasses.replace(replay, mode="prioritized")
+    if study == "demo_episodes":
+        if replay.mode == "prioritized":
+            raise RunError("the demo_episodes study needs replay.mode 'ratio' or 'uniform' (the prioritized sum tree "
+                           "holds every demo)")  # fmt: skip
+        if demos.files:
+            raise RunError("the demo_episodes study uses generated demonstrations; leave demos.files empty")
+        demos = dataclasses.replace(demos, episodes=max(demos.episodes, max(values)))
+    return dataclasses.replace(cfg, run=run, replay=replay, demos=demos,
+                               eval=dataclasses.replace(cfg.eval, baselines=()))  # fmt: skip
+
+
+def _check_study(run_dir: str, study: dict, resume: bool) -> None:
+    path = os.path.join(run_dir, STUDY_FILE)
+    if resume:
+        with open(path) as f:
+            saved = json.load(f)
+        if saved != study:
+            raise RunError(f"--resume {run_dir}: that directory holds the study {saved}, not {study}")
+    else:
+        write_text_atomic(path, json.dumps(study, indent=2) + "\n")
+
+
+def run_ablation(cfg: Config | None, study: str, run_dir: str, values: tuple | None = None,
+                 resume: bool = False) -> dict:  # fmt: skip
+    """Train every arm x seed of ``study`` in one sweep, evaluate, write the outputs."""
+    from jaxlc.training.metrics import write_csv
+    from jaxlc.training.report import plot_curves, plot_rates
+
+    if resume and cfg is None:
+        with open(os.path.join(run_dir, STUDY_FILE)) as f:
+            saved = json.load(f)
+        study, values = saved["study"], tuple(saved["values"])
+    values = parse_values(study, None) if values is None else values
+    arms = study_arms(study, values)
+    if cfg is not None:
+        cfg = study_config(cfg, study, values)
+        try:
+            check_fits(cfg, num_arms=len(arms))
+        except MemoryError as err:
+            raise RunError(str(err)) from None
+    cfg = open_run_dir(cfg, run_dir, resume)
+    _check_study(run_dir, {"study": study, "values": list(values)}, resume)
+    t0 = time.time()
+    demos = prepare_demos(cfg, run_dir)
+    demo_seconds = time.time() - t0
+    sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume, arms)
+    t1 = time.time()
+    evaluation = evaluate_run(cfg, state.agent.params, None, cfg.eval_episodes_per_seed, sweep.members)
+    result = {
+        "study": study,
+        "values": list(values),
+        "arms": evaluation["methods"],
+        "eval_seed": cfg.eval.seed,
+        "episodes_per_seed": cfg.eval_episodes_per_seed,
+        "spread_success": _spread(evaluation["methods"], "success_rate"),
+        "spread_collision": _spread(evaluation["methods"], "collision_rate"),
+        "timings_s": {"demonstrations": demo_seconds, "D3QN sweep (this and earlier sessions)": seconds,
+                      "evaluation": time.time() - t1},  # fmt: skip
+    }
+    write_text_atomic(os.path.join(run_dir, "ablation.json"), json.dumps(result, indent=2) + "\n")
+    write_csv(os.path.join(run_dir, "train_metrics.csv"), rows)
+    names = [a.name for a in arms]
+    plot_curves(rows, names, list(cfg.seeds), os.path.join(run_dir, "curves.png"))
+    plot_rates(evaluation["methods"], os.path.join(run_dir, "ablation.png"),
+               f"ablation of {study}: d3qn_demo, {len(cfg.seeds)} seeds, {cfg.train.env_steps} env steps, "
+               f"{cfg.eval.episodes} held-out episodes per arm")  # fmt: skip
+    _write_report(run_dir, cfg, result)
+    return result
+
+
+def _spread(arms: dict, key: str) -> float:
+    """Largest minus smallest held-out rate over the arms: how much the study matters."""
+    rates = [r[key] for r in arms.values()]
+    return float(max(rates) - min(rates)) if rates else 0.0
+
+
+def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
+    from jaxlc.training.report import table
+
+    lines = [
+        f"# Ablation `{result['study']}`: {', '.join(str(v) for v in result['values'])}",
+        "",
+        (f"d3qn_demo, seeds {list(cfg.seeds)}, {cfg.train.env_steps} env steps per member, replay mode "
+         f"`{cfg.replay.mode}`, all arms in one vmapped sweep (arms of one seed share their initial weights and "
+         f"scenarios). Held-out: {result['episodes_per_seed']} greedy episodes per seed and arm."),
+        "",
+        table({"methods": result["arms"]}),
+        "",
+        (f"Spread over the arms: success {100 * result['spread_success']:.1f} points, collisions "
+         f"{100 * result['spread_collision']:.1f} points."),
+        "",
+        "![held-out rates](ablation.png)",
+        "",
+        "![training curves](curves.png)",
+        "",
+        "| stage | seconds |",
+        "| --- | ---: |",
+    ]
+    lines += [f"| {k} | {v:.1f} |" for k, v in result["timings_s"].items()]
+    write_text_atomic(os.path.join(run_dir, "report.md"), "\n".join(lines) + "\n")

@@ -1,0 +1,81 @@
+"""Trained agents on scenarios they were not trained on (no retraining).
+
+    result = evaluate_robustness("runs/default", episodes=600)
+
+Each condition is a set of config overrides applied to the run's own config: denser
+traffic (25 vehicles instead of 15: a different EnvConfig, so its own compiled
+evaluation) and slower or faster traffic (the IDM desired-speed range). Every policy of
+the run (its D3QN members, BC, and the expert as the reference) plays the same held-out
+scenarios of each condition. Writes robustness.json, robustness.png and
+robustness.md into the run directory; the run's own outputs are left as they are.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+
+from jaxlc.config import ConfigError, load_config, write_text_atomic
+from jaxlc.training.run import CONFIG_FILE, RunError, evaluate_run, load_trained
+
+KMH = 1.0 / 3.6
+CONDITIONS: dict[str, tuple[str, ...]] = {
+    "as trained": (),
+    "dense (25 vehicles)": ("env.num_vehicles=25",),
+    "slow traffic (10-30 km/h)": (f"scenario.traffic_speed_min={10 * KMH}", f"scenario.traffic_speed_max={30 * KMH}"),
+    "fast traffic (40-70 km/h)": (f"scenario.traffic_speed_min={40 * KMH}", f"scenario.traffic_speed_max={70 * KMH}"),
+}
+
+
+def condition_config(run_dir: str, overrides: tuple[str, ...]):
+    try:
+        return load_config(os.path.join(run_dir, CONFIG_FILE), list(overrides))
+    except ConfigError as err:
+        raise RunError(f"robustness condition {list(overrides)}: {err}") from None
+
+
+def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: dict | None = None) -> dict:
+    """Every policy of the run under every condition; ``episodes`` per policy (split
+    over the seeds, default eval.episodes)."""
+    from jaxlc.training.report import plot_robustness
+
+    if episodes is not None and episodes < 1:
+        raise RunError(f"--episodes must be >= 1, got {episodes}")
+    conditions = CONDITIONS if conditions is None else conditions
+    run = load_trained(run_dir)
+    result = {"episodes_per_seed": None, "eval_seed": run.cfg.eval.seed, "conditions": {}, "timings_s": {}}
+    for name, overrides in conditions.items():
+        cfg = condition_config(run_dir, overrides)
+        ev = dataclasses.replace(cfg.eval, baselines=("expert",), episodes=episodes or cfg.eval.episodes)
+        cfg = dataclasses.replace(cfg, eval=ev)
+        t0 = time.time()
+        out = evaluate_run(cfg, run.rl_params, run.bc_params, cfg.eval_episodes_per_seed, run.members)
+        result["conditions"][name] = {"overrides": list(overrides), **out["methods"], **out["baselines"]}
+        result["episodes_per_seed"] = cfg.eval_episodes_per_seed
+        result["timings_s"][name] = time.time() - t0
+        print(f"{name}: " + ", ".join(
+            f"{m} {100 * r['success_rate']:.1f} % success / {100 * r['collision_rate']:.1f} % collisions"
+            for m, r in {**out["methods"], **out["baselines"]}.items()
+        ), flush=True)  # fmt: skip
+    write_text_atomic(os.path.join(run_dir, "robustness.json"), json.dumps(result, indent=2) + "\n")
+    plot_robustness(result, os.path.join(run_dir, "robustness.png"))
+    _write_report(run_dir, result)
+    return result
+
+
+def _write_report(run_dir: str, result: dict) -> None:
+    from jaxlc.training.report import robustness_table
+
+    lines = [
+        "# Robustness: the trained policies on scenarios they were not trained on",
+        "",
+        (f"{result['episodes_per_seed']} held-out episodes per seed, policy and condition (the same scenarios for "
+         "every policy of a condition); rates pooled over seeds, 95 % Wilson intervals."),
+        "",
+        robustness_table(result),
+        "",
+        "![robustness](robustness.png)",
+    ]
+    write_text_atomic(os.path.join(run_dir, "robustness.md"), "\n".join(lines) + "\n")

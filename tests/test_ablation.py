@@ -1,0 +1,120 @@
+"""Ablation studies (one vmapped sweep of arms x seeds) and robustness evaluation."""
+
+import json
+import os
+
+import jax
+import numpy as np
+import pytest
+from PIL import Image
+
+from jaxlc import ablate as ablate_cli
+from jaxlc import robustness as robustness_cli
+from jaxlc.config import load_config
+from jaxlc.demos import format as demo_format
+from jaxlc.training.ablation import parse_values, study_arms, study_config
+from jaxlc.training.robustness import evaluate_robustness
+from jaxlc.training.run import RunError
+from jaxlc.training.sweep import Variant, build_sweep
+
+SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
+
+
+@pytest.fixture(scope="module")
+def study_run(tmp_path_factory):
+    """demo_episodes 1 vs 3 on the smoke config through the command line (2 arms x 2
+    seeds: the smoke run's shapes, so its compiled programs are reused)."""
+    run_dir = str(tmp_path_factory.mktemp("ablate") / "episodes")
+    argv = ["demo_episodes", "--values", "1,3", "--config", SMOKE, "--out", run_dir]
+    assert ablate_cli.main(argv) == 0
+    return run_dir
+
+
+def test_study_values_are_checked():
+    assert parse_values("demo_share", None) == (0.0, 0.1, 0.25, 0.5)
+    assert parse_values("sampling", "ratio, uniform") == ("ratio", "uniform")
+    expected = ("config", "gamma=0.95,learning_rate=0.001")
+    assert parse_values("hyper", "config; gamma=0.95, learning_rate=1e-3;") == expected
+    for study, text, match in [
+        ("nope", None, "unknown study 'nope'"),
+        ("demo_share", "0.1,1.5", r"\[1.5\] not in \[0, 1\]"),
+        ("demo_episodes", "0,5", r"\[0\] not >= 1"),
+        ("demo_episodes", "a,b", "cannot read"),
+        ("sampling", "ratio,greedy", "'greedy'.*one of uniform, ratio, prioritized"),
+        ("demo_share", "0.1,0.1", "repeats"),
+        ("hyper", None, "no default arms"),
+        ("hyper", "gamma=0.9;gama=0.95", "'gama' is not a D3QN hyperparameter"),
+        ("hyper", "gamma=high", "'gamma=high' is not field=number"),
+    ]:
+        with pytest.raises(RunError, match=match):
+            parse_values(study, text)
+
+
+def test_arms_change_only_their_field_and_share_their_start():
+    cfg = study_config(load_config(SMOKE), "demo_episodes", (1, 3))
+    from jaxlc.demos.generate import generate_demos
+
+    env, params = cfg.make_env(), cfg.env_params()
+    demos = generate_demos(env, params, jax.random.PRNGKey(cfg.demos.seed), 3)
+    arms = study_arms("demo_episodes", (1, 3)) + [Variant("share 0", demo_share=0.0)]
+    sweep = build_sweep(cfg, demos, arms)
+    assert sweep.members == [(a.name, s) for a in arms for s in cfg.seeds]
+    limits = np.asarray(sweep.hyper.demo_limit)
+    np.testing.assert_array_equal(limits, np.repeat([demos.lengths[0], demos.lengths.sum(), demos.lengths.sum()], 2))
+    np.testing.assert_allclose(np.asarray(sweep.hyper.demo_share), np.repeat([cfg.replay.demo_share] * 2 + [0.0], 2))
+    state = jax.jit(sweep.init)()
+    first = max(jax.tree.leaves(state.agent.params), key=lambda x: x.size)  # a kernel, not a zero bias
+    np.testing.assert_array_equal(first[0], first[2])  # arm 1 and arm 2 of seed 0: the same weights
+    assert not np.array_equal(first[0], first[1])  # seeds differ
+    with pytest.raises(ValueError, match="asks for 9 demo episodes; the run has 3"):
+        build_sweep(cfg, demos, study_arms("demo_episodes", (9,)))
+    with pytest.raises(ValueError, match="distinct names"):
+        build_sweep(cfg, demos, [Variant("a"), Variant("a")])
+    sampling = study_config(load_config(SMOKE), "sampling", ("uniform", "ratio", "prioritized"))
+    assert sampling.replay.mode == "prioritized" and sampling.run.methods == ("d3qn_demo",)
+    hyper = build_sweep(sampling, demos, study_arms("sampling", ("uniform", "ratio", "prioritized"))).hyper
+    np.testing.assert_array_equal(np.asarray(hyper.pool_share), np.repeat([True, False, False], 2))
+    np.testing.assert_allclose(np.asarray(hyper.alpha), np.repeat([0.0, 0.0, sampling.replay.alpha], 2))
+    tuning = build_sweep(cfg, demos, study_arms("hyper", parse_values("hyper", "config;gamma=0.95,learning_rate=1e-3")))
+    np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.gamma), np.repeat([cfg.hyper.gamma, 0.95], 2), rtol=1e-6)
+    lr = np.repeat([cfg.hyper.learning_rate, 1e-3], 2)
+    np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.learning_rate), lr, rtol=1e-6)
+    with pytest.raises(RunError, match="needs replay.mode 'ratio' or 'uniform'"):
+        study_config(sampling, "demo_episodes", (1,))
+
+
+def test_study_outputs(study_run):
+    result = json.load(open(os.path.join(study_run, "ablation.json")))
+    assert result["study"] == "demo_episodes" and result["values"] == [1, 3]
+    assert list(result["arms"]) == ["1 episodes", "3 episodes"]
+    cfg = load_config(os.path.join(study_run, "config.toml"))
+    assert cfg.run.methods == ("d3qn_demo",) and cfg.run.seeds == 2
+    for r in result["arms"].values():
+        assert r["episodes"] == cfg.eval.episodes and r["seeds"] == [0, 1]
+        lo, hi = r["success_ci95"]
+        assert 0 <= lo <= r["success_rate"] <= hi <= 1
+    rates = [r["success_rate"] for r in result["arms"].values()]
+    assert result["spread_success"] == pytest.approx(max(rates) - min(rates))
+    assert demo_format.load(os.path.join(study_run, "demos.npz")).num_episodes == 3
+    for name in ("ablation.png", "curves.png"):
+        with Image.open(os.path.join(study_run, name)) as im:
+            assert im.format == "PNG"
+    assert "| 1 episodes |" in open(os.path.join(study_run, "report.md")).read()
+    assert ablate_cli.main(["--resume", study_run, "--seeds", "2"]) == 2  # resume takes no other arguments
+    assert ablate_cli.main(["demo_share", "--values", "2"]) == 2
+
+
+def test_robustness_on_unseen_traffic(study_run, capsys):
+    conditions = {"as trained": (), "dense (25 vehicles)": ("env.num_vehicles=25",)}
+    result = evaluate_robustness(study_run, episodes=4, conditions=conditions)  # the study's own eval size
+    assert list(result["conditions"]) == list(conditions)
+    for cond in result["conditions"].values():
+        assert set(cond) == {"overrides", "1 episodes", "3 episodes", "expert"}
+        for name in ("1 episodes", "3 episodes", "expert"):
+            assert cond[name]["episodes"] == 4 and 0 <= cond[name]["collision_rate"] <= 1
+    assert result["conditions"]["dense (25 vehicles)"]["overrides"] == ["env.num_vehicles=25"]
+    assert os.path.exists(os.path.join(study_run, "robustness.png"))
+    assert "| dense (25 vehicles) |" in open(os.path.join(study_run, "robustness.md")).read()
+    with pytest.raises(RunError, match="env.num_vehicles"):
+        evaluate_robustness(study_run, 2, {"too dense": ("env.num_vehicles=500",)})
+    assert robustness_cli.main([study_run, "--episodes", "0"]) == 2
