@@ -45,7 +45,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from jaxlc import actions
+from jaxlc import actions, spaces
 from jaxlc.framestack import push_frame, push_or_restart, repeat_frame
 from jaxlc.render import render_bev, render_rgb
 from jaxlc.sim.dynamics import apply_ego_action, integrate_decision, traffic_collisions
@@ -81,6 +81,14 @@ class LaneChangeEnv:
     @property
     def name(self) -> str:
         return "jaxlc-LaneChange-v0"
+
+    def observation_space(self, params: EnvParams | None = None) -> spaces.Box:
+        """The stacked BEV frames, (H, W, K) uint8 (gymnax signature: params unused)."""
+        return spaces.Box(0, 255, self.observation_shape, jnp.uint8)
+
+    def action_space(self, params: EnvParams | None = None) -> spaces.Discrete:
+        """The five decisions of ``jaxlc.actions``."""
+        return spaces.Discrete(self.num_actions)
 
     # --- core API ----------------------------------------------------------------------------
     def reset(self, key: jax.Array, params: EnvParams | None = None) -> tuple[jax.Array, EnvState]:

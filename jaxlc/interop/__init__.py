@@ -1,0 +1,1 @@
+"""Adapters to other RL toolkits (optional extras): ``jaxlc.interop.gymnasium``."""
