@@ -1,11 +1,33 @@
 """Shared, compiled-once fixtures. Tests use the default (paper) scenario unless noted."""
 
-import jax
-import jax.numpy as jnp
-import pytest
+import os
+import shutil
+import tempfile
 
-from jaxlc import LaneChangeEnv
-from jaxlc.sim.state import EGO, EnvState
+# One persistent compilation cache for the whole session, this process and every
+# subprocess it starts (CLI runs, the kill -9 test, notebook kernels inherit the
+# environment): a program compiled once is loaded, not compiled again, by the others.
+# Set before jax is imported, so that jax reads it; a fresh directory per session.
+_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
+if _OWN_CACHE:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxlc-tests-jax-cache-")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import pytest  # noqa: E402
+
+from jaxlc import LaneChangeEnv  # noqa: E402
+from jaxlc.sim.state import EGO, EnvState  # noqa: E402
+
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))  # fmt: skip
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _OWN_CACHE:
+        shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

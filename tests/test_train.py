@@ -164,10 +164,9 @@ def test_sigkill_then_resume_ends_like_an_uninterrupted_run(smoke_run, tmp_path)
     overrides = ["--set", "train.env_steps=400", "--set", "train.checkpoint_every=1", "--set", "eval.baselines=[]"]
     killed = str(tmp_path / "killed")
     root = os.path.dirname(os.path.dirname(SMOKE))
-    # The two processes share a persistent compilation cache: the resumed one loads the
-    # killed one's compiled training program instead of compiling it again.
-    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""),
-               JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")  # fmt: skip
+    # Both processes inherit the session's persistent compilation cache (conftest.py): they
+    # load the smoke run's compiled programs instead of compiling them again.
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "jaxlc.train", "--config", SMOKE, *overrides]
     proc = subprocess.Popen([*cmd, "--out", killed], cwd=root, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)  # fmt: skip
