@@ -5,6 +5,7 @@
     python -m jaxlc.train --seeds 5 --methods d3qn_demo,d3qn --set train.env_steps=60000
     python -m jaxlc.train --demos my_demos.npz             # human (or expert) demonstration files
     python -m jaxlc.train --resume runs/default            # continue a killed run
+    python -m jaxlc.train --out /shared/run --coordinator host0:1234 --num-processes 2 --process-id 0  # (and 1)
 
 Writes config.toml, train_metrics.csv, eval.json, report.md, curves.png, trace.png,
 episode.gif and checkpoints/ into the run directory (``--out``, default
@@ -32,6 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one config value (repeatable), e.g. --set train.env_steps=4000")  # fmt: skip
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
+    multi = p.add_argument_group("several processes (jax.distributed; see jaxlc/training/hosts.py)")
+    multi.add_argument("--coordinator", default=None, metavar="HOST:PORT", help="process 0's address")
+    multi.add_argument("--num-processes", type=int, default=None)
+    multi.add_argument("--process-id", type=int, default=None)
     return p
 
 
@@ -60,12 +65,32 @@ def resolve_config(args):
     return load_config(args.config or DEFAULT_CONFIG, overrides)
 
 
+def start_processes(args) -> None:
+    """Join a multi-process job when --coordinator is given (before any JAX work)."""
+    multi = (args.coordinator, args.num_processes, args.process_id)
+    if all(v is None for v in multi):
+        return
+    from jaxlc.training.run import RunError
+
+    if any(v is None for v in multi):
+        raise RunError("several processes need all of --coordinator, --num-processes and --process-id")
+    if args.out is None and args.resume is None:
+        raise RunError("several processes need --out (or --resume): one run directory every process can see")
+    from jaxlc.training import hosts
+
+    try:
+        hosts.initialize(args.coordinator, args.num_processes, args.process_id)
+    except ValueError as err:
+        raise RunError(str(err)) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from jaxlc.config import ConfigError
     from jaxlc.training.run import NonFiniteError, RunError, run_experiment
 
     try:
+        start_processes(args)
         given = args.config is not None or args.overrides or args.seeds or args.methods or args.demos
         if args.resume is not None:
             cfg = resolve_config(args) if given else None
@@ -75,8 +100,9 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = args.out or fresh_run_dir(os.path.join("runs", cfg.run.name))
         import jax
 
+        where = f", process {jax.process_index()} of {jax.process_count()}" if jax.process_count() > 1 else ""
         print(f"jaxlc.train: run directory {run_dir}; JAX {jax.__version__} on {jax.default_backend()} "
-              f"({', '.join(str(d) for d in jax.devices())})", flush=True)  # fmt: skip
+              f"({', '.join(str(d) for d in jax.devices())}){where}", flush=True)  # fmt: skip
         t0 = time.time()
         evaluation = run_experiment(cfg, run_dir, resume=args.resume is not None)
     except (ConfigError, RunError) as err:
@@ -85,8 +111,12 @@ def main(argv: list[str] | None = None) -> int:
     except NonFiniteError as err:
         print(f"error: {err}", file=sys.stderr)
         return 3
+    from jaxlc.training import hosts
     from jaxlc.training.report import table
 
+    if not hosts.is_primary():
+        print(f"done in {(time.time() - t0) / 60:.1f} min (process 0 evaluates and writes the report)")
+        return 0
     print("\n" + table(evaluation))
     print(f"\ndone in {(time.time() - t0) / 60:.1f} min; report: {os.path.join(run_dir, 'report.md')}")
     return 0

@@ -34,3 +34,4 @@ def test_members_that_do_not_divide_stay_on_one_device(capsys):
     assert "do not divide evenly" in capsys.readouterr().err
     assert member_shardings(4, enabled=False, devices=devices) == (None, None)
     assert member_shardings(4, devices=jax.devices()[:1]) == (None, None)
+

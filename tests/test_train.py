@@ -111,6 +111,14 @@ def test_bad_command_line_values_are_reported(tmp_path, capsys):
     assert train_cli.main(["--config", SMOKE, "--methods", "d3qn,ppo", "--out", str(tmp_path / "x")]) == 2
     assert "run.methods" in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "x")
+    assert train_cli.main(["--config", SMOKE, "--coordinator", "localhost:1", "--out", str(tmp_path / "x")]) == 2
+    assert "need all of --coordinator, --num-processes and --process-id" in capsys.readouterr().err
+    multi = ["--coordinator", "localhost:1", "--num-processes", "2", "--process-id"]
+    assert train_cli.main(["--config", SMOKE, *multi, "0"]) == 2
+    assert "need --out" in capsys.readouterr().err
+    assert train_cli.main(["--config", SMOKE, *multi, "2", "--out", str(tmp_path / "x")]) == 2
+    assert "--process-id must be in [0, 2)" in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "x")
 
 
 def test_chunks_compile_once_and_vanilla_takes_no_demos(smoke_run):
@@ -214,3 +222,44 @@ def test_a_damaged_checkpoint_is_reported_and_skipped(smoke_run, tmp_path, capsy
     assert step == steps[0] < newest  # the older, intact one
     assert "cannot be read" in capsys.readouterr().err
     assert int(np.asarray(state.env_steps)[0]) < cfg.train.env_steps
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_train_like_one(smoke_run, tmp_path):
+    """`python -m jaxlc.train` as two jax.distributed processes (one CPU device each, the
+    members split between them) ends like the same run in one process (the smoke run)."""
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(SMOKE))
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_PLATFORMS="cpu")
+    multi, single = str(tmp_path / "multi"), smoke_run
+    port = _free_port()
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "jaxlc.train", "--config", SMOKE, "--out", multi,
+             "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
+            cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        for i in range(2)
+    ]
+    outs = [p.communicate(timeout=600)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], "\n".join(o[-3000:] for o in outs)
+    assert "process 1 of 2" in outs[1] and "process 0 evaluates" in outs[1]
+    a, b = (read_csv(os.path.join(d, "train_metrics.csv")) for d in (multi, single))
+    assert len(a) == len(b) > 0
+    for ra, rb in zip(a, b):  # the same episodes; returns equal up to float rounding
+        assert {k: v for k, v in ra.items() if k != "return"} == {k: v for k, v in rb.items() if k != "return"}
+        assert abs(ra["return"] - rb["return"]) < 1e-4
+    ea, eb = (json.loads(Path(d, "eval.json").read_text()) for d in (multi, single))
+    for m in ("d3qn_demo", "d3qn", "bc"):
+        assert ea["methods"][m]["success_rate"] == eb["methods"][m]["success_rate"]
+        assert ea["methods"][m]["collision_rate"] == eb["methods"][m]["collision_rate"]
+    assert sorted(os.listdir(multi)) == sorted(os.listdir(single))

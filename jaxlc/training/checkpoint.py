@@ -13,6 +13,7 @@ import sys
 from typing import Any
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 
@@ -56,10 +57,11 @@ class Checkpoints:
 
 
 def save_params(directory: str | os.PathLike, params: Any) -> None:
-    """A standalone parameter tree (e.g. the BC networks), atomically."""
+    """A standalone parameter tree (e.g. the BC networks), atomically, as host arrays (so
+    that every process of a multi-process run can save the copy it holds)."""
     path = os.path.abspath(directory)
     with ocp.StandardCheckpointer() as ckpt:
-        ckpt.save(path, params, force=True)
+        ckpt.save(path, jax.tree.map(np.asarray, params), force=True)
 
 
 def load_params(directory: str | os.PathLike, like: Any) -> Any:

@@ -19,9 +19,12 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 def member_shardings(num_members: int, enabled: bool = True, devices=None):
     """(sharding of the member axis, replicated sharding), or (None, None) if not sharded."""
     devices = jax.devices() if devices is None else devices
-    if not enabled or len(devices) == 1:
+    if (not enabled and jax.process_count() == 1) or len(devices) == 1:
         return None, None
     if num_members % len(devices):
+        if jax.process_count() > 1:  # one process cannot hold another's members
+            raise ValueError(f"{num_members} sweep members do not divide evenly over the {len(devices)} devices of "
+                             f"{jax.process_count()} processes; choose seeds x methods as a multiple of it")  # fmt: skip
         print(f"warning: {num_members} sweep members do not divide evenly over {len(devices)} devices; "
               f"running them all on {devices[0]} (choose seeds x methods as a multiple of the device count)",
               file=sys.stderr)  # fmt: skip

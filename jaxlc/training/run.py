@@ -29,6 +29,7 @@ from jaxlc.config import Config, dump_toml, dumps_toml, load_config, write_text_
 from jaxlc.demos import format as demo_format
 from jaxlc.demos.generate import generate_demos
 from jaxlc.training import evaluation as ev
+from jaxlc.training import hosts
 from jaxlc.training.checkpoint import Checkpoints, load_params, save_params
 from jaxlc.training.memory import check_fits
 from jaxlc.training.metrics import episode_rows, read_csv, write_csv
@@ -47,7 +48,8 @@ class NonFiniteError(RuntimeError):
 
 
 def _say(msg: str) -> None:
-    print(msg, flush=True)
+    if hosts.is_primary():
+        print(msg, flush=True)
 
 
 # --- demonstrations --------------------------------------------------------------------------
@@ -70,7 +72,8 @@ def prepare_demos(cfg: Config, run_dir: str) -> demo_format.DemoSet | None:
         demos = demos.without_collisions()
     if demos.num_transitions == 0:
         raise RunError("no demonstration is left (all collided?): d3qn_demo and bc need some")
-    demo_format.save(demos, path)
+    if hosts.is_primary():  # every process generated the same demos; one writes them
+        demo_format.save(demos, path)
     return demos
 
 
@@ -105,10 +108,12 @@ def train_bc_seeds(cfg: Config, demos) -> tuple:
 
 
 def _bc_like(cfg: Config, demos):
+    """Host (numpy) zeros shaped like the stacked BC networks: BC parameters are saved and
+    restored as host arrays (every process of a multi-process run holds them whole)."""
     agent = _bc_agent(cfg)
     obs = jnp.zeros((1,) + cfg.make_env().observation_shape, jnp.uint8)
     one = jax.eval_shape(lambda k: agent.network().init(k, obs), jax.random.PRNGKey(0))
-    return jax.tree.map(lambda x: jnp.zeros((len(cfg.seeds),) + x.shape, x.dtype), one)
+    return jax.tree.map(lambda x: np.zeros((len(cfg.seeds),) + x.shape, x.dtype), one)
 
 
 # --- the run directory -----------------------------------------------------------------------
@@ -132,6 +137,22 @@ def open_run_dir(cfg: Config | None, run_dir: str, resume: bool) -> Config:
     return cfg
 
 
+def _open_run_dir_everywhere(cfg: Config | None, run_dir: str, resume: bool) -> Config:
+    """open_run_dir on process 0; the other processes stop with it if it refuses, and
+    otherwise read the config it wrote (a single process: just open_run_dir)."""
+    if hosts.count() == 1:
+        return open_run_dir(cfg, run_dir, resume)
+    error = None
+    if hosts.is_primary():
+        try:
+            cfg = open_run_dir(cfg, run_dir, resume)
+        except RunError as err:
+            error = err
+    if not hosts.agree(error is None, "open_run_dir"):
+        raise error or RunError(f"process 0 could not open the run directory {run_dir} (see its output)")
+    return cfg if hosts.is_primary() else load_config(os.path.join(run_dir, CONFIG_FILE))
+
+
 # --- the D3QN sweep --------------------------------------------------------------------------
 def _progress(total: int, initial: int):
     try:
@@ -149,7 +170,10 @@ def arms(members) -> list[str]:
 def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     """Train every D3QN member (of cfg's methods, or of the ablation ``variants``);
     returns (sweep, final state, rows, seconds)."""
-    sweep = build_sweep(cfg, demos, variants)
+    try:
+        sweep = build_sweep(cfg, demos, variants)
+    except ValueError as err:  # e.g. members that cannot be split over the processes
+        raise RunError(str(err)) from None
     ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"), keep=cfg.train.keep_checkpoints)
     csv_path = os.path.join(run_dir, "train_metrics.csv")
     state = sweep.init()
@@ -167,8 +191,9 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
         episodes[key] = max(episodes.get(key, 0), r["episode"])
 
     def checkpoint(done: int):
-        write_csv(csv_path, rows)
-        env_steps = int(np.asarray(state.env_steps)[0])
+        if hosts.is_primary():
+            write_csv(csv_path, rows)
+        env_steps = int(hosts.to_host(state.env_steps)[0])
         ckpts.save(done, state, {"env_steps": env_steps, "seconds": elapsed, "chunks": done})
 
     members = sweep.members
@@ -180,16 +205,16 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
         t0 = time.time()
         if cfg.warmup_steps:
             state, logs = sweep.warmup(state)
-            rows += episode_rows(jax.tree.map(np.asarray, logs), members, episodes)
+            rows += episode_rows(hosts.to_host(logs), members, episodes)
         elapsed += time.time() - t0
         checkpoint(0)
-    bar = _progress(n_chunks, chunk_done)
+    bar = _progress(n_chunks, chunk_done) if hosts.is_primary() else None
     recent_chunks = collections.deque(maxlen=4)  # the progress bar's figures: the last 4 chunks' episodes
     try:
         for c in range(chunk_done, n_chunks):
             t0 = time.time()
             state, logs = sweep.chunk(state)
-            logs = jax.tree.map(np.asarray, logs)
+            logs = hosts.to_host(logs)
             dt = time.time() - t0
             elapsed += dt
             bad = ~np.isfinite(logs.loss)
@@ -294,7 +319,7 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
             check_fits(cfg)
         except MemoryError as err:
             raise RunError(str(err)) from None
-    cfg = open_run_dir(cfg, run_dir, resume)
+    cfg = _open_run_dir_everywhere(cfg, run_dir, resume)
     timings = {}
     t0 = time.time()
     demos = prepare_demos(cfg, run_dir)
@@ -318,8 +343,10 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
         sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume)
         timings["D3QN sweep (this and earlier sessions)"] = seconds
         members = sweep.members
-        rl_params = state.agent.params
+        rl_params = state.agent.params if hosts.count() == 1 else hosts.to_host(state.agent.params)
 
+    if not hosts.is_primary():  # process 0 evaluates and writes the outputs
+        return {}
     t0 = time.time()
     evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval_episodes_per_seed, members)
     evaluation["demos"] = {"summary": _demo_summary(demos)}
