@@ -4,7 +4,8 @@ Every array of the stacked training state has the member axis first, and members
 talk to each other, so sharding that axis over a 1-D mesh of all devices lets XLA run
 each device's members on it with no communication. Shared inputs (environment
 parameters, demonstrations) are replicated. With one device, or a member count the
-device count does not divide, everything stays on the default device.
+device count does not divide, everything stays on the default device (several
+processes: an error, as no process can hold another's members).
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ def member_shardings(num_members: int, enabled: bool = True, devices=None):
         return None, None
     if num_members % len(devices):
         if jax.process_count() > 1:  # one process cannot hold another's members
-            raise ValueError(f"{num_members} sweep members do not divide evenly over the {len(devices)} devices of "
-                             f"{jax.process_count()} processes; choose seeds x methods as a multiple of it")  # fmt: skip
+            raise ValueError(f"{num_members} sweep members do not divide evenly over the {len(devices)} devices "
+                             f"of {jax.process_count()} processes; choose seeds x methods as a multiple of "
+                             "the device count")  # fmt: skip
         print(f"warning: {num_members} sweep members do not divide evenly over {len(devices)} devices; "
               f"running them all on {devices[0]} (choose seeds x methods as a multiple of the device count)",
               file=sys.stderr)  # fmt: skip
