@@ -5,6 +5,7 @@
     python -m jaxlc.ablate sampling --seeds 2 --set train.env_steps=20000
     python -m jaxlc.ablate hyper --values "gamma=0.9;gamma=0.95,lr_final_fraction=0.1"   # tuning arms
     python -m jaxlc.ablate --resume runs/ablate-demo_share  # continue a killed study
+    python -m jaxlc.ablate --report runs/ablate-demo_share  # rewrite a finished study's report and figures
 
 Writes config.toml, study.json, train_metrics.csv, curves.png, ablation.json,
 ablation.png and report.md into the run directory (``--out``, default
@@ -32,26 +33,31 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one config value (repeatable)")  # fmt: skip
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the study in DIR")
+    p.add_argument("--report", default=None, metavar="DIR", help="rewrite DIR's outputs from its saved results")
     args = p.parse_args(argv)
     from jaxlc.config import ConfigError, load_config
-    from jaxlc.training.ablation import parse_values, run_ablation
+    from jaxlc.training.ablation import parse_values, rewrite_outputs, run_ablation
     from jaxlc.training.report import table
     from jaxlc.training.run import RunError
 
     try:
-        if args.resume:
-            if args.study or args.values or args.config or args.seeds or args.overrides or args.out:
-                raise RunError("--resume DIR takes no other arguments: the study and config are read from DIR")
-            cfg, study, values, run_dir = None, None, None, args.resume
-        else:
-            if not args.study:
-                raise RunError("name a study: demo_share, demo_episodes, sampling or hyper")
-            study, values = args.study, parse_values(args.study, args.values)
-            overrides = list(args.overrides) + ([f"run.seeds={args.seeds}"] if args.seeds is not None else [])
-            cfg = load_config(args.config or DEFAULT_CONFIG, overrides)
-            run_dir = args.out or fresh_run_dir(os.path.join("runs", f"ablate-{study}"))
         t0 = time.time()
-        result = run_ablation(cfg, study, run_dir, values, resume=bool(args.resume))
+        if args.report:
+            run_dir = args.report
+            result = rewrite_outputs(run_dir)
+        else:
+            if args.resume:
+                if args.study or args.values or args.config or args.seeds or args.overrides or args.out:
+                    raise RunError("--resume DIR takes no other arguments: the study and config are read from DIR")
+                cfg, study, values, run_dir = None, None, None, args.resume
+            else:
+                if not args.study:
+                    raise RunError("name a study: demo_share, demo_episodes, sampling or hyper")
+                study, values = args.study, parse_values(args.study, args.values)
+                overrides = list(args.overrides) + ([f"run.seeds={args.seeds}"] if args.seeds is not None else [])
+                cfg = load_config(args.config or DEFAULT_CONFIG, overrides)
+                run_dir = args.out or fresh_run_dir(os.path.join("runs", f"ablate-{study}"))
+            result = run_ablation(cfg, study, run_dir, values, resume=bool(args.resume))
     except (ConfigError, RunError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -13,6 +13,7 @@ from jaxlc import robustness as robustness_cli
 from jaxlc.config import load_config
 from jaxlc.demos import format as demo_format
 from jaxlc.training.ablation import parse_values, study_arms, study_config
+from jaxlc.training.metrics import read_csv
 from jaxlc.training.robustness import evaluate_robustness
 from jaxlc.training.run import RunError
 from jaxlc.training.sweep import Variant, build_sweep
@@ -100,6 +101,14 @@ def test_study_outputs(study_run):
         with Image.open(os.path.join(study_run, name)) as im:
             assert im.format == "PNG"
     assert "| 1 episodes |" in open(os.path.join(study_run, "report.md")).read()
+    for arm, t in result["training"].items():  # training-episode rates, from the CSV
+        rows = [r for r in read_csv(os.path.join(study_run, "train_metrics.csv")) if r["method"] == arm]
+        per_seed = [np.mean([r["success"] for r in rows if r["seed"] == s]) for s in (0, 1)]
+        assert t["success_all"]["mean"] == pytest.approx(np.mean(per_seed))
+    os.remove(os.path.join(study_run, "report.md"))
+    assert ablate_cli.main(["--report", study_run]) == 0  # rewritten from the saved results
+    assert json.load(open(os.path.join(study_run, "ablation.json")))["arms"] == result["arms"]
+    assert os.path.exists(os.path.join(study_run, "report.md"))
     assert ablate_cli.main(["--resume", study_run, "--seeds", "2"]) == 2  # resume takes no other arguments
     assert ablate_cli.main(["demo_share", "--values", "2"]) == 2
 

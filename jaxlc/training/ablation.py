@@ -160,9 +160,6 @@ def _check_study(run_dir: str, study: dict, resume: bool) -> None:
 def run_ablation(cfg: Config | None, study: str, run_dir: str, values: tuple | None = None,
                  resume: bool = False) -> dict:  # fmt: skip
     """Train every arm x seed of ``study`` in one sweep, evaluate, write the outputs."""
-    from jaxlc.training.metrics import write_csv
-    from jaxlc.training.report import plot_curves, plot_rates
-
     if resume and cfg is None:
         with open(os.path.join(run_dir, STUDY_FILE)) as f:
             saved = json.load(f)
@@ -183,22 +180,79 @@ def run_ablation(cfg: Config | None, study: str, run_dir: str, values: tuple | N
     sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume, arms)
     t1 = time.time()
     evaluation = evaluate_run(cfg, state.agent.params, None, cfg.eval_episodes_per_seed, sweep.members)
+    timings = {"demonstrations": demo_seconds, "D3QN sweep (this and earlier sessions)": seconds,
+               "evaluation": time.time() - t1}  # fmt: skip
+    return write_study_outputs(run_dir, cfg, study, values, evaluation["methods"], rows, timings)
+
+
+def rewrite_outputs(run_dir: str) -> dict:
+    """Rewrite a finished study's ablation.json, figures and report from its saved
+    evaluation and training metrics (no training or evaluation)."""
+    from jaxlc.config import load_config
+    from jaxlc.training.metrics import read_csv
+
+    paths = [os.path.join(run_dir, f) for f in ("config.toml", STUDY_FILE, "ablation.json", "train_metrics.csv")]
+    missing = [p for p in paths if not os.path.exists(p)]
+    if missing:
+        raise RunError(f"{run_dir} is not a finished study: {', '.join(missing)} missing")
+    with open(paths[1]) as f:
+        study = json.load(f)
+    with open(paths[2]) as f:
+        old = json.load(f)
+    return write_study_outputs(run_dir, load_config(paths[0]), study["study"], study["values"], old["arms"],
+                               read_csv(paths[3]), old["timings_s"])  # fmt: skip
+
+
+def learning_summary(rows: list[dict], arms: list[str], seeds: list[int]) -> dict:
+    """Per arm, from the training episodes (epsilon-greedy, so below the greedy rates):
+    success and collision rates over all of them and over the first quarter of each
+    seed's episodes (how fast the arm learns), mean and std over seeds."""
+    out = {}
+    for arm in arms:
+        per_seed = {"success_all": [], "collision_all": [], "success_first_quarter": [],
+                    "collision_first_quarter": []}  # fmt: skip
+        for seed in seeds:
+            eps = [r for r in rows if r["method"] == arm and r["seed"] == seed]
+            if not eps:
+                continue
+            quarter = eps[: max(len(eps) // 4, 1)]
+            for key, part in (("all", eps), ("first_quarter", quarter)):
+                per_seed[f"success_{key}"].append(sum(r["success"] for r in part) / len(part))
+                per_seed[f"collision_{key}"].append(sum(r["collision"] for r in part) / len(part))
+        out[arm] = {k: {"mean": float(sum(v) / len(v)) if v else float("nan"),
+                        "std": float(_std(v)), "per_seed": v} for k, v in per_seed.items()}  # fmt: skip
+    return out
+
+
+def _std(values: list[float]) -> float:
+    if len(values) < 2:
+        return 0.0
+    m = sum(values) / len(values)
+    return (sum((v - m) ** 2 for v in values) / (len(values) - 1)) ** 0.5
+
+
+def write_study_outputs(run_dir: str, cfg: Config, study: str, values, arm_results: dict, rows: list[dict],
+                        timings: dict) -> dict:  # fmt: skip
+    """ablation.json, train_metrics.csv, curves.png, ablation.png and report.md."""
+    from jaxlc.training.metrics import write_csv
+    from jaxlc.training.report import plot_curves, plot_rates
+
+    names = list(arm_results)
     result = {
         "study": study,
         "values": list(values),
-        "arms": evaluation["methods"],
+        "arms": arm_results,
         "eval_seed": cfg.eval.seed,
         "episodes_per_seed": cfg.eval_episodes_per_seed,
-        "spread_success": _spread(evaluation["methods"], "success_rate"),
-        "spread_collision": _spread(evaluation["methods"], "collision_rate"),
-        "timings_s": {"demonstrations": demo_seconds, "D3QN sweep (this and earlier sessions)": seconds,
-                      "evaluation": time.time() - t1},  # fmt: skip
+        "spread_success": _spread(arm_results, "success_rate"),
+        "spread_collision": _spread(arm_results, "collision_rate"),
+        "training": learning_summary(rows, names, list(cfg.seeds)),
+        "timings_s": timings,
     }
     write_text_atomic(os.path.join(run_dir, "ablation.json"), json.dumps(result, indent=2) + "\n")
     write_csv(os.path.join(run_dir, "train_metrics.csv"), rows)
-    names = [a.name for a in arms]
     plot_curves(rows, names, list(cfg.seeds), os.path.join(run_dir, "curves.png"))
-    plot_rates(evaluation["methods"], os.path.join(run_dir, "ablation.png"),
+    plot_rates(arm_results, os.path.join(run_dir, "ablation.png"),
                f"ablation of {study}: d3qn_demo, {len(cfg.seeds)} seeds, {cfg.train.env_steps} env steps, "
                f"{cfg.eval.episodes} held-out episodes per arm")  # fmt: skip
     _write_report(run_dir, cfg, result)
@@ -225,6 +279,26 @@ def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
         "",
         (f"Spread over the arms: success {100 * result['spread_success']:.1f} points, collisions "
          f"{100 * result['spread_collision']:.1f} points."),
+        "",
+        "Per seed, held-out success % (collision %):",
+        "",
+    ]
+    for arm, r in result["arms"].items():
+        lines.append(f"- {arm}: " + ", ".join(f"seed {s}: {100 * v['success_rate']:.1f} ({100 * v['collision_rate']:.1f})"
+                                              for s, v in r["per_seed"].items()))  # fmt: skip
+    lines += [
+        "",
+        ("Training episodes (epsilon-greedy), mean +- std over seeds: success and collision rates over the first "
+         "quarter of each seed's episodes (learning speed) and over all of them:"),
+        "",
+        "| arm | success, first quarter | collisions, first quarter | success, all | collisions, all |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    pm = lambda d: f"{100 * d['mean']:.1f} +- {100 * d['std']:.1f}"
+    for arm, t in result["training"].items():
+        lines.append(f"| {arm} | {pm(t['success_first_quarter'])} | {pm(t['collision_first_quarter'])} "
+                     f"| {pm(t['success_all'])} | {pm(t['collision_all'])} |")  # fmt: skip
+    lines += [
         "",
         "![held-out rates](ablation.png)",
         "",
