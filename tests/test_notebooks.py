@@ -1,6 +1,8 @@
 """Every notebook runs top to bottom (on a small setting) and is stored without outputs."""
 
+import json
 import os
+import sys
 
 import nbformat
 import pytest
@@ -24,13 +26,27 @@ def test_stored_without_outputs_and_opens_with_install_and_backend(name):
     assert "jax.devices()" in code[1].source and "jax.default_backend()" in code[1].source
 
 
+@pytest.fixture(scope="module")
+def kernel_dir(tmp_path_factory):
+    """A kernel spec that starts this very interpreter: an installed "python3" spec runs
+    whatever `python` is first on PATH, which need not be the environment under test."""
+    root = tmp_path_factory.mktemp("jupyter")
+    spec = root / "kernels" / "jaxlc-tests"
+    spec.mkdir(parents=True)
+    argv = [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"]
+    (spec / "kernel.json").write_text(json.dumps({"argv": argv, "display_name": "jaxlc tests", "language": "python"}))
+    return str(root)
+
+
 @pytest.mark.parametrize("name", NOTEBOOKS)
-def test_runs_top_to_bottom(name, monkeypatch):
+def test_runs_top_to_bottom(name, kernel_dir, monkeypatch):
     from nbclient import NotebookClient
 
+    monkeypatch.setenv("JUPYTER_PATH", kernel_dir)
     monkeypatch.setenv("JAXLC_NOTEBOOK_SMALL", "1")  # the kernel inherits the environment
     book = nbformat.read(os.path.join(NOTEBOOKS_DIR, name), as_version=4)
-    client = NotebookClient(book, timeout=600, kernel_name="python3", resources={"metadata": {"path": NOTEBOOKS_DIR}})
+    client = NotebookClient(book, timeout=600, kernel_name="jaxlc-tests",
+                            resources={"metadata": {"path": NOTEBOOKS_DIR}})  # fmt: skip
     client.execute()  # raises CellExecutionError naming the cell on any error
     errors = [o for c in book.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
     assert not errors

@@ -9,7 +9,8 @@ import numpy as np
 from jaxlc.config import Config, write_text_atomic
 from jaxlc.training.metrics import curves
 
-COLOURS = {"d3qn_demo": "#d62728", "d3qn": "#1f77b4", "bc": "#2ca02c"}
+COLOURS = {"d3qn_demo": "#d62728", "d3qn": "#1f77b4", "bc": "#2ca02c", "expert": "#7f7f7f", "maintain": "#bcbd22",
+           "random": "#9467bd"}  # fmt: skip
 LABELS = {"d3qn_demo": "D3QN + demonstrations (proposed)", "d3qn": "vanilla D3QN", "bc": "imitation learning (BC)"}
 
 
@@ -124,7 +125,7 @@ def plot_robustness(result: dict, path: str) -> None:
         ax.set_xticks(np.arange(len(conditions)), conditions, rotation=12, ha="right")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3, axis="y")
-    axes[0].legend(fontsize=8)
+    axes[1].legend(fontsize=8, loc="upper left")  # the collision bars leave that corner free
     fig.suptitle("held-out rates without retraining (95 % intervals)")
     _save(fig, path)
     plt.close(fig)
