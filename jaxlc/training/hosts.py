@@ -49,7 +49,7 @@ def to_host(tree):
     return jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
 
 
-def agree(ok: bool, name: str) -> bool:
+def agree(ok: bool) -> bool:
     """Process 0's ``ok`` on every process (e.g. whether it could open the run directory):
     the others stop with it instead of waiting for it forever."""
     if count() == 1:
@@ -58,10 +58,3 @@ def agree(ok: bool, name: str) -> bool:
 
     return bool(multihost_utils.broadcast_one_to_all(np.int32(ok)))
 
-
-def barrier(name: str) -> None:
-    """Wait until every process gets here (e.g. process 0 has written a file)."""
-    if count() > 1:
-        from jax.experimental import multihost_utils
-
-        multihost_utils.sync_global_devices(name)

@@ -148,7 +148,7 @@ def _open_run_dir_everywhere(cfg: Config | None, run_dir: str, resume: bool) -> 
             cfg = open_run_dir(cfg, run_dir, resume)
         except RunError as err:
             error = err
-    if not hosts.agree(error is None, "open_run_dir"):
+    if not hosts.agree(error is None):
         raise error or RunError(f"process 0 could not open the run directory {run_dir} (see its output)")
     return cfg if hosts.is_primary() else load_config(os.path.join(run_dir, CONFIG_FILE))
 
