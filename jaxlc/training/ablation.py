@@ -33,6 +33,8 @@ import json
 import os
 import time
 
+import numpy as np
+
 from jaxlc.config import Config, write_text_atomic
 from jaxlc.training.memory import check_fits
 from jaxlc.training.run import (
@@ -209,32 +211,24 @@ def learning_summary(rows: list[dict], arms: list[str], seeds: list[int]) -> dic
     seed's episodes (how fast the arm learns), mean and std over seeds."""
     out = {}
     for arm in arms:
-        per_seed = {"success_all": [], "collision_all": [], "success_first_quarter": [],
-                    "collision_first_quarter": []}  # fmt: skip
+        per_seed = {f"{k}_{part}": [] for part in ("all", "first_quarter") for k in ("success", "collision")}
         for seed in seeds:
             eps = [r for r in rows if r["method"] == arm and r["seed"] == seed]
             if not eps:
                 continue
-            quarter = eps[: max(len(eps) // 4, 1)]
-            for key, part in (("all", eps), ("first_quarter", quarter)):
-                per_seed[f"success_{key}"].append(sum(r["success"] for r in part) / len(part))
-                per_seed[f"collision_{key}"].append(sum(r["collision"] for r in part) / len(part))
-        out[arm] = {k: {"mean": float(sum(v) / len(v)) if v else float("nan"),
-                        "std": float(_std(v)), "per_seed": v} for k, v in per_seed.items()}  # fmt: skip
+            for part, sub in (("all", eps), ("first_quarter", eps[: max(len(eps) // 4, 1)])):
+                for k in ("success", "collision"):
+                    per_seed[f"{k}_{part}"].append(float(np.mean([r[k] for r in sub])))
+        out[arm] = {k: {"mean": float(np.mean(v)) if v else float("nan"),
+                        "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0, "per_seed": v}
+                    for k, v in per_seed.items()}  # fmt: skip
     return out
-
-
-def _std(values: list[float]) -> float:
-    if len(values) < 2:
-        return 0.0
-    m = sum(values) / len(values)
-    return (sum((v - m) ** 2 for v in values) / (len(values) - 1)) ** 0.5
 
 
 def write_study_outputs(run_dir: str, cfg: Config, study: str, values, arm_results: dict, rows: list[dict],
                         timings: dict) -> dict:  # fmt: skip
-    """ablation.json, train_metrics.csv, curves.png, ablation.png and report.md."""
-    from jaxlc.training.metrics import write_csv
+    """ablation.json, curves.png, ablation.png and report.md (train_metrics.csv is
+    written by the training loop at its checkpoints)."""
     from jaxlc.training.report import plot_curves, plot_rates
 
     names = list(arm_results)
@@ -250,7 +244,6 @@ def write_study_outputs(run_dir: str, cfg: Config, study: str, values, arm_resul
         "timings_s": timings,
     }
     write_text_atomic(os.path.join(run_dir, "ablation.json"), json.dumps(result, indent=2) + "\n")
-    write_csv(os.path.join(run_dir, "train_metrics.csv"), rows)
     plot_curves(rows, names, list(cfg.seeds), os.path.join(run_dir, "curves.png"))
     plot_rates(arm_results, os.path.join(run_dir, "ablation.png"),
                f"ablation of {study}: d3qn_demo, {len(cfg.seeds)} seeds, {cfg.train.env_steps} env steps, "
