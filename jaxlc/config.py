@@ -55,6 +55,7 @@ class DemoSection:
     seed: int = 7_000_000  # scenario seed of the generated demonstrations
     files: tuple[str, ...] = ()  # demo files (human or expert); replace the generated ones
     drop_collisions: bool = True  # the paper keeps safe demonstrations only
+    observe_steps: int = 0  # decisions the scripted demonstrator watches before its first lane change
 
 
 @dataclasses.dataclass(frozen=True)
@@ -219,6 +220,7 @@ def _validate(cfg: Config) -> None:
     _need(len(set(r.methods)) == len(r.methods), "run.methods", "no repeated names", list(r.methods))
     _need(d.episodes >= 1, "demos.episodes", "an integer >= 1", d.episodes)
     _need(d.source in DEMO_SOURCES, "demos.source", f"one of {DEMO_SOURCES}", d.source)
+    _need(d.observe_steps >= 0, "demos.observe_steps", "an integer >= 0", d.observe_steps)
     for name in ("num_envs", "env_steps", "batch_size", "updates_per_step", "chunk_steps", "checkpoint_every",
                  "keep_checkpoints"):  # fmt: skip
         _need(getattr(t, name) >= 1, f"train.{name}", "an integer >= 1", getattr(t, name))

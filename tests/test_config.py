@@ -76,6 +76,8 @@ def test_overrides_are_typed_and_checked():
         parse_override("env_steps=3")
     with pytest.raises(ConfigError, match="demos.source"):
         load_config(None, ["demos.source=keyboard"])
+    with pytest.raises(ConfigError, match="demos.observe_steps"):
+        load_config(None, ["demos.observe_steps=-1"])
 
 
 def test_round_trip_through_toml(tmp_path):

@@ -49,6 +49,18 @@ def test_no_lane_change_command_while_one_is_under_way(env, params):
     assert int(expert_action(clear, params, env.config)) == actions.LANE_RIGHT
 
 
+def test_observing_expert_looks_before_its_first_lane_change(env, params):
+    _, state = env.reset(jax.random.key(1), params)
+    v = state.vehicles
+    clear = state.replace(vehicles=v.replace(x=v.x.at[1:].add(-1e4), speed=v.speed.at[1:].set(1.0)))
+    watching = ExpertParams.default().replace(observe_steps=jnp.asarray(2, jnp.int32))
+    decide = jax.jit(lambda s, e: expert_action(s, params, env.config, e))
+    assert int(decide(clear, ExpertParams.default())) == actions.LANE_RIGHT
+    assert int(decide(clear, watching)) != actions.LANE_RIGHT
+    assert int(decide(clear.replace(step=jnp.asarray(1, jnp.int32)), watching)) != actions.LANE_RIGHT
+    assert int(decide(clear.replace(step=jnp.asarray(2, jnp.int32)), watching)) == actions.LANE_RIGHT
+
+
 def test_expert_waits_for_a_car_alongside(env, params):
     from conftest import clear_traffic, place_vehicle
 

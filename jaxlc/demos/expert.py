@@ -9,6 +9,10 @@ Each decision it looks at the lane to its right (the next lane toward the should
 * speed adjustment - otherwise it opens or reaches a gap: it brakes to drop behind a
   slower vehicle alongside ahead or to let a faster one from behind pass, and
   accelerates to pull clear of a slower one alongside behind.
+* no lane change in the first ``observe_steps`` decisions of an episode: the learner's
+  first observation is one frame repeated (no speeds in it), and a demonstrator that
+  changes lanes at once, on speeds only it can know, teaches the learner to gamble;
+  with ``observe_steps`` >= 1 the demonstrator, like a human, looks before it moves;
 * no new command while a change is under way; in the shoulder lane and during changes
   it only steers its target speed toward ``cruise_speed``. When the distance left
   before the 240 m deadline gets short for the lanes still to cross, it slows down to
@@ -45,6 +49,7 @@ class ExpertParams:
     deadline_margin: jax.Array  # () m kept in hand before the goal distance
     hesitation: jax.Array  # () probability of postponing an acceptable change
     speed_noise: jax.Array  # () probability of a random speed command instead of maintain
+    observe_steps: jax.Array  # () int32 decisions of each episode before its first lane change
 
     @classmethod
     def default(cls) -> "ExpertParams":
@@ -53,6 +58,7 @@ class ExpertParams:
             front_margin=f(2.0), rear_margin=f(3.0), headway=f(0.3), min_ttc=f(3.0),
             cruise_speed=f(6.0), min_speed=f(12.0 * KMH), max_speed=f(46.0 * KMH),
             deadline_margin=f(20.0), hesitation=f(0.0), speed_noise=f(0.0),
+            observe_steps=jnp.asarray(0, jnp.int32),
         )  # fmt: skip
 
     @classmethod
@@ -114,7 +120,7 @@ def expert_action(
         & (worst_rear > expert.rear_margin + expert.headway * rear_speed)
         & ttc_ok(rear_gap, closing_rear)
     )
-    can_change = ~v.changing[EGO] & (v.lane[EGO] < config.shoulder_lane)
+    can_change = ~v.changing[EGO] & (v.lane[EGO] < config.shoulder_lane) & (state.step >= expert.observe_steps)
     go = can_change & front_ok & rear_ok
 
     # Speed: open or reach a gap when blocked, otherwise cruise.

@@ -78,4 +78,6 @@ def generate_demos(
         if progress is not None:
             progress(len(episodes))
     notes = "human-like expert" if human_like else "expert"
+    if int(expert.observe_steps) > 0:
+        notes += f", no lane change in an episode's first {int(expert.observe_steps)} decisions"
     return DemoSet.from_episodes(episodes, make_metadata(env.config, params, "expert", notes=notes))
