@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shutil
 from pathlib import Path
 
 import jax
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from jaxlc import collisions as collisions_cli
 from jaxlc import evaluate as evaluate_cli
 from jaxlc import train as train_cli
 from jaxlc.config import load_config
@@ -105,6 +107,20 @@ def test_evaluate_cli_reevaluates_a_saved_run(smoke_run):
     assert evaluation["episodes_per_seed"] == 2  # 3 per method over 2 seeds, rounded up
     assert all(r["episodes"] == 4 for r in evaluation["methods"].values())
     assert evaluate_cli.main([os.path.dirname(smoke_run)]) == 2
+
+
+def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
+    run_dir = str(tmp_path / "copy")  # a copy: the 2-process test compares the smoke run's file list
+    shutil.copytree(smoke_run, run_dir)
+    assert collisions_cli.main([run_dir]) == 0
+    evaluation = json.loads(Path(run_dir, "eval.json").read_text())
+    result = json.loads(Path(run_dir, "collisions.json").read_text())
+    assert set(result["policies"]) == set(evaluation["methods"]) | {"expert"}
+    for name, r in evaluation["methods"].items():
+        assert result["policies"][name]["episodes"] == r["episodes"]
+        assert result["policies"][name]["collisions"] == round(r["collision_rate"] * r["episodes"])
+    assert "| expert |" in Path(run_dir, "collisions.md").read_text()
+    assert collisions_cli.main([run_dir, "--episodes", "0"]) == 2
 
 
 def test_bad_command_line_values_are_reported(tmp_path, capsys):
