@@ -1,6 +1,6 @@
 """Demonstrations from the command line.
 
-    python -m jaxlc.demos generate --episodes 50 --seed 0 --out demos/expert.npz [--human-like]
+    python -m jaxlc.demos generate --episodes 50 --seed 0 --out demos/expert.npz [--human-like] [--observe-steps 1]
     python -m jaxlc.demos info demos/expert.npz [more.npz ...]
     python -m jaxlc.demos record --out demos/me.npz [--turn-based] [--append]
 """
@@ -19,17 +19,27 @@ from jaxlc.demos import format as demo_format
 
 
 def cmd_generate(args) -> int:
+    import jax.numpy as jnp
+
+    from jaxlc.demos.expert import ExpertParams
     from jaxlc.demos.generate import generate_demos
     from jaxlc.env import LaneChangeEnv
 
+    if args.observe_steps < 0:
+        print(f"error: --observe-steps must be >= 0, got {args.observe_steps}", file=sys.stderr)
+        return 2
     env = LaneChangeEnv()
+    expert = (ExpertParams.human_like() if args.human_like else ExpertParams.default()).replace(
+        observe_steps=jnp.asarray(args.observe_steps, jnp.int32)
+    )
     t0 = time.perf_counter()
 
     def progress(done):
         print(f"  {done}/{args.episodes} episodes ({time.perf_counter() - t0:.1f} s)", flush=True)
 
     demos = generate_demos(
-        env, env.default_params, jax.random.key(args.seed), args.episodes, human_like=args.human_like, progress=progress
+        env, env.default_params, jax.random.key(args.seed), args.episodes, expert=expert, human_like=args.human_like,
+        progress=progress,
     )
     demo_format.save(demos, args.out)
     print(summary(demos, args.out))
@@ -78,6 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("--out", default="demos/expert.npz")
     gen.add_argument("--human-like", action="store_true", help="reaction delay and occasional suboptimal choices")
+    gen.add_argument("--observe-steps", type=int, default=0,
+                     help="decisions the expert watches before its first lane change (the default config's demos: 1)")  # fmt: skip
     info = sub.add_parser("info", help="summarise demo files (and their merge)")
     info.add_argument("files", nargs="+")
     rec = sub.add_parser("record", help="drive yourself with the keyboard (W/S/A/D, space; Esc stops)")

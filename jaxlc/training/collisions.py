@@ -131,7 +131,7 @@ def classify(trace: Trace) -> dict:
 def diagnose_collisions(run_dir: str, episodes: int | None = None) -> dict:
     """Classify every policy's held-out collisions: the scenarios of the run's eval.json,
     or ``episodes`` per policy (split over the seeds) when given."""
-    from jaxlc.training.run import RunError, _bc_agent, arms, load_trained
+    from jaxlc.training.run import RunError, arms, bc_agent, load_trained
 
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
@@ -156,7 +156,7 @@ def diagnose_collisions(run_dir: str, episodes: int | None = None) -> dict:
             out["policies"][method] = classify(jax.tree.map(lambda x, idx=idx: x[idx], trace))
     seed_keys = ev.stack_keys(eval_seed, list(cfg.seeds))
     if run.bc_params is not None:
-        trace = trace_networks(env, params, _bc_agent(cfg), run.bc_params, seed_keys, per_seed, num_steps)
+        trace = trace_networks(env, params, bc_agent(cfg), run.bc_params, seed_keys, per_seed, num_steps)
         out["policies"]["bc"] = classify(trace)
     out["policies"]["expert"] = classify(trace_baseline(env, params, "expert", seed_keys, per_seed, num_steps))
     write_text_atomic(os.path.join(run_dir, "collisions.json"), json.dumps(out, indent=2) + "\n")

@@ -90,7 +90,7 @@ def _demo_summary(demos) -> str:
 
 
 # --- behaviour cloning -----------------------------------------------------------------------
-def _bc_agent(cfg: Config):
+def bc_agent(cfg: Config):
     """BC trains one network of the D3QN architecture (never a twin pair)."""
     return dataclasses.replace(cfg.agent_config(), twin=False)
 
@@ -107,7 +107,7 @@ def train_bc_seeds(cfg: Config, demos) -> tuple:
     acts = jnp.asarray(demos.actions, jnp.int32)
     keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), 1) for s in cfg.seeds])
     b = cfg.bc
-    params, _, accs = _train_bc_members(keys, obs, acts, jnp.float32(b.learning_rate), _bc_agent(cfg), b.batch_size,
+    params, _, accs = _train_bc_members(keys, obs, acts, jnp.float32(b.learning_rate), bc_agent(cfg), b.batch_size,
                                         b.num_steps)  # fmt: skip
     return params, np.asarray(accs[:, -100:].mean(axis=1))
 
@@ -115,7 +115,7 @@ def train_bc_seeds(cfg: Config, demos) -> tuple:
 def _bc_like(cfg: Config, demos):
     """Host (numpy) zeros shaped like the stacked BC networks: BC parameters are saved and
     restored as host arrays (every process of a multi-process run holds them whole)."""
-    agent = _bc_agent(cfg)
+    agent = bc_agent(cfg)
     obs = jnp.zeros((1,) + cfg.make_env().observation_shape, jnp.uint8)
     one = jax.eval_shape(lambda k: agent.network().init(k, obs), jax.random.PRNGKey(0))
     return jax.tree.map(lambda x: np.zeros((len(cfg.seeds),) + x.shape, x.dtype), one)
@@ -276,7 +276,7 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
             out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
     if bc_params is not None:
         keys = ev.stack_keys(cfg.eval.seed, seeds)
-        outcomes = ev.evaluate_networks(env, params, _bc_agent(cfg), bc_params, keys, episodes)
+        outcomes = ev.evaluate_networks(env, params, bc_agent(cfg), bc_params, keys, episodes)
         out["methods"]["bc"] = ev.summarize(outcomes, seeds)
     keys = ev.stack_keys(cfg.eval.seed, seeds)
     for name in cfg.eval.baselines:
@@ -304,7 +304,7 @@ def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict],
     if best is not None:
         seed = cfg.seeds[0]
         if best == "bc":
-            net, agent = jax.tree.map(lambda x: x[0], bc_params), _bc_agent(cfg)
+            net, agent = jax.tree.map(lambda x: x[0], bc_params), bc_agent(cfg)
         else:
             i = members.index((best, seed))
             net, agent = jax.tree.map(lambda x: x[i], rl_params), cfg.agent_config()
