@@ -42,7 +42,7 @@ def expert_policy(env: LaneChangeEnv, human_like: bool = False) -> Policy:
     """The rule-based expert of ``jaxlc.demos.expert`` as a policy."""
     from jaxlc.demos.expert import ExpertParams, expert_action
 
-    expert = ExpertParams.human_like() if human_like else ExpertParams.default()
+    expert = ExpertParams.of(human_like)
 
     def policy(key, obs, state, params):
         del obs

@@ -51,7 +51,7 @@ def test_replay_agrees_with_the_evaluation(env, params):
     evaluation's, each one during the ego's own change, and every episode began one."""
     key = jax.random.key(11)
     steps = int(params.max_steps)
-    trace = jax.jit(lambda k: trace_baseline(env, params, "right", k[None], 64, steps))(key)
+    trace = trace_baseline(env, params, "right", key[None], 64, steps)
     outcomes = jax.jit(lambda k: episode_outcomes(env, always_right_policy, k, params, 64))(key)
     np.testing.assert_array_equal(np.asarray(trace.collision[0]).any(0), np.asarray(outcomes.collision))
     r = classify(trace)

@@ -19,9 +19,6 @@ from jaxlc.demos import format as demo_format
 
 
 def cmd_generate(args) -> int:
-    import jax.numpy as jnp
-
-    from jaxlc.demos.expert import ExpertParams
     from jaxlc.demos.generate import generate_demos
     from jaxlc.env import LaneChangeEnv
 
@@ -29,17 +26,14 @@ def cmd_generate(args) -> int:
         print(f"error: --observe-steps must be >= 0, got {args.observe_steps}", file=sys.stderr)
         return 2
     env = LaneChangeEnv()
-    expert = (ExpertParams.human_like() if args.human_like else ExpertParams.default()).replace(
-        observe_steps=jnp.asarray(args.observe_steps, jnp.int32)
-    )
     t0 = time.perf_counter()
 
     def progress(done):
         print(f"  {done}/{args.episodes} episodes ({time.perf_counter() - t0:.1f} s)", flush=True)
 
     demos = generate_demos(
-        env, env.default_params, jax.random.key(args.seed), args.episodes, expert=expert, human_like=args.human_like,
-        progress=progress,
+        env, env.default_params, jax.random.key(args.seed), args.episodes, human_like=args.human_like,
+        observe_steps=args.observe_steps, progress=progress,
     )
     demo_format.save(demos, args.out)
     print(summary(demos, args.out))

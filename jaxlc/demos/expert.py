@@ -66,6 +66,12 @@ class ExpertParams:
         """Slower to react (mean delay 1 s once a gap is acceptable) and less consistent."""
         return cls.default().replace(hesitation=jnp.float32(0.5), speed_noise=jnp.float32(0.1))
 
+    @classmethod
+    def of(cls, human_like: bool = False, observe_steps: int = 0) -> "ExpertParams":
+        """The default or human-like expert that watches ``observe_steps`` decisions first."""
+        expert = cls.human_like() if human_like else cls.default()
+        return expert.replace(observe_steps=jnp.asarray(observe_steps, jnp.int32))
+
 
 def target_lane_gaps(state: EnvState, config: EnvConfig):
     """Front and rear neighbours of the ego in the lane to its right.

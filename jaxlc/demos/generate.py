@@ -44,6 +44,7 @@ def generate_demos(
     num_episodes: int,
     expert: ExpertParams | None = None,
     human_like: bool = False,
+    observe_steps: int = 0,
     chunk_size: int = 256,
     progress=None,
 ) -> DemoSet:
@@ -51,11 +52,13 @@ def generate_demos(
 
     Episodes are run ``chunk_size`` at a time in one compiled program each; every
     episode ends within ``params.max_steps`` decisions, so nothing is cut short.
-    ``progress`` (optional) is called with the number of episodes done so far.
+    ``expert`` defaults to ``ExpertParams.of(human_like, observe_steps)``; ``human_like``
+    also feeds the expert its random key (hesitation, speed noise). ``progress``
+    (optional) is called with the number of episodes done so far.
     """
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
-    expert = (ExpertParams.human_like() if human_like else ExpertParams.default()) if expert is None else expert
+    expert = ExpertParams.of(human_like, observe_steps) if expert is None else expert
     steps = int(params.max_steps)
     chunk = min(chunk_size, num_episodes)
     run = jax.jit(

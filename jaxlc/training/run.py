@@ -27,7 +27,6 @@ import numpy as np
 from jaxlc.agent import bc as bc_lib
 from jaxlc.config import Config, dump_toml, dumps_toml, load_config, write_text_atomic
 from jaxlc.demos import format as demo_format
-from jaxlc.demos.expert import ExpertParams
 from jaxlc.demos.generate import generate_demos
 from jaxlc.training import evaluation as ev
 from jaxlc.training import hosts
@@ -66,12 +65,8 @@ def prepare_demos(cfg: Config, run_dir: str) -> demo_format.DemoSet | None:
         demos = demo_format.merge([demo_format.load(f, env.config, params) for f in cfg.demos.files])
     else:
         t0 = time.time()
-        human_like = cfg.demos.source == "human_like"
-        expert = (ExpertParams.human_like() if human_like else ExpertParams.default()).replace(
-            observe_steps=jnp.asarray(cfg.demos.observe_steps, jnp.int32)
-        )
-        demos = generate_demos(env, params, jax.random.PRNGKey(cfg.demos.seed), cfg.demos.episodes, expert=expert,
-                               human_like=human_like)  # fmt: skip
+        demos = generate_demos(env, params, jax.random.PRNGKey(cfg.demos.seed), cfg.demos.episodes,
+                               human_like=cfg.demos.source == "human_like", observe_steps=cfg.demos.observe_steps)  # fmt: skip
         _say(f"generated {demos.num_episodes} {cfg.demos.source} demonstrations in {time.time() - t0:.1f} s")
     if cfg.demos.drop_collisions:
         demos = demos.without_collisions()
