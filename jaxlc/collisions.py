@@ -4,7 +4,8 @@
 
 Replays the held-out scenarios of the run's eval.json for every policy and classifies
 each collision (during the ego's own lane change or not, the decision that change began
-at, the vehicle hit ahead or behind); writes collisions.json and collisions.md.
+at, the vehicle hit ahead or behind, whether the scripted expert would have begun that
+change); writes collisions.json and collisions.md.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=None,
                    help="held-out episodes per policy, split over its seeds (default: those of eval.json)")  # fmt: skip
     args = p.parse_args(argv)
-    from jaxlc.training.collisions import collision_table, diagnose_collisions
+    from jaxlc.training.collisions import collision_table, diagnose_collisions, expert_table
     from jaxlc.training.run import RunError
 
     try:
@@ -31,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(collision_table(result))
+    print()
+    print(expert_table(result))
     print(f"\n{time.time() - t0:.0f} s; report: {os.path.join(args.run_dir, 'collisions.md')}")
     return 0
 

@@ -4,26 +4,29 @@ must agree with the evaluation's own outcomes."""
 import jax
 import numpy as np
 
+from jaxlc.demos.expert import ExpertParams
 from jaxlc.policies import always_right_policy
 from jaxlc.rollout import episode_outcomes
 from jaxlc.training.collisions import Trace, classify, trace_baseline
 
 
-def _trace(changing, collision, dx, traffic_changing=None):
+def _trace(changing, collision, dx, traffic_changing=None, expert_go=None):
     changing = np.asarray(changing, bool)[None]  # (1, T, E)
     collision = np.asarray(collision, bool)[None]
     live = ~np.concatenate([np.zeros_like(collision[:, :1]), np.cumsum(collision, axis=1)[:, :-1] > 0], axis=1)
     dx = np.asarray(dx, np.float32)[None]  # (1, T, E, N)
     tc = np.zeros(dx.shape, bool) if traffic_changing is None else np.asarray(traffic_changing, bool)[None]
+    go = np.ones(changing.shape, bool) if expert_go is None else np.asarray(expert_go, bool)[None]
     return Trace(live=live, collision=collision, ego_changing=changing, dx=dx, dy=np.full(dx.shape, 2.0, np.float32),
-                 traffic_changing=tc)  # fmt: skip
+                 traffic_changing=tc, expert_go=go)  # fmt: skip
 
 
 def test_classify_a_handmade_trace():
     # Episode 0: a change begun at decision 1 that collides at decision 3 with the car
     # behind (dx -3). Episode 1: keeps its lane 2 decisions, then a change that finishes
     # safely. Episode 2: a change begun at decision 2, collides at decision 4 while the car
-    # ahead (dx +2) changes lanes too.
+    # ahead (dx +2) changes lanes too. The expert would have refused episode 2's change
+    # (and nothing else of the three).
     T, E = 6, 3
     changing = np.zeros((T, E), bool)
     changing[0:4, 0] = True
@@ -37,13 +40,18 @@ def test_classify_a_handmade_trace():
     dx[4, 2, 0] = 2.0
     tc = np.zeros((T, E, 2), bool)
     tc[4, 2, 0] = True
-    r = classify(_trace(changing, collision, dx, tc))
+    go = np.ones((T, E), bool)
+    go[1, 2] = False
+    go[3, 1] = False  # not where episode 1's change began: no effect
+    r = classify(_trace(changing, collision, dx, tc, go))
     assert r["episodes"] == 3 and r["collisions"] == 2
     assert r["kinds"] == {"during own lane change": 2, "hit a vehicle ahead": 1, "hit by / into a vehicle behind": 1,
                           "other vehicle changing lanes": 1}  # fmt: skip
     assert r["changes_begun_at_first_decision"] == {"changes": 1, "collisions": 1, "collision_rate": 1.0}
     assert r["changes_begun_later"] == {"changes": 2, "collisions": 1, "collision_rate": 0.5}
     assert r["fatal_change_start_decisions"] == [0, 1]
+    assert r["changes_the_expert_would_refuse"] == {"changes": 1, "collisions": 1, "collision_rate": 1.0}
+    assert r["changes_the_expert_would_begin"] == {"changes": 2, "collisions": 1, "collision_rate": 0.5}
 
 
 def test_replay_agrees_with_the_evaluation(env, params):
@@ -51,7 +59,7 @@ def test_replay_agrees_with_the_evaluation(env, params):
     evaluation's, each one during the ego's own change, and every episode began one."""
     key = jax.random.key(11)
     steps = int(params.max_steps)
-    trace = trace_baseline(env, params, "right", key[None], 64, steps)
+    trace = trace_baseline(env, params, "right", key[None], 64, steps, ExpertParams.default())
     outcomes = jax.jit(lambda k: episode_outcomes(env, always_right_policy, k, params, 64))(key)
     np.testing.assert_array_equal(np.asarray(trace.collision[0]).any(0), np.asarray(outcomes.collision))
     r = classify(trace)
@@ -59,3 +67,8 @@ def test_replay_agrees_with_the_evaluation(env, params):
     assert r["kinds"]["during own lane change"] == r["collisions"]
     assert r["changes_begun_at_first_decision"]["changes"] == 64
     assert len(r["fatal_change_start_decisions"]) == r["collisions"]
+    # The careless driver begins where the expert would not, and that is where it collides.
+    refused, begun = r["changes_the_expert_would_refuse"], r["changes_the_expert_would_begin"]
+    changes = r["changes_begun_at_first_decision"]["changes"] + r["changes_begun_later"]["changes"]
+    assert refused["changes"] + begun["changes"] == changes and refused["changes"] > 0
+    assert refused["collision_rate"] > begun["collision_rate"]

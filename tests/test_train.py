@@ -119,6 +119,10 @@ def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
     for name, r in evaluation["methods"].items():
         assert result["policies"][name]["episodes"] == r["episodes"]
         assert result["policies"][name]["collisions"] == round(r["collision_rate"] * r["episodes"])
+    # The reference expert's own changes all pass its gap check (it began some).
+    expert = result["policies"]["expert"]
+    assert expert["changes_the_expert_would_refuse"]["changes"] == 0
+    assert expert["changes_the_expert_would_begin"]["changes"] > 0
     assert "| expert |" in Path(run_dir, "collisions.md").read_text()
     assert collisions_cli.main([run_dir, "--episodes", "0"]) == 2
 

@@ -7,6 +7,10 @@ scenarios of its ``eval.json`` (same keys, same episode count, so the collision 
 are the same), decision by decision, and each collision is classified: did it happen
 during one of the ego's own lane changes, and at which decision did that change begin;
 was the vehicle it hit ahead or behind, and was that vehicle changing lanes itself.
+Each lane change is also checked against the scripted expert's gap acceptance in the
+state it began in (on the simulator's exact positions and speeds): would the expert have
+begun a change there? A collision in a change the expert would have refused is a
+decision the learner got wrong, not a situation no driver could have handled.
 
 The first decision of an episode matters on its own: the observation then is one frame
 repeated (nothing in it moves), so the speeds of the vehicles in the target lane cannot
@@ -25,7 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxlc import actions
 from jaxlc.config import write_text_atomic
+from jaxlc.demos.expert import ExpertParams, expert_action
 from jaxlc.env import LaneChangeEnv
 from jaxlc.policies import Policy, make_policy
 from jaxlc.sim.params import EnvParams
@@ -43,16 +49,19 @@ class Trace:
     dx: jax.Array  # (T, E, N) m, traffic x minus ego x after this decision
     dy: jax.Array  # (T, E, N) m, traffic y minus ego y
     traffic_changing: jax.Array  # (T, E, N) bool
+    expert_go: jax.Array  # (T, E) bool, the expert would command a lane change in this decision's state
 
 
 def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: EnvParams, num_episodes: int,
-                   num_steps: int) -> Trace:  # fmt: skip
+                   num_steps: int, expert: ExpertParams) -> Trace:  # fmt: skip
     """``num_steps`` decisions (at least params.max_steps) of one episode per env; the
-    scenarios are those of ``rollout.episode_outcomes`` for the same key."""
+    scenarios are those of ``rollout.episode_outcomes`` for the same key. ``expert`` is
+    the demonstrator whose verdict on each state is recorded."""
     k_reset, k_run = jax.random.split(key)
     obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(k_reset, num_episodes), params)
     step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
     act = jax.vmap(policy, in_axes=(0, 0, 0, None))
+    expert_go = jax.vmap(lambda s: expert_action(s, params, env.config, expert) == actions.LANE_RIGHT)
 
     def body(carry, k):
         obs, state, done = carry
@@ -64,6 +73,7 @@ def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: E
         record = Trace(
             live=live, collision=live & info["collision"], ego_changing=v.changing[:, EGO],
             dx=v.x[:, 1:] - v.x[:, EGO, None], dy=v.y[:, 1:] - v.y[:, EGO, None], traffic_changing=v.changing[:, 1:],
+            expert_go=expert_go(state),
         )  # fmt: skip
         keep = lambda n, o: jnp.where(live.reshape((-1,) + (1,) * (n.ndim - 1)), n, o)
         return (keep(obs2, obs), jax.tree.map(keep, state2, state), done | terminated | truncated), record
@@ -74,22 +84,23 @@ def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: E
 
 
 @functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes", "num_steps"))
-def trace_networks(env, params, agent_config, stacked_params, keys, episodes: int, num_steps: int) -> Trace:
+def trace_networks(env, params, agent_config, stacked_params, keys, episodes: int, num_steps: int,
+                   expert: ExpertParams) -> Trace:  # fmt: skip
     """Traces of M greedy networks, network i on ``keys[i]``'s scenarios: (M, T, E, ...)."""
-    one = lambda p, k: trace_episodes(env, ev.greedy_policy(p, agent_config), k, params, episodes, num_steps)
+    one = lambda p, k: trace_episodes(env, ev.greedy_policy(p, agent_config), k, params, episodes, num_steps, expert)
     return jax.vmap(one)(stacked_params, keys)
 
 
 @functools.partial(jax.jit, static_argnames=("env", "name", "episodes", "num_steps"))
-def trace_baseline(env, params, name: str, keys, episodes: int, num_steps: int) -> Trace:
+def trace_baseline(env, params, name: str, keys, episodes: int, num_steps: int, expert: ExpertParams) -> Trace:
     policy = make_policy(name, env)
-    return jax.vmap(lambda k: trace_episodes(env, policy, k, params, episodes, num_steps))(keys)
+    return jax.vmap(lambda k: trace_episodes(env, policy, k, params, episodes, num_steps, expert))(keys)
 
 
 def classify(trace: Trace) -> dict:
     """Counts over the leading (member or seed) axis and the episodes of ``trace``."""
     t = jax.tree.map(np.asarray, trace)
-    live, coll, changing = t.live, t.collision, t.ego_changing  # (S, T, E)
+    live, coll, changing, expert_go = t.live, t.collision, t.ego_changing, t.expert_go  # (S, T, E)
     before = np.concatenate([np.zeros_like(changing[:, :1]), changing[:, :-1]], axis=1)
     starts = live & changing & ~before  # a lane change began at this decision
     start_step = np.where(starts, np.arange(live.shape[1])[None, :, None], -1)
@@ -99,7 +110,7 @@ def classify(trace: Trace) -> dict:
     later = {"changes": 0, "collisions": 0}
     kinds = {"during own lane change": 0, "hit a vehicle ahead": 0, "hit by / into a vehicle behind": 0,
              "other vehicle changing lanes": 0}  # fmt: skip
-    fatal_start = []
+    fatal_start, fatal_refused = [], 0
     s_idx, t_idx, e_idx = np.nonzero(coll)
     for s, i, e in zip(s_idx, t_idx, e_idx):
         d = np.hypot(t.dx[s, i, e], t.dy[s, i, e])
@@ -109,12 +120,16 @@ def classify(trace: Trace) -> dict:
         kinds["hit a vehicle ahead" if t.dx[s, i, e, j] > 0 else "hit by / into a vehicle behind"] += 1
         kinds["other vehicle changing lanes"] += bool(t.traffic_changing[s, i, e, j])
         if own_change:
-            fatal_start.append(int(current_start[s, i, e]))
+            start = int(current_start[s, i, e])
+            fatal_start.append(start)
+            fatal_refused += int(start >= 0 and not expert_go[s, start, e])
     n_starts_first = int(starts[:, 0].sum())
     first["changes"], later["changes"] = n_starts_first, int(starts.sum()) - n_starts_first
     first["collisions"] = sum(1 for u in fatal_start if u == 0)
     later["collisions"] = len(fatal_start) - first["collisions"]
-    for part in (first, later):
+    refused = {"changes": int((starts & ~expert_go).sum()), "collisions": fatal_refused}
+    accepted = {"changes": int((starts & expert_go).sum()), "collisions": len(fatal_start) - fatal_refused}
+    for part in (first, later, refused, accepted):
         part["collision_rate"] = part["collisions"] / part["changes"] if part["changes"] else 0.0
     episodes = int(live[:, 0].sum())
     return {
@@ -123,6 +138,8 @@ def classify(trace: Trace) -> dict:
         "kinds": kinds,
         "changes_begun_at_first_decision": first,
         "changes_begun_later": later,
+        "changes_the_expert_would_refuse": refused,
+        "changes_the_expert_would_begin": accepted,
         "episodes_changing_at_first_decision": n_starts_first / max(episodes, 1),
         "fatal_change_start_decisions": sorted(fatal_start),
     }
@@ -147,18 +164,19 @@ def diagnose_collisions(run_dir: str, episodes: int | None = None) -> dict:
     if episodes is not None:
         per_seed = -(-episodes // len(cfg.seeds))
     num_steps = int(params.max_steps)
+    expert = ExpertParams.default()  # its gap acceptance only: no observe_steps wait
     out = {"episodes_per_seed": per_seed, "eval_seed": eval_seed, "policies": {}}
     if run.rl_params is not None:
         keys = jnp.stack([ev.eval_key(eval_seed, s) for _, s in run.members])
-        trace = trace_networks(env, params, cfg.agent_config(), run.rl_params, keys, per_seed, num_steps)
+        trace = trace_networks(env, params, cfg.agent_config(), run.rl_params, keys, per_seed, num_steps, expert)
         for method in arms(run.members):
             idx = np.array([i for i, (m, _) in enumerate(run.members) if m == method])
             out["policies"][method] = classify(jax.tree.map(lambda x, idx=idx: x[idx], trace))
     seed_keys = ev.stack_keys(eval_seed, list(cfg.seeds))
     if run.bc_params is not None:
-        trace = trace_networks(env, params, bc_agent(cfg), run.bc_params, seed_keys, per_seed, num_steps)
+        trace = trace_networks(env, params, bc_agent(cfg), run.bc_params, seed_keys, per_seed, num_steps, expert)
         out["policies"]["bc"] = classify(trace)
-    out["policies"]["expert"] = classify(trace_baseline(env, params, "expert", seed_keys, per_seed, num_steps))
+    out["policies"]["expert"] = classify(trace_baseline(env, params, "expert", seed_keys, per_seed, num_steps, expert))
     write_text_atomic(os.path.join(run_dir, "collisions.json"), json.dumps(out, indent=2) + "\n")
     write_text_atomic(os.path.join(run_dir, "collisions.md"), collision_report(out) + "\n")
     return out
@@ -182,6 +200,19 @@ def collision_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def expert_table(result: dict) -> str:
+    """Lane changes split by the expert's verdict on the state each began in."""
+    pct = lambda part: f"{part['collisions']} ({100 * part['collision_rate']:.1f} %) of {part['changes']}"
+    lines = [
+        "| policy | changes the expert would refuse: collided | changes the expert would begin: collided |",
+        "| --- | --- | --- |",
+    ]
+    for name, r in result["policies"].items():
+        lines.append(f"| {name} | {pct(r['changes_the_expert_would_refuse'])} "
+                     f"| {pct(r['changes_the_expert_would_begin'])} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def collision_report(result: dict) -> str:
     lines = [
         "# Where the collisions come from",
@@ -199,4 +230,11 @@ def collision_report(result: dict) -> str:
         k = r["kinds"]
         lines.append(f"| {name} | {k['hit a vehicle ahead']} | {k['hit by / into a vehicle behind']} "
                      f"| {k['other vehicle changing lanes']} |")  # fmt: skip
+    lines += [
+        "",
+        ("The expert's verdict on the state each lane change began in (its gap acceptance on the simulator's "
+         "exact positions and speeds; no observe wait):"),
+        "",
+        expert_table(result),
+    ]
     return "\n".join(lines)
