@@ -11,13 +11,21 @@ from jaxlc.config import Config, ConfigError, dump_toml, load_config, parse_over
 CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
 
 
-@pytest.mark.parametrize("name", ["default", "paper", "smoke"])
+@pytest.mark.parametrize("name", ["default", "quick", "paper", "smoke"])
 def test_shipped_configs_load_and_validate(name):
     cfg = load_config(os.path.join(CONFIGS, f"{name}.toml"))
     assert cfg.run.name == name
     assert cfg.num_chunks >= 1
     cfg.agent_config()  # builds a valid D3QNConfig
     assert cfg.replay.capacity >= cfg.train.num_envs
+
+
+@pytest.mark.parametrize("name", ["default", "quick"])
+def test_step_size_decays_over_exactly_the_run(name):
+    """lr_decay_steps is a count of updates, not env steps: when env_steps changes it must
+    follow, or the step size stops decaying early or never reaches its final value."""
+    cfg = load_config(os.path.join(CONFIGS, f"{name}.toml"))
+    assert cfg.hyper.lr_decay_steps == cfg.num_chunks * cfg.train.chunk_steps * cfg.train.updates_per_step
 
 
 def test_paper_config_has_table_2_values():
