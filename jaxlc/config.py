@@ -6,7 +6,8 @@
 Every section of the file is one dataclass below; a key that is not a field, a value of
 the wrong type, or a value out of range is a ``ConfigError`` that names
 ``section.key`` and says what is allowed. Sections and keys left out keep their
-defaults, so a config file only says what differs. ``dump_toml`` writes the resolved
+defaults, so a config file only says what differs; a top-level ``base = "default.toml"``
+starts from another file instead. ``dump_toml`` writes the resolved
 config (every field) so a run directory records exactly what ran.
 """
 
@@ -348,17 +349,37 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return section, key, value
 
 
+def _read_toml(path: str | os.PathLike, chain: tuple[str, ...] = ()) -> dict:
+    """The file's tables, on top of those of its ``base = "other.toml"`` (a path relative
+    to the file) if it names one: a config that only says how it differs from another."""
+    where = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {where!r} does not exist") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"config file {where!r} is not valid TOML: {err}") from None
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"{where}: base must be the path of another config file, got {base!r}")
+    base_path = os.path.normpath(os.path.join(os.path.dirname(where), base))
+    if base_path in chain + (os.path.normpath(where),):
+        raise ConfigError(f"{where}: base {base!r} leads back to a file already in the chain {list(chain)}")
+    merged = _read_toml(base_path, chain + (os.path.normpath(where),))
+    for name, table in data.items():
+        if isinstance(table, dict) and isinstance(merged.get(name), dict):
+            merged[name] = {**merged[name], **table}
+        else:
+            merged[name] = table
+    return merged
+
+
 def load_config(path: str | os.PathLike | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
     """Read a TOML file (None: every default), apply ``section.key=value`` overrides, validate."""
-    data: dict = {}
-    if path is not None:
-        try:
-            with open(path, "rb") as f:
-                data = tomllib.load(f)
-        except FileNotFoundError:
-            raise ConfigError(f"config file {os.fspath(path)!r} does not exist") from None
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"config file {os.fspath(path)!r} is not valid TOML: {err}") from None
+    data: dict = {} if path is None else _read_toml(path)
     for text in overrides:
         section, key, value = parse_override(text)
         data.setdefault(section, {})

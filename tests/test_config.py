@@ -100,3 +100,31 @@ def test_defaults_are_frozen():
     cfg = Config()
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.train.batch_size = 3  # type: ignore[misc]
+
+
+def test_base_config_is_inherited_key_by_key(tmp_path):
+    (tmp_path / "parent.toml").write_text('[run]\nname = "parent"\nseeds = 4\n[train]\nenv_steps = 5000\nbatch_size = 16\n')
+    (tmp_path / "sub").mkdir()
+    child = tmp_path / "sub" / "child.toml"
+    child.write_text('base = "../parent.toml"\n[train]\nenv_steps = 3000\n')
+    cfg = load_config(child, ["train.batch_size=8"])
+    assert (cfg.run.name, cfg.run.seeds) == ("parent", 4)  # from the base
+    assert (cfg.train.env_steps, cfg.train.batch_size) == (3000, 8)  # the child's key, then the override
+    child.write_text('base = "nowhere.toml"\n')
+    with pytest.raises(ConfigError, match="nowhere.toml"):
+        load_config(child)
+    (tmp_path / "parent.toml").write_text('base = "sub/child.toml"\n')
+    child.write_text('base = "../parent.toml"\n')
+    with pytest.raises(ConfigError, match="leads back"):
+        load_config(child)
+
+
+def test_quick_config_is_the_default_with_a_third_of_the_steps():
+    """Only the run's name and length (and what scales with it) differ."""
+    quick, default = (load_config(os.path.join(CONFIGS, f"{n}.toml")) for n in ("quick", "default"))
+    assert quick.train.env_steps * 3 == default.train.env_steps and quick.run.name == "quick"
+    unscaled = lambda c: dataclasses.replace(
+        c, run=default.run, train=dataclasses.replace(c.train, env_steps=0),
+        hyper=dataclasses.replace(c.hyper, lr_decay_steps=0), bc=dataclasses.replace(c.bc, num_steps=0),
+    )  # fmt: skip
+    assert unscaled(quick) == unscaled(default)
