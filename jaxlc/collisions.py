@@ -22,7 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=None,
                    help="held-out episodes per policy, split over its seeds (default: those of eval.json)")  # fmt: skip
     args = p.parse_args(argv)
-    from jaxlc.training.collisions import collision_table, diagnose_collisions, expert_table
+    from jaxlc.training.collisions import collision_table, diagnose_collisions, expert_table, failed_check_table
     from jaxlc.training.run import RunError
 
     try:
@@ -34,6 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     print(collision_table(result))
     print()
     print(expert_table(result))
+    print()
+    print(failed_check_table(result))
     print(f"\n{time.time() - t0:.0f} s; report: {os.path.join(args.run_dir, 'collisions.md')}")
     return 0
 

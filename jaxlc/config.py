@@ -32,8 +32,10 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-METHODS = ("d3qn_demo", "d3qn", "bc")
-RL_METHODS = ("d3qn_demo", "d3qn")
+PAPER_METHODS = ("d3qn_demo", "d3qn", "bc")  # the paper's Table 3
+METHODS = PAPER_METHODS + ("d3qn_dagger",)  # and d3qn_demo with the expert labelling its own states
+RL_METHODS = ("d3qn_demo", "d3qn", "d3qn_dagger")
+DEMO_METHODS = ("d3qn_demo", "bc", "d3qn_dagger")  # methods that learn from the demonstrations
 DEMO_SOURCES = ("expert", "human_like")
 
 
@@ -46,7 +48,7 @@ class RunSection:
     name: str = "default"
     seeds: int = 3  # training seeds per method
     first_seed: int = 0  # seeds are first_seed .. first_seed + seeds - 1
-    methods: tuple[str, ...] = METHODS
+    methods: tuple[str, ...] = PAPER_METHODS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,6 +101,7 @@ class HyperSection:
     margin: float = 0.8
     margin_weight: float = 0.0
     l2_weight: float = 0.0
+    teacher_margin_weight: float = 1.0  # d3qn_dagger only: the margin loss on its own, expert-labelled transitions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,6 +124,17 @@ class BCSection:
 
 
 @dataclasses.dataclass(frozen=True)
+class TeacherSection:
+    """The gap acceptance of the expert that labels d3qn_dagger's own transitions (the
+    demonstrator's rule, jaxlc.demos.expert; these defaults are the demonstrator's own)."""
+
+    front_margin: float = 2.0  # m of bumper gap to the target lane's front vehicle
+    rear_margin: float = 3.0  # m to its rear vehicle
+    headway: float = 0.3  # s, the gaps grow with speed by this much
+    min_ttc: float = 3.0  # s, both TTCs in the target lane must stay above it
+
+
+@dataclasses.dataclass(frozen=True)
 class EvalSection:
     episodes: int = 1000  # held-out episodes per method, split evenly over its seeds (rounded up)
     seed: int = 9_000_000  # scenario seed of the held-out episodes (the same for every method)
@@ -140,6 +154,7 @@ SECTIONS = {
     "hyper": HyperSection,
     "replay": ReplaySection,
     "bc": BCSection,
+    "teacher": TeacherSection,
     "eval": EvalSection,
 }
 
@@ -155,6 +170,7 @@ class Config:
     hyper: HyperSection = HyperSection()
     replay: ReplaySection = ReplaySection()
     bc: BCSection = BCSection()
+    teacher: TeacherSection = TeacherSection()
     eval: EvalSection = EvalSection()
 
     # --- what the rest of the code consumes --------------------------------------------
@@ -173,6 +189,14 @@ class Config:
 
     def hyper_params(self) -> D3QNHyper:
         return D3QNHyper.paper(**dataclasses.asdict(self.hyper))
+
+    def teacher_params(self):
+        """The labelling expert (jaxlc.demos.expert.ExpertParams): the deterministic
+        demonstrator, watching ``demos.observe_steps`` decisions first, with [teacher]'s gaps."""
+        from jaxlc.demos.expert import ExpertParams
+
+        expert = ExpertParams.of(human_like=False, observe_steps=self.demos.observe_steps)
+        return expert.replace(**{k: jnp.asarray(v, jnp.float32) for k, v in dataclasses.asdict(self.teacher).items()})
 
     @property
     def rl_methods(self) -> tuple[str, ...]:
@@ -244,7 +268,7 @@ def _validate(cfg: Config) -> None:
     _need(h.epsilon_decay_steps >= 1, "hyper.epsilon_decay_steps", ">= 1", h.epsilon_decay_steps)
     _need(h.huber_delta > 0, "hyper.huber_delta", "> 0", h.huber_delta)
     _need(0 < h.polyak_tau <= 1, "hyper.polyak_tau", "in (0, 1]", h.polyak_tau)
-    for name in ("margin", "margin_weight", "l2_weight"):
+    for name in ("margin", "margin_weight", "l2_weight", "teacher_margin_weight"):
         _need(getattr(h, name) >= 0, f"hyper.{name}", ">= 0", getattr(h, name))
     _need(rp.mode in MODES, "replay.mode", f"one of {MODES}", rp.mode)
     _need(0 <= rp.demo_share <= 1, "replay.demo_share", "in [0, 1]", rp.demo_share)
@@ -256,6 +280,8 @@ def _validate(cfg: Config) -> None:
     _need(b.learning_rate > 0, "bc.learning_rate", "> 0", b.learning_rate)
     _need(b.batch_size >= 1, "bc.batch_size", "an integer >= 1", b.batch_size)
     _need(b.num_steps >= 1, "bc.num_steps", "an integer >= 1", b.num_steps)
+    for name in ("front_margin", "rear_margin", "headway", "min_ttc"):
+        _need(getattr(cfg.teacher, name) >= 0, f"teacher.{name}", ">= 0", getattr(cfg.teacher, name))
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
     from jaxlc.policies import POLICIES
 

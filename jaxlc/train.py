@@ -1,7 +1,7 @@
 """Train, evaluate and report a sweep: ``python -m jaxlc.train [--config configs/default.toml]``.
 
-    python -m jaxlc.train                                  # the default config (~40 min on 2 CPU cores)
-    python -m jaxlc.train --config configs/quick.toml      # a third of its env steps (~12 min)
+    python -m jaxlc.train                                  # the default config (~56 min on 2 CPU cores)
+    python -m jaxlc.train --config configs/quick.toml      # a third of its env steps (~18 min)
     python -m jaxlc.train --config configs/paper.toml      # the paper's protocol
     python -m jaxlc.train --seeds 5 --methods d3qn_demo,d3qn --set train.env_steps=60000
     python -m jaxlc.train --demos my_demos.npz             # human (or expert) demonstration files
@@ -28,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n", 2)[2])  # fmt: skip
     p.add_argument("--config", default=None, help="TOML config (default: configs/default.toml)")
     p.add_argument("--seeds", type=int, default=None, help="number of seeds (run.seeds)")
-    p.add_argument("--methods", default=None, help="comma-separated: d3qn_demo,d3qn,bc (run.methods)")
+    p.add_argument("--methods", default=None, help="comma-separated, from d3qn_demo,d3qn,bc,d3qn_dagger (run.methods)")
     p.add_argument("--demos", default=None, help="comma-separated demo files (demos.files); default: generated")
     p.add_argument("--out", default=None, help="run directory (default: runs/<run.name>)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",

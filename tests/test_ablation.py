@@ -46,6 +46,7 @@ def test_study_values_are_checked():
         ("hyper", None, "no default arms"),
         ("hyper", "gamma=0.9;gama=0.95", "'gama' is not a D3QN hyperparameter"),
         ("hyper", "gamma=high", "'gamma=high' is not field=number"),
+        ("hyper", "teacher.min_tc=4", "'teacher.min_tc' is not a D3QN hyperparameter"),
     ]:
         with pytest.raises(RunError, match=match):
             parse_values(study, text)
@@ -80,6 +81,12 @@ def test_arms_change_only_their_field_and_share_their_start():
     np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.gamma), np.repeat([cfg.hyper.gamma, 0.95], 2), rtol=1e-6)
     lr = np.repeat([cfg.hyper.learning_rate, 1e-3], 2)
     np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.learning_rate), lr, rtol=1e-6)
+    # teacher.* fields change the labelling expert; a teacher weight turns the labels on.
+    spec = "config;teacher_margin_weight=2,teacher.min_ttc=4"
+    taught = build_sweep(cfg, demos, study_arms("hyper", parse_values("hyper", spec)))
+    assert taught.program.agent.teacher_margin and not tuning.program.agent.teacher_margin
+    np.testing.assert_allclose(np.asarray(taught.hyper.d3qn.teacher_margin_weight), np.repeat([0.0, 2.0], 2))
+    np.testing.assert_allclose(np.asarray(taught.hyper.teacher.min_ttc), np.repeat([3.0, 4.0], 2))
     with pytest.raises(RunError, match="needs replay.mode 'ratio' or 'uniform'"):
         study_config(sampling, "demo_episodes", (1,))
 

@@ -1,5 +1,7 @@
 """D3QN pieces, the two convolutions, and behaviour cloning."""
 
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -114,6 +116,43 @@ def test_td_errors_match_a_hand_computation_on_the_network():
     np.testing.assert_allclose(td, want, rtol=1e-5, atol=1e-6)
     demo = np.asarray(batch.is_demo)
     assert float(loss) == pytest.approx(np.mean(want[demo] ** 2) + np.mean(want[~demo] ** 2), rel=1e-5)
+
+
+def test_teacher_margin_by_hand():
+    """The teacher term: the large margin toward teacher_action, averaged over labelled
+    agent samples only (demos have their own term, -1 = no label), times its weight."""
+    config = dataclasses.replace(TINY, teacher_margin=True)
+    state = d3qn.init(jax.random.key(4), config, (7, 7, 1))
+    labels = jnp.asarray([1, 1, 0, 0, 1, -1, 1, 0], jnp.int32)  # is_demo: even positions
+    batch = chain_batch().replace(teacher_action=labels)
+    hyper = d3qn.D3QNHyper.paper(teacher_margin_weight=2.0)
+    q = config.network().apply(state.params, batch.obs)
+    per = np.asarray(d3qn.large_margin(q, jnp.maximum(labels, 0), hyper.margin))
+    want = per[[1, 3, 7]].mean()  # agent rows with a label
+    base, _ = d3qn.loss_fn(state.params, state.target_params, batch, hyper, TINY)
+    loss, (_, metrics) = d3qn.loss_fn(state.params, state.target_params, batch, hyper, config)
+    assert float(metrics["margin_teacher"]) == pytest.approx(want, rel=1e-5)
+    assert float(loss) == pytest.approx(float(base) + 2.0 * want, rel=1e-5)
+    with pytest.raises(ValueError, match="teacher_action"):
+        d3qn.loss_fn(state.params, state.target_params, chain_batch(), hyper, config)
+
+
+def test_teacher_margin_overrules_the_td_loss_where_it_labels():
+    """On the chain, Q-learning prefers action 0 everywhere; a teacher that labels every
+    agent sample with action 1 makes action 1 greedy in those states (s1, s3: the chain's
+    agent rows) when weighted enough, and leaves the demo-only states (s0, s2) alone."""
+    config = dataclasses.replace(TINY, teacher_margin=True)
+    batch = chain_batch().replace(teacher_action=jnp.ones(8, jnp.int32))
+
+    @jax.jit
+    def greedy_after(weight):
+        hyper = d3qn.D3QNHyper.paper(learning_rate=3e-3, teacher_margin_weight=weight)
+        state = d3qn.init(jax.random.key(0), config, (7, 7, 1))
+        state, _ = jax.lax.scan(lambda s, _: (d3qn.update(s, batch, hyper, config)[0], None), state, None, length=800)
+        return d3qn.greedy(state.params, batch.obs[:4], config)
+
+    np.testing.assert_array_equal(greedy_after(0.0), [0, 0, 0, 0])
+    np.testing.assert_array_equal(greedy_after(5.0), [0, 1, 0, 1])
 
 
 def test_target_network_copies_on_period_and_moves_with_polyak():

@@ -10,15 +10,16 @@ from jaxlc.rollout import episode_outcomes
 from jaxlc.training.collisions import Trace, classify, trace_baseline
 
 
-def _trace(changing, collision, dx, traffic_changing=None, expert_go=None):
+def _trace(changing, collision, dx, traffic_changing=None, expert_go=None, expert_fails=None):
     changing = np.asarray(changing, bool)[None]  # (1, T, E)
     collision = np.asarray(collision, bool)[None]
     live = ~np.concatenate([np.zeros_like(collision[:, :1]), np.cumsum(collision, axis=1)[:, :-1] > 0], axis=1)
     dx = np.asarray(dx, np.float32)[None]  # (1, T, E, N)
     tc = np.zeros(dx.shape, bool) if traffic_changing is None else np.asarray(traffic_changing, bool)[None]
     go = np.ones(changing.shape, bool) if expert_go is None else np.asarray(expert_go, bool)[None]
+    fails = np.zeros(changing.shape + (6,), bool) if expert_fails is None else np.asarray(expert_fails, bool)[None]
     return Trace(live=live, collision=collision, ego_changing=changing, dx=dx, dy=np.full(dx.shape, 2.0, np.float32),
-                 traffic_changing=tc, expert_go=go)  # fmt: skip
+                 traffic_changing=tc, expert_go=go, expert_fails=fails)  # fmt: skip
 
 
 def test_classify_a_handmade_trace():
@@ -43,7 +44,10 @@ def test_classify_a_handmade_trace():
     go = np.ones((T, E), bool)
     go[1, 2] = False
     go[3, 1] = False  # not where episode 1's change began: no effect
-    r = classify(_trace(changing, collision, dx, tc, go))
+    fails = np.zeros((T, E, 6), bool)
+    fails[1, 2, [1, 5]] = True  # episode 2's refused change: front gap over the change, rear TTC
+    fails[3, 1, 0] = True  # not a change start: not counted
+    r = classify(_trace(changing, collision, dx, tc, go, fails))
     assert r["episodes"] == 3 and r["collisions"] == 2
     assert r["kinds"] == {"during own lane change": 2, "hit a vehicle ahead": 1, "hit by / into a vehicle behind": 1,
                           "other vehicle changing lanes": 1}  # fmt: skip
@@ -52,6 +56,9 @@ def test_classify_a_handmade_trace():
     assert r["fatal_change_start_decisions"] == [0, 1]
     assert r["changes_the_expert_would_refuse"] == {"changes": 1, "collisions": 1, "collision_rate": 1.0}
     assert r["changes_the_expert_would_begin"] == {"changes": 2, "collisions": 1, "collision_rate": 0.5}
+    by = r["refused_changes_by_failed_check"]
+    assert {c: v["changes"] for c, v in by.items() if v["changes"]} == {"front gap over the change": 1, "rear TTC": 1}
+    assert by["rear TTC"]["collisions"] == 1 and by["front gap"] == {"changes": 0, "collisions": 0}
 
 
 def test_replay_agrees_with_the_evaluation(env, params):
@@ -72,3 +79,12 @@ def test_replay_agrees_with_the_evaluation(env, params):
     changes = r["changes_begun_at_first_decision"]["changes"] + r["changes_begun_later"]["changes"]
     assert refused["changes"] + begun["changes"] == changes and refused["changes"] > 0
     assert refused["collision_rate"] > begun["collision_rate"]
+    # Every refused change failed at least one check; an accepted one none (the expert
+    # begins a change where it may and no check fails).
+    t = jax.tree.map(np.asarray, trace)
+    before = np.concatenate([np.zeros_like(t.ego_changing[:, :1]), t.ego_changing[:, :-1]], axis=1)
+    starts = t.live & t.ego_changing & ~before
+    assert t.expert_fails[starts & ~t.expert_go].any(-1).all()
+    assert not t.expert_fails[starts & t.expert_go].any()
+    by = r["refused_changes_by_failed_check"]
+    assert max(v["changes"] for v in by.values()) <= refused["changes"] <= sum(v["changes"] for v in by.values())

@@ -286,6 +286,29 @@ def test_empty_demo_store_is_vanilla_d3qn(rec):
         assert not bool(b.is_demo.any()), mode
 
 
+def test_teacher_labels_travel_with_their_transitions(rec, demos):
+    """A label stored with transition t comes back with it (after wrap-around too); a
+    demo's label is its own action; an add without labels stores -1 (none)."""
+    c = cfg(capacity=30)  # 10 per env: the 50 steps wrap around
+    labels = (rec["action"] * 7 + np.arange(rec["action"].shape[0])[:, None]) % 5  # (steps, N), not the action
+    state = R.init(c, jnp.asarray(rec["obs"][0]), demos)
+    unlabelled = R.init(c, jnp.asarray(rec["obs"][0]), demos)
+    for t in range(rec["obs"].shape[0]):
+        fields = (rec["action"][t], rec["reward"][t], rec["terminated"][t], rec["truncated"][t], rec["final"][t],
+                  rec["next"][t])  # fmt: skip
+        state = ADD(state, *fields, jnp.asarray(labels[t], jnp.int32))
+        unlabelled = ADD(unlabelled, *fields)
+    chex.assert_shape(state.teacher_action, (3, 10))
+    envs, ts = np.array([0, 1, 2, 2]), np.array([40, 45, 49, 41])
+    batch = GATHER(state, demos, np.zeros(4, bool), envs, ts)
+    np.testing.assert_array_equal(batch.teacher_action, labels[ts, envs])
+    assert (np.asarray(GATHER(unlabelled, demos, np.zeros(4, bool), envs, ts).teacher_action) == -1).all()
+    demo_batch = GATHER(state, demos, np.ones(3, bool), np.zeros(3, int), np.array([0, 4, 14]))
+    np.testing.assert_array_equal(demo_batch.teacher_action, np.asarray(demos.action)[[0, 4, 14]])
+    with pytest.raises(ValueError, match="teacher_action"):
+        R.add(state, *fields, jnp.zeros((2,), jnp.int32))
+
+
 def test_only_demos_before_the_first_add(demos):
     state = R.init(cfg(), jnp.zeros((3, H, W, K), jnp.uint8), demos)
     for mode in R.MODES:

@@ -13,11 +13,20 @@ samples contributes 0):
 
     L = mean_demo(td^2) + mean_agent(td^2)            (squared TD; Huber optional)
       + margin_weight * mean_demo(max_a [Q(s,a) + m [a != a_E]] - Q(s, a_E))  (DQfD, optional)
+      + teacher_margin_weight * mean_labelled_agent(the same, a_E = teacher_action)
+                                                       (``teacher_margin``, optional)
       + l2_weight * sum ||w||^2                        (optional)
 
 With prioritised replay the TD terms are weighted by the importance weights. With
 ``twin=True`` two networks are trained, each one's target evaluated by the other's
 target copy at its own greedy action (the paper's Eq. 3).
+
+The teacher term is DAgger's idea in DQfD's loss: demonstrations label only the
+demonstrator's states, so a learner that drifts into states no demo visits (a lane change
+into a gap the demonstrator would refuse) gets no signal there but the rare collision.
+A teacher that can be asked in any state (the scripted expert on the simulator state)
+labels the agent's own transitions as they are collected, and the margin pulls the
+learner's greedy action toward the teacher's there too.
 """
 
 from __future__ import annotations
@@ -48,6 +57,7 @@ class D3QNConfig:
     target_update: str = "period"  # or "polyak"
     target_period: int = 500  # updates between hard target copies ("period")
     max_grad_norm: float = 10.0
+    teacher_margin: bool = False  # the margin loss on labelled agent transitions too (needs Batch.teacher_action)
 
     def validate(self) -> "D3QNConfig":
         if self.loss not in LOSSES:
@@ -80,6 +90,7 @@ class D3QNHyper:
     margin: jax.Array  # () DQfD large margin (0.8)
     margin_weight: jax.Array  # () 0 disables the large-margin loss
     l2_weight: jax.Array  # () 0 disables L2 regularisation (DQfD: 1e-5)
+    teacher_margin_weight: jax.Array  # () the margin loss on teacher-labelled agent transitions (teacher_margin)
 
     @classmethod
     def paper(cls, **overrides) -> "D3QNHyper":
@@ -87,7 +98,7 @@ class D3QNHyper:
         values = dict(
             gamma=0.9, learning_rate=0.005, lr_decay_steps=1.0, lr_final_fraction=1.0, epsilon_start=1.0,
             epsilon_end=0.1, epsilon_decay_steps=10_000.0, huber_delta=1.0, polyak_tau=0.005, margin=0.8,
-            margin_weight=0.0, l2_weight=0.0,
+            margin_weight=0.0, l2_weight=0.0, teacher_margin_weight=0.0,
         )  # fmt: skip
         values.update(overrides)
         return cls(**{k: f(v) for k, v in values.items()})
@@ -105,6 +116,7 @@ class Batch:
     next_obs: jax.Array  # (B, H, W, K) uint8
     is_demo: jax.Array  # (B,) bool
     weight: jax.Array  # (B,) float32 importance weights (1 without prioritised replay)
+    teacher_action: jax.Array | None = None  # (B,) int32 a teacher's action for obs (-1: none); teacher_margin
 
 
 @struct.dataclass
@@ -183,8 +195,22 @@ def _single_loss(params, online_next_params, target_next_params, batch: Batch, h
     demo_td, agent_td = split_mean(batch.weight * per_sample, batch.is_demo)
     margin_demo, _ = split_mean(large_margin(q, batch.action, hyper.margin), batch.is_demo)
     loss = demo_td + agent_td + hyper.margin_weight * margin_demo + hyper.l2_weight * _l2(params)
-    metrics = {"loss": loss, "td_demo": demo_td, "td_agent": agent_td, "margin": margin_demo, "q_mean": jnp.mean(q_taken)}
-    return loss, (td, metrics)
+    metrics = {"td_demo": demo_td, "td_agent": agent_td, "margin": margin_demo, "q_mean": jnp.mean(q_taken)}
+    if config.teacher_margin:
+        margin_teacher = teacher_margin(q, batch, hyper.margin)
+        loss = loss + hyper.teacher_margin_weight * margin_teacher
+        metrics["margin_teacher"] = margin_teacher
+    return loss, (td, metrics | {"loss": loss})
+
+
+def teacher_margin(q: jax.Array, batch: Batch, margin: jax.Array) -> jax.Array:
+    """() mean large-margin loss toward ``batch.teacher_action`` over the labelled agent
+    samples (demos have their own term; -1 = unlabelled); 0 when none is labelled."""
+    if batch.teacher_action is None:
+        raise ValueError("D3QNConfig.teacher_margin needs Batch.teacher_action (the replay buffer's labels)")
+    labelled = (~batch.is_demo & (batch.teacher_action >= 0)).astype(jnp.float32)
+    per_sample = large_margin(q, jnp.maximum(batch.teacher_action, 0), margin)
+    return jnp.sum(labelled * per_sample) / jnp.maximum(jnp.sum(labelled), 1.0)
 
 
 def loss_fn(params, target_params, batch: Batch, hyper: D3QNHyper, config: D3QNConfig):

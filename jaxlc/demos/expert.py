@@ -94,6 +94,37 @@ def target_lane_gaps(state: EnvState, config: EnvConfig):
     )  # fmt: skip
 
 
+GAP_CHECKS = ("front gap", "front gap over the change", "front TTC", "rear gap", "rear gap over the change",
+              "rear TTC")  # fmt: skip
+
+
+def gap_checks(state: EnvState, params: EnvParams, config: EnvConfig, expert: ExpertParams) -> jax.Array:
+    """(6,) bool, which gap-acceptance checks (``GAP_CHECKS``) fail in the lane to the right.
+
+    A gap is accepted when none fails: the front and rear bumper gaps above their margins
+    now, and above margin + headway * speed over one lane change at constant speeds, and
+    both TTCs above ``min_ttc``. A check of a missing neighbour never fails."""
+    v = state.vehicles
+    speed = v.speed[EGO]
+    horizon = params.ego_lane_change_duration
+    front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear = target_lane_gaps(state, config)
+    # Constant-speed extrapolation over one lane change: the smallest gap it reaches.
+    worst_front = front_gap + jnp.minimum(0.0, (front_speed - speed) * horizon)
+    worst_rear = rear_gap + jnp.minimum(0.0, (speed - rear_speed) * horizon)
+    ttc_ok = lambda gap, closing: (closing <= 0) | (gap > expert.min_ttc * closing)
+    front_ok = jnp.stack([
+        front_gap > expert.front_margin,
+        worst_front > expert.front_margin + expert.headway * speed,
+        ttc_ok(front_gap, speed - front_speed),
+    ])  # fmt: skip
+    rear_ok = jnp.stack([
+        rear_gap > expert.rear_margin,
+        worst_rear > expert.rear_margin + expert.headway * rear_speed,
+        ttc_ok(rear_gap, rear_speed - speed),
+    ])  # fmt: skip
+    return jnp.concatenate([has_front & ~front_ok, has_rear & ~rear_ok])
+
+
 def expert_action(
     state: EnvState,
     params: EnvParams,
@@ -108,24 +139,9 @@ def expert_action(
     speed = v.speed[EGO]
     target_speed = v.desired_speed[EGO]
     horizon = params.ego_lane_change_duration
-    front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear = target_lane_gaps(state, config)
-
-    # Constant-speed extrapolation over one lane change: the smallest gap it reaches.
-    worst_front = front_gap + jnp.minimum(0.0, (front_speed - speed) * horizon)
-    worst_rear = rear_gap + jnp.minimum(0.0, (speed - rear_speed) * horizon)
-    closing_front = speed - front_speed
-    closing_rear = rear_speed - speed
-    ttc_ok = lambda gap, closing: (closing <= 0) | (gap > expert.min_ttc * closing)
-    front_ok = ~has_front | (
-        (front_gap > expert.front_margin)
-        & (worst_front > expert.front_margin + expert.headway * speed)
-        & ttc_ok(front_gap, closing_front)
-    )
-    rear_ok = ~has_rear | (
-        (rear_gap > expert.rear_margin)
-        & (worst_rear > expert.rear_margin + expert.headway * rear_speed)
-        & ttc_ok(rear_gap, closing_rear)
-    )
+    _, front_speed, _, _, rear_speed, _ = target_lane_gaps(state, config)
+    fails = gap_checks(state, params, config, expert)
+    front_ok, rear_ok = ~jnp.any(fails[:3]), ~jnp.any(fails[3:])
     can_change = ~v.changing[EGO] & (v.lane[EGO] < config.shoulder_lane) & (state.step >= expert.observe_steps)
     go = can_change & front_ok & rear_ok
 

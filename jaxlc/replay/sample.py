@@ -69,6 +69,7 @@ class Batch:
     weight: jax.Array  # (B,) float32, importance weight (1 unless prioritized)
     env: jax.Array  # (B,) int32, agent transitions: environment (0 for demos)
     index: jax.Array  # (B,) int32, demo index, or the agent transition's absolute index
+    teacher_action: jax.Array  # (B,) int32, demos: the demonstrated action; agent: the stored label (-1: none)
     reward_1: jax.Array | None = None  # (B,) float32, one-step reward (with one_step_too)
     discount_1: jax.Array | None = None  # (B,) float32, gamma or 0 if terminated at once
     next_obs_1: jax.Array | None = None  # (B, H, W, K) uint8, s_{t+1}
@@ -164,6 +165,7 @@ def gather(
     )
     frames = state.frames[env[:, None], fidx % f_cap]  # (B, 2K or 3K, H, W)
     action = state.action[env, s0]
+    teacher = state.teacher_action[env, s0]
     if d:
         i = jnp.clip(index, 0, d - 1)
         at_d = lambda j: (jnp.minimum(i + j, d - 1),)
@@ -182,6 +184,7 @@ def gather(
         fields = {name: pick(dfields[name], fields[name]) for name in fields}
         frames = pick(demos.frames[didx], frames)
         action = pick(demos.action[i], action)
+        teacher = pick(demos.action[i], teacher)
     stacks = [_to_stacks(frames[:, j * k : (j + 1) * k]) for j in range(frames.shape[1] // k)]
     return Batch(
         obs=stacks[0],
@@ -194,6 +197,7 @@ def gather(
         weight=jnp.ones(is_demo.shape, jnp.float32),
         env=jnp.where(is_demo, 0, env),
         index=index,
+        teacher_action=teacher,
         reward_1=fields.get("reward_1"),
         discount_1=fields.get("discount_1"),
         next_obs_1=stacks[2] if one_step_too else None,

@@ -111,6 +111,7 @@ class ReplayState:
     frame_count: jax.Array  # (N,) int32, frames written to each stream (absolute index of the next)
     episode_first: jax.Array  # (N,) int32, absolute index of the first frame of each env's current episode
     action: jax.Array  # (N, T) int32, transition t of env e at [e, t % T]
+    teacher_action: jax.Array  # (N, T) int32, a teacher's action for s_t (-1: none; see add)
     reward: jax.Array  # (N, T) float32
     terminated: jax.Array  # (N, T) bool
     truncated: jax.Array  # (N, T) bool
@@ -176,6 +177,7 @@ def init(config: ReplayConfig, first_obs: jax.Array, demos: DemoStore | None = N
         frame_count=jnp.full((n,), k, jnp.int32),
         episode_first=jnp.zeros((n,), jnp.int32),
         action=zeros(jnp.int32),
+        teacher_action=jnp.full((n, t), -1, jnp.int32),
         reward=zeros(jnp.float32),
         terminated=zeros(jnp.bool_),
         truncated=zeros(jnp.bool_),
@@ -199,13 +201,17 @@ def add(
     truncated: jax.Array,
     final_obs: jax.Array,
     next_obs: jax.Array,
+    teacher_action: jax.Array | None = None,
 ) -> ReplayState:
     """Store one step of all N environments, as a gymnax-style auto-reset step gives it.
 
     action, reward, terminated, truncated: (N,). ``final_obs``: (N, H, W, K) uint8,
     ``info["final_observation"]`` (where the step led, before any reset). ``next_obs``:
     (N, H, W, K) uint8, the observation ``step`` returned (the new episode's first where
-    the episode ended). s_t is the stream's current end, so it is not passed again. Only
+    the episode ended). ``teacher_action``: (N,) int32, what a teacher (the scripted
+    expert, on the simulator state) would have done in s_t, for a loss that imitates it
+    on the agent's own states; None stores -1 (no label). s_t is the stream's current
+    end, so it is not passed again. Only
     the newest frame of each is read: final_obs's where the episode ended, next_obs's
     where it goes on (the two agree there, up to the env's float rounding under jit).
 
@@ -215,7 +221,11 @@ def add(
     n, t_cap, f_cap, k = cfg.num_envs, cfg.transitions_per_env, cfg.frames_per_env, cfg.frame_stack
     _check_obs(cfg, "final_obs", final_obs, (n,))
     _check_obs(cfg, "next_obs", next_obs, (n,))
-    for name, arr in (("action", action), ("reward", reward), ("terminated", terminated), ("truncated", truncated)):
+    if teacher_action is None:
+        teacher_action = jnp.full((n,), -1, jnp.int32)
+    fields = (("action", action), ("teacher_action", teacher_action), ("reward", reward), ("terminated", terminated),
+              ("truncated", truncated))  # fmt: skip
+    for name, arr in fields:
         if tuple(jnp.shape(arr)) != (n,):
             raise ValueError(f"{name} must have shape (num_envs,) = ({n},), got {tuple(jnp.shape(arr))}")
     terminated = jnp.asarray(terminated, jnp.bool_)
@@ -265,6 +275,7 @@ def add(
         frame_count=new_fc,
         episode_first=new_first,
         action=put(state.action, jnp.asarray(action)),
+        teacher_action=put(state.teacher_action, jnp.asarray(teacher_action)),
         reward=put(state.reward, jnp.asarray(reward)),
         terminated=put(state.terminated, terminated),
         truncated=put(state.truncated, truncated),

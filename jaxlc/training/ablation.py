@@ -12,7 +12,9 @@ sampling        uniform over demos + agent data (the paper's Algorithm 1), a fix
 hyper           any traced D3QN hyperparameters (no defaults): arms separated by ";",
                 each a comma-separated list of field=value, e.g.
                 "config;gamma=0.95,lr_final_fraction=0.1" (a tuning sweep; the arm
-                "config" keeps the config's values)
+                "config" keeps the config's values); teacher.FIELD=value sets a field
+                of the expert that labels agent transitions (with teacher_margin_weight
+                > 0), e.g. "teacher_margin_weight=1,teacher.min_ttc=4"
 
 Every arm of a seed starts from the same network weights and plays the same first
 scenarios (member key = PRNGKey(seed)), so differences between arms are paired. The
@@ -96,8 +98,10 @@ def parse_values(study: str, text: str | None) -> tuple:
 def _parse_hyper_arms(text: str) -> tuple[str, ...]:
     """'gamma=0.9;gamma=0.95,learning_rate=1e-3' -> one normalised spec per arm."""
     from jaxlc.agent.d3qn import D3QNHyper
+    from jaxlc.demos.expert import ExpertParams
 
     fields = [f.name for f in dataclasses.fields(D3QNHyper)]
+    fields += [f"teacher.{f.name}" for f in dataclasses.fields(ExpertParams)]
     arms = []
     for arm in (a.strip() for a in text.split(";") if a.strip()):
         if arm == "config":
@@ -125,8 +129,11 @@ def study_arms(study: str, values: tuple) -> list[Variant]:
     if study == "demo_episodes":
         return [Variant(f"{n} episodes", demo_episodes=int(n)) for n in values]
     if study == "hyper":
-        pairs = lambda spec: tuple((k, float(x)) for k, x in (p.split("=") for p in spec.split(",") if "=" in p))
-        return [Variant(v, d3qn=pairs(v)) for v in values]
+        pairs = lambda spec: [(k, float(x)) for k, x in (p.split("=") for p in spec.split(",") if "=" in p)]
+        split = lambda spec, teacher: tuple(
+            (k.removeprefix("teacher."), x) for k, x in pairs(spec) if k.startswith("teacher.") == teacher
+        )
+        return [Variant(v, d3qn=split(v, False), teacher=split(v, True)) for v in values]
     return [Variant(v, **SAMPLING[v]) for v in values]
 
 

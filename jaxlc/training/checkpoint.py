@@ -3,11 +3,14 @@
 A checkpoint holds every member's networks, optimiser, replay buffer, environment
 states, keys and counters, plus a small JSON of host-side counters, so a resumed run
 continues exactly where the saved one stood. orbax lists only finished checkpoints;
-``restore_latest`` additionally reports and skips one that cannot be read.
+``restore_latest`` additionally reports and skips one that cannot be read. A checkpoint
+written before a replay-buffer field existed (``ADDED_BUFFER_FIELDS``) is restored with
+that field left out and then taken from the fresh state passed as ``like``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 from typing import Any
@@ -15,6 +18,12 @@ from typing import Any
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
+
+from jaxlc.replay import ReplayState
+
+# ReplayState fields newer than some checkpoints, and what an older checkpoint gets instead
+# (the value in ``like``, a fresh state): teacher_action -1, no teacher labels.
+ADDED_BUFFER_FIELDS = ("teacher_action",)
 
 
 def _abstract(tree):
@@ -36,10 +45,25 @@ class Checkpoints:
         self.manager.reload()
         return sorted(self.manager.all_steps())
 
-    def restore(self, step: int, like: Any) -> tuple[Any, dict]:
+    def _restore(self, step: int, like: Any) -> tuple[Any, dict]:
         args = ocp.args.Composite(state=ocp.args.StandardRestore(_abstract(like)), meta=ocp.args.JsonRestore())
         out = self.manager.restore(step, args=args)
         return out["state"], dict(out["meta"])
+
+    def restore(self, step: int, like: Any) -> tuple[Any, dict]:
+        try:
+            return self._restore(step, like)
+        except Exception as err:
+            older = _without_added_fields(like)
+            if older is None:
+                raise
+            try:
+                state, meta = self._restore(step, older)
+            except Exception:
+                raise err from None
+            print(f"note: checkpoint {step} in {self.directory} predates the replay fields "
+                  f"{', '.join(ADDED_BUFFER_FIELDS)}; they start fresh", file=sys.stderr)  # fmt: skip
+            return state.replace(buffer=like.buffer.replace(**state.buffer)), meta
 
     def restore_latest(self, like: Any) -> tuple[int, Any, dict] | None:
         """The newest checkpoint that reads back; None if there is none."""
@@ -54,6 +78,16 @@ class Checkpoints:
 
     def close(self) -> None:
         self.manager.close()
+
+
+def _without_added_fields(like: Any) -> Any:
+    """``like`` with its buffer as a dict of the fields an older checkpoint holds, or None."""
+    buffer = getattr(like, "buffer", None)
+    if not isinstance(buffer, ReplayState):
+        return None
+    kept = {f.name: getattr(buffer, f.name) for f in dataclasses.fields(buffer)
+            if f.metadata.get("pytree_node", True) and f.name not in ADDED_BUFFER_FIELDS}  # fmt: skip
+    return like.replace(buffer=kept)
 
 
 def save_params(directory: str | os.PathLike, params: Any) -> None:

@@ -9,8 +9,10 @@ during one of the ego's own lane changes, and at which decision did that change 
 was the vehicle it hit ahead or behind, and was that vehicle changing lanes itself.
 Each lane change is also checked against the scripted expert's gap acceptance in the
 state it began in (on the simulator's exact positions and speeds): would the expert have
-begun a change there? A collision in a change the expert would have refused is a
-decision the learner got wrong, not a situation no driver could have handled.
+begun a change there, and if not, which of its checks failed (``GAP_CHECKS``: the gap
+ahead or behind too small now, too small over the change at constant speeds, or a TTC
+too short)? A collision in a change the expert would have refused is a decision the
+learner got wrong, not a situation no driver could have handled.
 
 The first decision of an episode matters on its own: the observation then is one frame
 repeated (nothing in it moves), so the speeds of the vehicles in the target lane cannot
@@ -31,7 +33,7 @@ from flax import struct
 
 from jaxlc import actions
 from jaxlc.config import write_text_atomic
-from jaxlc.demos.expert import ExpertParams, expert_action
+from jaxlc.demos.expert import GAP_CHECKS, ExpertParams, expert_action, gap_checks
 from jaxlc.env import LaneChangeEnv
 from jaxlc.policies import Policy, make_policy
 from jaxlc.sim.params import EnvParams
@@ -50,6 +52,7 @@ class Trace:
     dy: jax.Array  # (T, E, N) m, traffic y minus ego y
     traffic_changing: jax.Array  # (T, E, N) bool
     expert_go: jax.Array  # (T, E) bool, the expert would command a lane change in this decision's state
+    expert_fails: jax.Array  # (T, E, 6) bool, which of its GAP_CHECKS fail in that state
 
 
 def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: EnvParams, num_episodes: int,
@@ -62,6 +65,7 @@ def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: E
     step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
     act = jax.vmap(policy, in_axes=(0, 0, 0, None))
     expert_go = jax.vmap(lambda s: expert_action(s, params, env.config, expert) == actions.LANE_RIGHT)
+    expert_fails = jax.vmap(lambda s: gap_checks(s, params, env.config, expert))
 
     def body(carry, k):
         obs, state, done = carry
@@ -73,7 +77,7 @@ def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: E
         record = Trace(
             live=live, collision=live & info["collision"], ego_changing=v.changing[:, EGO],
             dx=v.x[:, 1:] - v.x[:, EGO, None], dy=v.y[:, 1:] - v.y[:, EGO, None], traffic_changing=v.changing[:, 1:],
-            expert_go=expert_go(state),
+            expert_go=expert_go(state), expert_fails=expert_fails(state),
         )  # fmt: skip
         keep = lambda n, o: jnp.where(live.reshape((-1,) + (1,) * (n.ndim - 1)), n, o)
         return (keep(obs2, obs), jax.tree.map(keep, state2, state), done | terminated | truncated), record
@@ -111,6 +115,10 @@ def classify(trace: Trace) -> dict:
     kinds = {"during own lane change": 0, "hit a vehicle ahead": 0, "hit by / into a vehicle behind": 0,
              "other vehicle changing lanes": 0}  # fmt: skip
     fatal_start, fatal_refused = [], 0
+    failed_checks = {name: {"changes": 0, "collisions": 0} for name in GAP_CHECKS}
+    refused_starts = starts & ~expert_go
+    for j, name in enumerate(GAP_CHECKS):  # a refused change may fail several checks
+        failed_checks[name]["changes"] = int((refused_starts & t.expert_fails[..., j]).sum())
     s_idx, t_idx, e_idx = np.nonzero(coll)
     for s, i, e in zip(s_idx, t_idx, e_idx):
         d = np.hypot(t.dx[s, i, e], t.dy[s, i, e])
@@ -122,7 +130,10 @@ def classify(trace: Trace) -> dict:
         if own_change:
             start = int(current_start[s, i, e])
             fatal_start.append(start)
-            fatal_refused += int(start >= 0 and not expert_go[s, start, e])
+            refused = start >= 0 and not expert_go[s, start, e]
+            fatal_refused += int(refused)
+            for j, name in enumerate(GAP_CHECKS):
+                failed_checks[name]["collisions"] += int(refused and t.expert_fails[s, start, e, j])
     n_starts_first = int(starts[:, 0].sum())
     first["changes"], later["changes"] = n_starts_first, int(starts.sum()) - n_starts_first
     first["collisions"] = sum(1 for u in fatal_start if u == 0)
@@ -140,6 +151,7 @@ def classify(trace: Trace) -> dict:
         "changes_begun_later": later,
         "changes_the_expert_would_refuse": refused,
         "changes_the_expert_would_begin": accepted,
+        "refused_changes_by_failed_check": failed_checks,
         "episodes_changing_at_first_decision": n_starts_first / max(episodes, 1),
         "fatal_change_start_decisions": sorted(fatal_start),
     }
@@ -213,6 +225,17 @@ def expert_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def failed_check_table(result: dict) -> str:
+    """Refused lane changes by the expert's check that failed (changes, of them collided)."""
+    lines = ["| policy | " + " | ".join(GAP_CHECKS) + " |", "| --- |" + " --- |" * len(GAP_CHECKS)]
+    for name, r in result["policies"].items():
+        by = r.get("refused_changes_by_failed_check")
+        if by:
+            lines.append(f"| {name} | " + " | ".join(f"{by[c]['changes']} ({by[c]['collisions']})" for c in GAP_CHECKS)
+                         + " |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def collision_report(result: dict) -> str:
     lines = [
         "# Where the collisions come from",
@@ -236,5 +259,11 @@ def collision_report(result: dict) -> str:
          "exact positions and speeds; no observe wait):"),
         "",
         expert_table(result),
+        "",
+        ("The checks that failed in the refused changes, changes (of them collided); a change may fail several "
+         "(the gaps to the target lane's front and rear vehicles now and over the change at constant speeds, "
+         "the TTCs):"),
+        "",
+        failed_check_table(result),
     ]
     return "\n".join(lines)

@@ -13,6 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxlc.config import DEMO_METHODS
+
 GiB = 2**30
 
 
@@ -35,7 +37,7 @@ def config_state_bytes(cfg, num_arms: int | None = None) -> dict:
     keys = jax.ShapeDtypeStruct((members, 2), jnp.uint32)
     shapes = jax.eval_shape(lambda k: init_members(k, cfg.env_params(), no_demos, program), keys)
     h, w, _ = program.env.observation_shape
-    demos = cfg.demos.episodes * 121 * h * w if num_arms or "d3qn_demo" in cfg.rl_methods else 0
+    demos = cfg.demos.episodes * 121 * h * w if num_arms or set(DEMO_METHODS) & set(cfg.rl_methods) else 0
     return {"state": tree_bytes(shapes) + demos, "replay": tree_bytes(shapes.buffer), "demos": demos, "members": members}
 
 

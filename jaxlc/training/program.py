@@ -10,7 +10,7 @@ Per vector step (all of a member's ``num_envs`` environments at once):
 
     action = epsilon-greedy(Q(obs))                 epsilon decays with the env steps
     obs, ... = env.step(...)                        auto-reset; final_observation kept
-    replay.add(...)
+    replay.add(...)                                 with the teacher's label of s_t (teacher_margin)
     updates_per_step x: batch = replay.sample(...); d3qn.update(...); priorities
 
 ``train_chunk`` runs ``chunk_steps`` of these in a ``lax.scan`` and returns the state
@@ -28,6 +28,7 @@ from flax import struct
 
 from jaxlc import replay
 from jaxlc.agent import d3qn
+from jaxlc.demos.expert import ExpertParams, expert_action
 from jaxlc.env import LaneChangeEnv
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EnvState
@@ -63,6 +64,7 @@ class MemberHyper:
     beta: jax.Array  # () importance-weight exponent (prioritized)
     eps_agent: jax.Array  # () priority bonus of agent transitions
     eps_demo: jax.Array  # () priority bonus of demos
+    teacher: ExpertParams  # the scripted expert that labels agent transitions (read with agent.teacher_margin)
 
 
 @struct.dataclass
@@ -144,10 +146,16 @@ def train_step(
     key, k_act, k_env, k_learn = jax.random.split(state.key, 4)
     eps = d3qn.epsilon(state.env_steps.astype(jnp.float32), hyper.d3qn)
     action = d3qn.epsilon_greedy(k_act, state.agent.params, state.obs, eps, program.agent)
+    teacher_action = None
+    if program.agent.teacher_margin:  # what the expert would do in s_t (exact state, deterministic)
+        label = lambda s: expert_action(s, env_params, program.env.config, hyper.teacher)
+        teacher_action = jax.vmap(label)(state.env_state)
     obs, env_state, reward, terminated, truncated, info = jax.vmap(program.env.step, in_axes=(0, 0, 0, None))(
         jax.random.split(k_env, n), state.env_state, action, env_params
     )
-    buffer = replay.add(state.buffer, action, reward, terminated, truncated, info["final_observation"], obs)
+    buffer = replay.add(
+        state.buffer, action, reward, terminated, truncated, info["final_observation"], obs, teacher_action
+    )
     done = terminated | truncated
     ep_return = state.ep_return + reward
     ep_length = state.ep_length + 1

@@ -10,8 +10,9 @@ from jaxlc.config import Config, write_text_atomic
 from jaxlc.training.metrics import curves
 
 COLOURS = {"d3qn_demo": "#d62728", "d3qn": "#1f77b4", "bc": "#2ca02c", "expert": "#7f7f7f", "maintain": "#bcbd22",
-           "random": "#9467bd"}  # fmt: skip
-LABELS = {"d3qn_demo": "D3QN + demonstrations (proposed)", "d3qn": "vanilla D3QN", "bc": "imitation learning (BC)"}
+           "random": "#9467bd", "d3qn_dagger": "#ff7f0e"}  # fmt: skip
+LABELS = {"d3qn_demo": "D3QN + demonstrations (proposed)", "d3qn": "vanilla D3QN", "bc": "imitation learning (BC)",
+          "d3qn_dagger": "D3QN + demonstrations + expert labels (DAgger-style)"}  # fmt: skip
 
 
 def _colour(name: str, i: int) -> str:
@@ -169,7 +170,7 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
         "",
         (f"Methods {', '.join(cfg.run.methods)}; seeds {list(cfg.seeds)}; {t.env_steps} environment steps per "
          f"D3QN member ({t.num_envs} environments each, batch {t.batch_size}, replay mode `{cfg.replay.mode}`, "
-         f"demo share {cfg.replay.demo_share} for d3qn_demo); demonstrations: "
+         f"demo share {cfg.replay.demo_share} for d3qn_demo and d3qn_dagger); demonstrations: "
          f"{evaluation.get('demos', {}).get('summary', 'none')}."),
         "",
         "## Held-out evaluation (the paper's Table 3)",

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlc.agent import bc as bc_lib
-from jaxlc.config import Config, dump_toml, dumps_toml, load_config, write_text_atomic
+from jaxlc.config import DEMO_METHODS, Config, dump_toml, dumps_toml, load_config, write_text_atomic
 from jaxlc.demos import format as demo_format
 from jaxlc.demos.generate import generate_demos
 from jaxlc.training import evaluation as ev
@@ -55,7 +55,7 @@ def _say(msg: str) -> None:
 # --- demonstrations --------------------------------------------------------------------------
 def prepare_demos(cfg: Config, run_dir: str) -> demo_format.DemoSet | None:
     """The run's demonstrations, saved in the run directory (reloaded on resume)."""
-    if not ({"d3qn_demo", "bc"} & set(cfg.run.methods)):
+    if not (set(DEMO_METHODS) & set(cfg.run.methods)):
         return None
     env, params = cfg.make_env(), cfg.env_params()
     path = os.path.join(run_dir, "demos.npz")
@@ -71,7 +71,8 @@ def prepare_demos(cfg: Config, run_dir: str) -> demo_format.DemoSet | None:
     if cfg.demos.drop_collisions:
         demos = demos.without_collisions()
     if demos.num_transitions == 0:
-        raise RunError("no demonstration is left (all collided?): d3qn_demo and bc need some")
+        needing = ", ".join(m for m in cfg.run.methods if m in DEMO_METHODS)
+        raise RunError(f"no demonstration is left (all collided?): {needing} need some")
     if hosts.is_primary():  # every process generated the same demos; one writes them
         demo_format.save(demos, path)
     return demos

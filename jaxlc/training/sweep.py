@@ -25,15 +25,18 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxlc import replay
-from jaxlc.config import Config
+from jaxlc.config import DEMO_METHODS, Config
 from jaxlc.sim.params import EnvParams
 from jaxlc.training.devices import member_shardings
 from jaxlc.training.program import MemberHyper, MemberState, Program, StepLog, init_member, train_chunk
 
 
-def make_program(cfg: Config) -> Program:
+def make_program(cfg: Config, teacher: bool = False) -> Program:
+    """The static program of cfg; ``teacher``: label agent transitions with the expert's
+    action and add the teacher margin loss (a member's weight may still be 0)."""
     t, r = cfg.train, cfg.replay
     env = cfg.make_env()
     h, w, k = env.observation_shape
@@ -41,9 +44,10 @@ def make_program(cfg: Config) -> Program:
         capacity=r.capacity, num_envs=t.num_envs, obs_height=h, obs_width=w, frame_stack=k,
         prioritized=r.mode == "prioritized",
     )  # fmt: skip
+    agent = dataclasses.replace(cfg.agent_config(), teacher_margin=teacher)
     return Program(
-        env=env, agent=cfg.agent_config(), replay=buffer.validate(), batch_size=t.batch_size, mode=r.mode,
-        n_step=r.n_step, updates_per_step=t.updates_per_step, chunk_steps=t.chunk_steps,
+        env=env, agent=agent, replay=buffer.validate(), batch_size=t.batch_size, mode=r.mode, n_step=r.n_step,
+        updates_per_step=t.updates_per_step, chunk_steps=t.chunk_steps,
     )  # fmt: skip
 
 
@@ -53,7 +57,8 @@ class Variant:
 
     demo_share, alpha, beta: MemberHyper values; pool_share: sample uniformly over
     demos + agent data; demo_episodes: use only the first that many demo episodes;
-    d3qn: (field, value) pairs of D3QNHyper (gamma, learning_rate...)."""
+    d3qn: (field, value) pairs of D3QNHyper (gamma, learning_rate...); teacher: (field,
+    value) pairs of the labelling expert's ExpertParams (min_ttc, front_margin...)."""
 
     name: str
     demo_share: float | None = None
@@ -62,13 +67,14 @@ class Variant:
     alpha: float | None = None
     beta: float | None = None
     d3qn: tuple[tuple[str, float], ...] = ()
+    teacher: tuple[tuple[str, float], ...] = ()
 
 
 def member_hyper(cfg: Config, method: str, demo_set=None, variant: Variant | None = None) -> MemberHyper:
     r = cfg.replay
     f = lambda v: jnp.asarray(v, jnp.float32)
     v = variant or Variant(method)
-    share = r.demo_share if method == "d3qn_demo" else 0.0
+    share = r.demo_share if method in DEMO_METHODS else 0.0
     demo_limit = 0 if demo_set is None else demo_set.num_transitions
     if v.demo_episodes is not None:
         available = 0 if demo_set is None else demo_set.num_episodes
@@ -77,15 +83,21 @@ def member_hyper(cfg: Config, method: str, demo_set=None, variant: Variant | Non
         demo_limit = int(demo_set.lengths[: v.demo_episodes].sum())
     pick = lambda value, default: default if value is None else value
     d3qn_hyper = cfg.hyper_params()
-    unknown = [k for k, _ in v.d3qn if not hasattr(d3qn_hyper, k)]
-    if unknown:
-        raise ValueError(f"variant {v.name!r}: {unknown} are not D3QNHyper fields")
+    if method != "d3qn_dagger":  # the teacher's labels are d3qn_dagger's alone
+        d3qn_hyper = d3qn_hyper.replace(teacher_margin_weight=f(0.0))
+    teacher = cfg.teacher_params()
+    for what, changes, base in (("D3QNHyper", v.d3qn, d3qn_hyper), ("ExpertParams", v.teacher, teacher)):
+        unknown = [k for k, _ in changes if not hasattr(base, k)]
+        if unknown:
+            raise ValueError(f"variant {v.name!r}: {unknown} are not {what} fields")
     d3qn_hyper = d3qn_hyper.replace(**{k: f(x) for k, x in v.d3qn})
+    teacher = teacher.replace(**{k: jnp.asarray(x, getattr(teacher, k).dtype) for k, x in v.teacher})
     return MemberHyper(
         d3qn=d3qn_hyper, demo_share=f(pick(v.demo_share, share)),
         pool_share=jnp.asarray(pick(v.pool_share, r.mode == "uniform"), jnp.bool_),
         demo_limit=jnp.asarray(demo_limit, jnp.int32), alpha=f(pick(v.alpha, r.alpha)), beta=f(pick(v.beta, r.beta)),
         eps_agent=f(r.eps_agent), eps_demo=f(r.eps_demo),
+        teacher=teacher,
     )  # fmt: skip
 
 
@@ -145,8 +157,8 @@ class Sweep:
 
 def build_sweep(cfg: Config, demo_set=None, variants: list[Variant] | None = None) -> Sweep:
     """The sweep of cfg's RL methods x seeds (or of ``variants`` x seeds); ``demo_set``
-    (a DemoSet) feeds d3qn_demo."""
-    program = make_program(cfg)
+    (a DemoSet) feeds d3qn_demo and d3qn_dagger. The program labels agent transitions with
+    the teacher's action only if some member gives the teacher loss a weight."""
     if variants is not None:
         names = [v.name for v in variants]
         if not variants or len(set(names)) != len(names):
@@ -157,14 +169,15 @@ def build_sweep(cfg: Config, demo_set=None, variants: list[Variant] | None = Non
     members = [(a, s) for a in arms for s in cfg.seeds]
     if not members:
         raise ValueError("the config has no RL method (run.methods holds only 'bc')")
-    wants_demos = any(method == "d3qn_demo" for method, _ in arms.values())
-    if wants_demos and (demo_set is None or demo_set.num_transitions == 0):
-        raise ValueError("d3qn_demo needs demonstrations, got none")
-    demo_set = demo_set if wants_demos else None
-    demos = replay.demo_store_from(demo_set, program.replay)
+    wanting = sorted({method for method, _ in arms.values() if method in DEMO_METHODS})
+    if wanting and (demo_set is None or demo_set.num_transitions == 0):
+        raise ValueError(f"{' and '.join(wanting)} need demonstrations, got none")
+    demo_set = demo_set if wanting else None
     hyper = jax.tree.map(
         lambda *xs: jnp.stack(xs), *[member_hyper(cfg, arms[a][0], demo_set, arms[a][1]) for a, _ in members]
     )
+    program = make_program(cfg, teacher=bool(np.any(np.asarray(hyper.d3qn.teacher_margin_weight) > 0)))
+    demos = replay.demo_store_from(demo_set, program.replay)
     env_params = cfg.env_params()
     shard, replicated = member_shardings(len(members), cfg.train.shard_members)
     if shard is not None:

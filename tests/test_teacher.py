@@ -1,0 +1,89 @@
+"""d3qn_dagger: the scripted expert labels the agent's own transitions as they are collected."""
+
+import os
+
+import jax
+import numpy as np
+import pytest
+
+from jaxlc.config import load_config
+from jaxlc.demos.expert import ExpertParams, expert_action
+from jaxlc.demos.generate import generate_demos
+from jaxlc.training.sweep import build_sweep, run_members
+
+SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
+
+
+@pytest.fixture(scope="module")
+def demo_set():
+    cfg = load_config(SMOKE)
+    return generate_demos(cfg.make_env(), cfg.env_params(), jax.random.PRNGKey(1), 2)
+
+
+def smoke(methods: str, *extra: str):
+    return load_config(SMOKE, [f"run.methods={methods}", "run.seeds=1", "hyper.teacher_margin_weight=0.5",
+                               "demos.observe_steps=1", *extra])  # fmt: skip
+
+
+def test_only_d3qn_dagger_gets_the_teacher_loss(demo_set):
+    cfg = smoke('["d3qn_dagger", "d3qn_demo", "d3qn"]')
+    sweep = build_sweep(cfg, demo_set)
+    assert sweep.program.agent.teacher_margin
+    weights = dict(zip([m for m, _ in sweep.members], np.asarray(sweep.hyper.d3qn.teacher_margin_weight)))
+    shares = dict(zip([m for m, _ in sweep.members], np.asarray(sweep.hyper.demo_share)))
+    assert weights == {"d3qn_dagger": 0.5, "d3qn_demo": 0.0, "d3qn": 0.0}
+    assert shares == {"d3qn_dagger": cfg.replay.demo_share, "d3qn_demo": cfg.replay.demo_share, "d3qn": 0.0}
+    # The teacher watches as long as the demonstrator does, and never hesitates.
+    assert (np.asarray(sweep.hyper.teacher.observe_steps) == 1).all()
+    assert (np.asarray(sweep.hyper.teacher.hesitation) == 0).all()
+    # [teacher] sets its gap acceptance; bad values name their key.
+    strict = build_sweep(smoke('["d3qn_dagger"]', "teacher.min_ttc=4.5", "teacher.rear_margin=6"), demo_set)
+    assert float(strict.hyper.teacher.min_ttc[0]) == 4.5 and float(strict.hyper.teacher.rear_margin[0]) == 6.0
+    assert float(strict.hyper.teacher.front_margin[0]) == ExpertParams.default().front_margin
+    with pytest.raises(ValueError, match="teacher.headway"):
+        smoke('["d3qn_dagger"]', "teacher.headway=-1")
+    # Without d3qn_dagger the program has no teacher at all (the paper's methods as before).
+    assert not build_sweep(smoke('["d3qn_demo", "d3qn"]'), demo_set).program.agent.teacher_margin
+    with pytest.raises(ValueError, match="d3qn_dagger need demonstrations"):
+        build_sweep(smoke('["d3qn_dagger"]'), None)
+
+
+def test_each_transition_is_labelled_with_the_experts_action_in_its_state(demo_set):
+    cfg = smoke('["d3qn_dagger"]')
+    sweep = build_sweep(cfg, demo_set)
+    state = sweep.init()
+    env, params = sweep.program.env, sweep.env_params
+    teacher = ExpertParams.of(observe_steps=1)
+    label = jax.jit(jax.vmap(jax.vmap(lambda s: expert_action(s, params, env.config, teacher))))
+    want = []
+    for _ in range(12):  # one vector step at a time: the label is the expert's on the state acted in
+        want.append(np.asarray(label(state.env_state)))
+        state, _ = run_members(state, sweep.hyper, sweep.env_params, sweep.demos, sweep.program, False, 1)
+    got = np.asarray(state.buffer.teacher_action)[:, :, :12]  # (members, N, T): slots 0..11
+    np.testing.assert_array_equal(got, np.stack(want, axis=-1))
+    assert (got[..., 0] != 4).all()  # observe_steps = 1: no lane change in an episode's first decision
+    # A program without the teacher stores no labels.
+    plain = build_sweep(smoke('["d3qn_demo"]'), demo_set)
+    s, _ = run_members(plain.init(), plain.hyper, plain.env_params, plain.demos, plain.program, False, 3)
+    assert (np.asarray(s.buffer.teacher_action) == -1).all()
+
+
+def test_a_checkpoint_from_before_the_labels_restores_with_none(demo_set, tmp_path, capsys):
+    """Runs saved before ReplayState.teacher_action existed still evaluate and resume."""
+    import dataclasses
+
+    from jaxlc.training.checkpoint import Checkpoints
+
+    sweep = build_sweep(smoke('["d3qn_demo"]'), demo_set)
+    state, _ = run_members(sweep.init(), sweep.hyper, sweep.env_params, sweep.demos, sweep.program, False, 3)
+    b = state.buffer
+    old_layout = {f.name: getattr(b, f.name) for f in dataclasses.fields(b)
+                  if f.metadata.get("pytree_node", True) and f.name != "teacher_action"}  # fmt: skip
+    ckpts = Checkpoints(tmp_path / "ckpt")
+    ckpts.save(1, state.replace(buffer=old_layout), {"chunk": 1})
+    step, restored, meta = ckpts.restore_latest(sweep.init())
+    ckpts.close()
+    assert step == 1 and meta == {"chunk": 1} and "predates the replay fields teacher_action" in capsys.readouterr().err
+    assert (np.asarray(restored.buffer.teacher_action) == -1).all()
+    np.testing.assert_array_equal(restored.buffer.frames, b.frames)
+    np.testing.assert_array_equal(restored.agent.step, state.agent.step)
