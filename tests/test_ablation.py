@@ -120,6 +120,21 @@ def test_study_outputs(study_run):
     assert ablate_cli.main(["demo_share", "--values", "2"]) == 2
 
 
+def test_collision_diagnosis_of_a_study_replays_its_evaluation(study_run):
+    """python -m jaxlc.collisions on a study directory: one policy per arm, on the
+    scenarios the study evaluated (so the same collision counts as its ablation.json)."""
+    from jaxlc.training.collisions import diagnose_collisions
+
+    with open(os.path.join(study_run, "ablation.json")) as f:
+        arms = json.load(f)["arms"]
+    result = diagnose_collisions(study_run)
+    assert list(result["policies"]) == [*arms, "expert"]
+    for name, arm in arms.items():
+        got = result["policies"][name]
+        assert got["episodes"] == arm["episodes"]
+        assert got["collisions"] == round(arm["collision_rate"] * arm["episodes"])
+
+
 def test_robustness_on_unseen_traffic(study_run, capsys):
     conditions = {"as trained": (), "dense (25 vehicles)": ("env.num_vehicles=25",)}
     result = evaluate_robustness(study_run, episodes=4, conditions=conditions)  # the study's own eval size
