@@ -5,8 +5,8 @@ import shutil
 import tempfile
 
 # One persistent compilation cache for the whole session, this process and every
-# subprocess it starts (CLI runs, the kill -9 test, notebook kernels inherit the
-# environment): a program compiled once is loaded, not compiled again, by the others.
+# subprocess it starts (pytest-xdist's workers, CLI runs, the kill -9 test, notebook
+# kernels inherit the environment): a program compiled once is loaded, not compiled again, by the others.
 # Set before jax is imported, so that jax reads it; a fresh directory per session.
 _OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
 if _OWN_CACHE:
