@@ -9,6 +9,13 @@ fused, vectorised pass over the pixels. Vehicle headings stay small (under about
 degrees at cruising speed) and are not drawn in the BEV; collisions use the true
 oriented boxes.
 
+Turn signals (``EnvParams.bev_signal_width``, 0 = off, the paper's BEV): a traffic
+vehicle in a lane change is drawn that much wider on the side of its target lane, from
+the decision it begins the change. The colour render shows such vehicles in orange, so
+a human demonstrator sees the intention, and the scripted expert reads it from the
+state; without the signal the learner sees only the lateral motion, which a quintic
+change keeps under 0.4 m (about half a row) for its first second.
+
 Intensities (``BEV_PALETTE``): off-road 0, road 60, exit marker 100, lane markings
 130 (dashed), road edges 170, ego 200, other vehicles 255.
 """
@@ -46,8 +53,9 @@ def render_bev(v: VehicleState, params: EnvParams, config: EnvConfig, lane_align
     """One BEV frame, (obs_height, obs_width) uint8.
 
     ``lane_aligned=True`` is a faster path, exact only when every surrounding vehicle is
-    centred in its lane (a freshly spawned scene): vehicles of one lane share their row
-    coverage, so the traffic layer takes one rank-1 term per lane instead of per vehicle.
+    centred in its lane and none is changing lanes (a freshly spawned scene): vehicles of
+    one lane share their row coverage, so the traffic layer takes one rank-1 term per
+    lane instead of per vehicle.
     """
     h, w = config.obs_height, config.obs_width
     px = (config.bev_ahead + config.bev_behind) / w  # m per column
@@ -57,7 +65,11 @@ def render_bev(v: VehicleState, params: EnvParams, config: EnvConfig, lane_align
     half_l, half_w = 0.5 * config.vehicle_length, 0.5 * config.vehicle_width
 
     cols = interval_coverage(v.x - half_l, v.x + half_l, x0, px, w)  # (V, W)
-    rows = interval_coverage(v.y - half_w, v.y + half_w, y0, py, h)  # (V, H)
+    toward = v.target_lane - v.lane  # (V,) < 0 changing toward lane 0, > 0 toward the shoulder
+    signal = jnp.where(jnp.arange(v.num) == EGO, 0.0, params.bev_signal_width)  # (V,) m
+    lo = v.y - half_w - jnp.where(toward < 0, signal, 0.0)
+    hi = v.y + half_w + jnp.where(toward > 0, signal, 0.0)
+    rows = interval_coverage(lo, hi, y0, py, h)  # (V, H)
     # Max of rank-1 coverages, unrolled over the vehicles: elementwise only, so XLA fuses
     # the whole frame into one pass over the pixels with no (H, W) temporaries. Several
     # times faster on CPU than a reduction or a (45 x 15) @ (15 x 80) matmul per frame.

@@ -116,6 +116,18 @@ def test_scenario_mismatch_is_reported(demos, tmp_path, params):
         demo_format.load(path, EnvConfig(), params.replace(goal_distance=jnp.float32(300.0)))
 
 
+def test_a_parameter_the_file_predates_counts_as_its_default(demos, tmp_path, params):
+    """A file written before EnvParams gained a field was recorded with that field's
+    default: loading it for a config that sets the field otherwise must fail."""
+    old = dataclasses.replace(demos, metadata={**demos.metadata, "env_params": {
+        k: v for k, v in demos.metadata["env_params"].items() if k != ".bev_signal_width"}})  # fmt: skip
+    path = tmp_path / "d.npz"
+    demo_format.save(old, path)
+    demo_format.load(path, EnvConfig(), params)  # the default (no signal): accepted
+    with pytest.raises(demo_format.DemoFormatError, match="bev_signal_width"):
+        demo_format.load(path, EnvConfig(), params.replace(bev_signal_width=jnp.float32(1.0)))
+
+
 def test_a_crash_while_writing_leaves_the_old_file(demos, tmp_path, monkeypatch):
     path = tmp_path / "d.npz"
     demo_format.save(demos, path)

@@ -35,6 +35,8 @@ def test_bad_config_names_the_field(change, field):
         (lambda p: p.replace(goal_distance=jnp.float32(jnp.nan)), "goal_distance"),
         (lambda p: p.replace(ego_initial_speed=jnp.float32(100.0)), "ego_initial_speed"),
         (lambda p: p.replace(spawn_ego_clearance=jnp.float32(200.0)), "spawn_ego_clearance"),
+        (lambda p: p.replace(bev_signal_width=jnp.float32(-0.5)), "bev_signal_width"),
+        (lambda p: p.replace(bev_signal_width=jnp.float32(5.0)), "bev_signal_width"),
     ],
 )
 def test_bad_params_name_the_field(change, field):

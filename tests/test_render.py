@@ -1,6 +1,8 @@
 import chex
 import jax
+import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from conftest import clear_traffic, place_vehicle
 from jaxlc.render import BEV_PALETTE, render_bev
@@ -34,6 +36,28 @@ def test_bev_moves_with_sub_pixel_precision(env, params, reset):
     b = np.asarray(render_bev(nudged, params, env.config), np.int32)
     changed = np.argwhere(a != b)
     assert changed.size > 0 and set(changed[:, 1]) <= {47, 48, 52, 53}  # only the box's end columns
+
+
+@pytest.mark.parametrize("target, side", [(2, 1), (0, -1)])
+def test_bev_turn_signal_widens_a_changing_vehicle_toward_its_target(env, params, reset, target, side):
+    state = scene(reset, params)  # traffic vehicle 1 centred in lane 1: rows 26.7-29.6
+    v = state.vehicles
+    changing = v.replace(target_lane=v.target_lane.at[1].set(target))
+    render = lambda v, width: np.asarray(render_bev(v, params.replace(bev_signal_width=jnp.float32(width)), env.config), int)
+    plain = render(v, 0.0)
+    np.testing.assert_array_equal(render(changing, 0.0), plain)  # width 0: the paper's BEV
+    np.testing.assert_array_equal(render(v, 1.0), plain)  # nobody changing: nothing drawn
+    signalled = render(changing, 1.0)
+    rows = sorted(set(np.argwhere(signalled != plain)[:, 0]))
+    # 1 m = 1.6 rows beyond the box's edge on the target side only: rows 29-31 (edge 29.6)
+    # toward the shoulder, rows 25-26 (edge 26.7) toward lane 0.
+    assert rows == ([29, 30, 31] if side > 0 else [25, 26])
+    assert set(np.argwhere(signalled != plain)[:, 1]) <= set(range(47, 53))  # the box's columns
+    edge_row = 30 if side > 0 else 26  # fully covered now, partly before
+    assert signalled[edge_row, 50] == BEV_PALETTE["vehicle"] != plain[edge_row, 50]
+    # The ego never signals (its own change shows in its lateral motion).
+    ego_changing = v.replace(target_lane=v.target_lane.at[0].set(1))
+    np.testing.assert_array_equal(render(ego_changing, 1.0), render(ego_changing, 0.0))
 
 
 def test_bev_shows_the_exit_marker_in_the_shoulder_lane(env, params, reset):

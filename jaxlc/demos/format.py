@@ -294,7 +294,10 @@ def check_scenario(demos: DemoSet, config: EnvConfig, params: EnvParams | None =
             )
     if params is not None and "env_params" in demos.metadata:
         mine = _params_dict(params)
-        for name, value in demos.metadata["env_params"].items():
+        # A field the file does not record did not exist yet: it was recorded with that
+        # field's default (new fields default to the behaviour from before they existed).
+        recorded_params = {**_params_dict(EnvParams.default()), **demos.metadata["env_params"]}
+        for name, value in recorded_params.items():
             if name in mine and not np.allclose(np.asarray(value), np.asarray(mine[name]), rtol=1e-6):
                 raise DemoFormatError(
                     f"{where}: recorded with env_params{name} = {value}, but the training config has {mine[name]}"

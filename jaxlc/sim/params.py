@@ -155,6 +155,8 @@ class EnvParams:
     reward_collision: jax.Array  # () added once on collision (negative)
     reward_ttc: jax.Array  # () weight of -1/TTC for front and for rear
     ttc_inverse_cap: jax.Array  # () 1/s, 1/TTC is capped at this value
+    bev_signal_width: jax.Array  # () m, a lane-changing traffic box is drawn this much wider toward its
+    # target lane in the BEV (its turn signal); 0 = the paper's BEV, which shows no intentions
 
     @classmethod
     def default(cls) -> "EnvParams":
@@ -190,6 +192,7 @@ class EnvParams:
             reward_collision=f(-10.0),
             reward_ttc=f(0.2),
             ttc_inverse_cap=f(1.0),
+            bev_signal_width=f(0.0),
         )
 
     def validate(self, config: EnvConfig) -> "EnvParams":
@@ -256,6 +259,8 @@ class EnvParams:
             check(name, getattr(self, name) > 0, "> 0")
         check("pid_ki", self.pid_ki >= 0, ">= 0")
         check("max_steps", self.max_steps >= 1, ">= 1")
+        check("bev_signal_width", (self.bev_signal_width >= 0) & (self.bev_signal_width <= config.lane_width),
+              f"in [0, lane_width = {config.lane_width}] m")  # fmt: skip
         return self
 
     def peak_ego_lateral_speed(self, config: EnvConfig) -> jax.Array:
