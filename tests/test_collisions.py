@@ -26,8 +26,8 @@ def test_classify_a_handmade_trace():
     # Episode 0: a change begun at decision 1 that collides at decision 3 with the car
     # behind (dx -3). Episode 1: keeps its lane 2 decisions, then a change that finishes
     # safely. Episode 2: a change begun at decision 2, collides at decision 4 while the car
-    # ahead (dx +2) changes lanes too. The expert would have refused episode 2's change
-    # (and nothing else of the three).
+    # ahead (dx +2) changes lanes too, as it already did when the ego's change began. The
+    # expert would have refused episode 2's change (and nothing else of the three).
     T, E = 6, 3
     changing = np.zeros((T, E), bool)
     changing[0:4, 0] = True
@@ -40,7 +40,7 @@ def test_classify_a_handmade_trace():
     dx[3, 0, 1] = -3.0
     dx[4, 2, 0] = 2.0
     tc = np.zeros((T, E, 2), bool)
-    tc[4, 2, 0] = True
+    tc[0:5, 2, 0] = True  # ... and was already when episode 2's change was decided (record 0)
     go = np.ones((T, E), bool)
     go[1, 2] = False
     go[3, 1] = False  # not where episode 1's change began: no effect
@@ -50,7 +50,7 @@ def test_classify_a_handmade_trace():
     r = classify(_trace(changing, collision, dx, tc, go, fails))
     assert r["episodes"] == 3 and r["collisions"] == 2
     assert r["kinds"] == {"during own lane change": 2, "hit a vehicle ahead": 1, "hit by / into a vehicle behind": 1,
-                          "other vehicle changing lanes": 1}  # fmt: skip
+                          "other vehicle changing lanes": 1, "other vehicle already changing lanes when the ego began": 1}  # fmt: skip
     assert r["changes_begun_at_first_decision"] == {"changes": 1, "collisions": 1, "collision_rate": 1.0}
     assert r["changes_begun_later"] == {"changes": 2, "collisions": 1, "collision_rate": 0.5}
     assert r["fatal_change_start_decisions"] == [0, 1]

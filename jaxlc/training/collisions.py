@@ -6,7 +6,9 @@ Every policy of the run (its D3QN members, BC, the expert) replays the held-out
 scenarios of its ``eval.json`` (same keys, same episode count, so the collision counts
 are the same), decision by decision, and each collision is classified: did it happen
 during one of the ego's own lane changes, and at which decision did that change begin;
-was the vehicle it hit ahead or behind, and was that vehicle changing lanes itself.
+was the vehicle it hit ahead or behind, and was that vehicle changing lanes itself (and
+already when the ego's change began: then its intention was in the state the ego
+decided on, and in the BEV only as its turn signal, ``EnvParams.bev_signal_width``).
 Each lane change is also checked against the scripted expert's gap acceptance in the
 state it began in (on the simulator's exact positions and speeds): would the expert have
 begun a change there, and if not, which of its checks failed (``GAP_CHECKS``: the gap
@@ -113,7 +115,7 @@ def classify(trace: Trace) -> dict:
     first = {"changes": 0, "collisions": 0}
     later = {"changes": 0, "collisions": 0}
     kinds = {"during own lane change": 0, "hit a vehicle ahead": 0, "hit by / into a vehicle behind": 0,
-             "other vehicle changing lanes": 0}  # fmt: skip
+             "other vehicle changing lanes": 0, "other vehicle already changing lanes when the ego began": 0}  # fmt: skip
     fatal_start, fatal_refused = [], 0
     failed_checks = {name: {"changes": 0, "collisions": 0} for name in GAP_CHECKS}
     refused_starts = starts & ~expert_go
@@ -129,6 +131,10 @@ def classify(trace: Trace) -> dict:
         kinds["other vehicle changing lanes"] += bool(t.traffic_changing[s, i, e, j])
         if own_change:
             start = int(current_start[s, i, e])
+            # The state the ego's change was decided on is the record before its start (a
+            # fresh scene at decision 1, where nobody is changing lanes).
+            kinds["other vehicle already changing lanes when the ego began"] += bool(
+                start >= 1 and t.traffic_changing[s, start - 1, e, j])
             fatal_start.append(start)
             refused = start >= 0 and not expert_go[s, start, e]
             fatal_refused += int(refused)
@@ -246,13 +252,15 @@ def collision_report(result: dict) -> str:
         "",
         collision_table(result),
         "",
-        "| policy | hit a vehicle ahead | into / by a vehicle behind | that vehicle was changing lanes |",
-        "| --- | --- | --- | --- |",
+        ("| policy | hit a vehicle ahead | into / by a vehicle behind | that vehicle was changing lanes "
+         "| of those, already when the ego's change began |"),
+        "| --- | --- | --- | --- | --- |",
     ]
     for name, r in result["policies"].items():
         k = r["kinds"]
+        already = k.get("other vehicle already changing lanes when the ego began", "-")  # absent in older files
         lines.append(f"| {name} | {k['hit a vehicle ahead']} | {k['hit by / into a vehicle behind']} "
-                     f"| {k['other vehicle changing lanes']} |")  # fmt: skip
+                     f"| {k['other vehicle changing lanes']} | {already} |")  # fmt: skip
     lines += [
         "",
         ("The expert's verdict on the state each lane change began in (its gap acceptance on the simulator's "
