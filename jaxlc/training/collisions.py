@@ -252,8 +252,8 @@ def collision_report(result: dict) -> str:
         "",
         collision_table(result),
         "",
-        ("| policy | hit a vehicle ahead | into / by a vehicle behind | that vehicle was changing lanes "
-         "| of those, already when the ego's change began |"),
+        ("| policy | hit a vehicle ahead | into / by a vehicle behind | that vehicle was changing lanes at the "
+         "collision | that vehicle was changing lanes when the ego's change began |"),
         "| --- | --- | --- | --- | --- |",
     ]
     for name, r in result["policies"].items():
