@@ -115,7 +115,8 @@ def classify(trace: Trace) -> dict:
     first = {"changes": 0, "collisions": 0}
     later = {"changes": 0, "collisions": 0}
     kinds = {"during own lane change": 0, "hit a vehicle ahead": 0, "hit by / into a vehicle behind": 0,
-             "other vehicle changing lanes": 0, "other vehicle already changing lanes when the ego began": 0}  # fmt: skip
+             "other vehicle changing lanes": 0,
+             "other vehicle already changing lanes when the ego began": 0}  # fmt: skip
     fatal_start, fatal_refused = [], 0
     failed_checks = {name: {"changes": 0, "collisions": 0} for name in GAP_CHECKS}
     refused_starts = starts & ~expert_go
