@@ -3,8 +3,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import clear_traffic, place_vehicle
+
 from jaxlc.render import BEV_PALETTE, render_bev
 
 
