@@ -50,7 +50,8 @@ def test_classify_a_handmade_trace():
     r = classify(_trace(changing, collision, dx, tc, go, fails))
     assert r["episodes"] == 3 and r["collisions"] == 2
     assert r["kinds"] == {"during own lane change": 2, "hit a vehicle ahead": 1, "hit by / into a vehicle behind": 1,
-                          "other vehicle changing lanes": 1, "other vehicle already changing lanes when the ego began": 1}  # fmt: skip
+                          "other vehicle changing lanes": 1,
+                          "other vehicle already changing lanes when the ego began": 1}  # fmt: skip
     assert r["changes_begun_at_first_decision"] == {"changes": 1, "collisions": 1, "collision_rate": 1.0}
     assert r["changes_begun_later"] == {"changes": 2, "collisions": 1, "collision_rate": 0.5}
     assert r["fatal_change_start_decisions"] == [0, 1]

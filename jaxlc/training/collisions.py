@@ -259,9 +259,9 @@ def collision_report(result: dict) -> str:
     ]
     for name, r in result["policies"].items():
         k = r["kinds"]
-        already = k.get("other vehicle already changing lanes when the ego began", "-")  # absent in older files
         lines.append(f"| {name} | {k['hit a vehicle ahead']} | {k['hit by / into a vehicle behind']} "
-                     f"| {k['other vehicle changing lanes']} | {already} |")  # fmt: skip
+                     f"| {k['other vehicle changing lanes']} "
+                     f"| {k['other vehicle already changing lanes when the ego began']} |")  # fmt: skip
     lines += [
         "",
         ("The expert's verdict on the state each lane change began in (its gap acceptance on the simulator's "
