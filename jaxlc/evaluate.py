@@ -2,7 +2,12 @@
 
 Loads the run's config.toml, its newest checkpoint and the BC networks, plays the
 greedy policies on held-out scenarios, and rewrites eval.json, report.md and the
-figures in RUN_DIR (training metrics are read from train_metrics.csv, not recomputed).
+figures in RUN_DIR (training metrics are read from train_metrics.csv, not recomputed),
+or writes them to ``--out DIR`` and leaves RUN_DIR as it was: a validation evaluation,
+
+    python -m jaxlc.evaluate runs/default --seed 8000000 --out runs/default-validation
+
+keeps the held-out ``eval.json`` that ``python -m jaxlc.collisions`` replays.
 """
 
 from __future__ import annotations
@@ -18,19 +23,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("run_dir")
     p.add_argument("--episodes", type=int, default=None, help="held-out episodes per method, split over its seeds (default: eval.episodes)")
     p.add_argument("--seed", type=int, default=None, help="held-out scenario seed (default: eval.seed)")
+    p.add_argument("--out", default=None, help="write eval.json, report.md and the figures here (a new or empty "
+                   "directory) instead of rewriting RUN_DIR's")  # fmt: skip
     args = p.parse_args(argv)
     from jaxlc.training.run import RunError, reevaluate
 
     try:
         t0 = time.time()
-        evaluation = reevaluate(args.run_dir, args.episodes, args.seed)
+        evaluation = reevaluate(args.run_dir, args.episodes, args.seed, args.out)
     except RunError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     from jaxlc.training.report import table
 
     print(table(evaluation))
-    print(f"\nevaluated in {time.time() - t0:.1f} s; report: {os.path.join(args.run_dir, 'report.md')}")
+    print(f"\nevaluated in {time.time() - t0:.1f} s; report: {os.path.join(args.out or args.run_dir, 'report.md')}")
     return 0
 
 

@@ -109,6 +109,21 @@ def test_evaluate_cli_reevaluates_a_saved_run(smoke_run):
     assert evaluate_cli.main([os.path.dirname(smoke_run)]) == 2
 
 
+def test_evaluate_out_leaves_the_run_directory_untouched(smoke_run, tmp_path, capsys):
+    before = {f: Path(smoke_run, f).read_bytes() for f in ("eval.json", "report.md")}
+    out = tmp_path / "validation"
+    assert evaluate_cli.main([smoke_run, "--episodes", "3", "--seed", "123", "--out", str(out)]) == 0  # shapes of the test above
+    assert {f: Path(smoke_run, f).read_bytes() for f in before} == before
+    evaluation = json.loads((out / "eval.json").read_text())
+    assert evaluation["eval_seed"] == 123 and evaluation["episodes_per_seed"] == 2
+    assert evaluation["evaluated_run"] == os.path.abspath(smoke_run)
+    assert (out / "report.md").exists()
+    capsys.readouterr()
+    assert evaluate_cli.main([smoke_run, "--out", str(out)]) == 2  # never overwrites an earlier result
+    assert "--out" in capsys.readouterr().err
+    assert json.loads((out / "eval.json").read_text()) == evaluation
+
+
 def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
     run_dir = str(tmp_path / "copy")  # a copy: the 2-process test compares the smoke run's file list
     shutil.copytree(smoke_run, run_dir)

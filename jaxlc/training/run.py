@@ -414,10 +414,17 @@ def load_trained(run_dir: str) -> TrainedRun:
     return TrainedRun(cfg, demos, rl_params, members, rows, bc_params)
 
 
-def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None) -> dict:
-    """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs."""
+def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None,
+               out_dir: str | None = None) -> dict:  # fmt: skip
+    """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs, or
+    write them to ``out_dir`` (a new or empty directory) and leave the run's untouched:
+    a validation evaluation on other scenarios then keeps the held-out one."""
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
+    if out_dir is not None and os.path.isdir(out_dir) and os.listdir(out_dir):
+        raise RunError(f"--out {out_dir} already holds files; name a new or empty directory")
+    if out_dir is not None and os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise RunError(f"--out {out_dir} is a file; name a new or empty directory")
     run = load_trained(run_dir)
     cfg = run.cfg
     if eval_seed is not None:
@@ -433,5 +440,8 @@ def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None 
         with open(old) as f:
             timings = json.load(f).get("timings_s", {})
     timings["evaluation"] = time.time() - t0
-    write_outputs(cfg, run_dir, evaluation, run.rows, timings, run.rl_params, run.bc_params, run.members)
+    if out_dir is not None:
+        evaluation["evaluated_run"] = os.path.abspath(run_dir)
+        os.makedirs(out_dir, exist_ok=True)
+    write_outputs(cfg, out_dir or run_dir, evaluation, run.rows, timings, run.rl_params, run.bc_params, run.members)
     return evaluation
