@@ -421,10 +421,8 @@ def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None 
     a validation evaluation on other scenarios then keeps the held-out one."""
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
-    if out_dir is not None and os.path.isdir(out_dir) and os.listdir(out_dir):
-        raise RunError(f"--out {out_dir} already holds files; name a new or empty directory")
-    if out_dir is not None and os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise RunError(f"--out {out_dir} is a file; name a new or empty directory")
+    if out_dir is not None and os.path.exists(out_dir) and not (os.path.isdir(out_dir) and not os.listdir(out_dir)):
+        raise RunError(f"--out {out_dir} exists and is not an empty directory; name a new or empty one")
     run = load_trained(run_dir)
     cfg = run.cfg
     if eval_seed is not None:
