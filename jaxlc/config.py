@@ -59,6 +59,9 @@ class DemoSection:
     files: tuple[str, ...] = ()  # demo files (human or expert); replace the generated ones
     drop_collisions: bool = True  # the paper keeps safe demonstrations only
     observe_steps: int = 0  # decisions the scripted demonstrator watches before its first lane change
+    # The scripted demonstrator (and d3qn_dagger's teacher) also leaves a gap to the vehicles
+    # of the lane beyond its target lane, which may begin changing into the same gap.
+    watch_far_lane: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,10 +195,11 @@ class Config:
 
     def teacher_params(self):
         """The labelling expert (jaxlc.demos.expert.ExpertParams): the deterministic
-        demonstrator, watching ``demos.observe_steps`` decisions first, with [teacher]'s gaps."""
+        demonstrator, watching ``demos.observe_steps`` decisions first (and the far lane
+        with ``demos.watch_far_lane``), with [teacher]'s gaps."""
         from jaxlc.demos.expert import ExpertParams
 
-        expert = ExpertParams.of(human_like=False, observe_steps=self.demos.observe_steps)
+        expert = ExpertParams.of(observe_steps=self.demos.observe_steps, watch_far_lane=self.demos.watch_far_lane)
         return expert.replace(**{k: jnp.asarray(v, jnp.float32) for k, v in dataclasses.asdict(self.teacher).items()})
 
     @property

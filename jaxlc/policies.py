@@ -38,11 +38,13 @@ def always_right_policy(key, obs, state, params):
     return jnp.full(state.step.shape, actions.LANE_RIGHT, jnp.int32)
 
 
-def expert_policy(env: LaneChangeEnv, human_like: bool = False) -> Policy:
+def expert_policy(env: LaneChangeEnv, human_like: bool = False, watch_far_lane: bool = False,
+                  reads_intent: bool = True) -> Policy:  # fmt: skip
     """The rule-based expert of ``jaxlc.demos.expert`` as a policy."""
     from jaxlc.demos.expert import ExpertParams, expert_action
 
-    expert = ExpertParams.of(human_like)
+    expert = ExpertParams.of(human_like, watch_far_lane=watch_far_lane)
+    expert = expert.replace(reads_intent=jnp.float32(reads_intent))
 
     def policy(key, obs, state, params):
         del obs
@@ -57,6 +59,11 @@ POLICIES: dict[str, Callable[[LaneChangeEnv], Policy]] = {
     "right": lambda env: always_right_policy,
     "expert": lambda env: expert_policy(env),
     "human_like": lambda env: expert_policy(env, human_like=True),
+    # The expert that also leaves a gap to the lane beyond its target lane (demos.watch_far_lane),
+    # and, as diagnostics, both without reading the traffic's lane reservations (the image's view).
+    "expert_far_lane": lambda env: expert_policy(env, watch_far_lane=True),
+    "expert_no_intent": lambda env: expert_policy(env, reads_intent=False),
+    "expert_far_lane_no_intent": lambda env: expert_policy(env, watch_far_lane=True, reads_intent=False),
 }
 
 

@@ -86,6 +86,15 @@ def test_overrides_are_typed_and_checked():
         load_config(None, ["demos.source=keyboard"])
     with pytest.raises(ConfigError, match="demos.observe_steps"):
         load_config(None, ["demos.observe_steps=-1"])
+    with pytest.raises(ConfigError, match="demos.watch_far_lane"):
+        load_config(None, ["demos.watch_far_lane=2"])
+
+
+def test_the_teacher_watches_the_far_lane_when_the_demonstrator_does():
+    assert float(load_config(None).teacher_params().watch_far_lane) == 0.0
+    cfg = load_config(None, ["demos.watch_far_lane=true", "demos.observe_steps=1"])
+    teacher = cfg.teacher_params()
+    assert float(teacher.watch_far_lane) == 1.0 and int(teacher.observe_steps) == 1
 
 
 def test_round_trip_through_toml(tmp_path):

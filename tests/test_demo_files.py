@@ -162,8 +162,10 @@ def test_cli_generate_and_info(tmp_path, capsys):
     assert "all 2 files merged" in text and "episodes 6" in text
     assert demos_main(["info", str(tmp_path / "missing.npz")]) == 2
     watched = tmp_path / "w.npz"
-    assert demos_main(["generate", "--episodes", "3", "--seed", "1", "--observe-steps", "2", "--out", str(watched)]) == 0
+    args = ["--episodes", "3", "--seed", "1", "--observe-steps", "2", "--watch-far-lane"]
+    assert demos_main(["generate", *args, "--out", str(watched)]) == 0
     w = demo_format.load(watched)
     first_two = np.concatenate([w.actions[start : start + 2] for start in np.cumsum(np.r_[0, w.lengths[:-1]])])
     assert actions.LANE_RIGHT not in first_two and "first 2 decisions" in w.metadata["notes"]
+    assert "lane beyond the target lane" in w.metadata["notes"]
     assert demos_main(["generate", "--observe-steps", "-1", "--out", str(watched)]) == 2

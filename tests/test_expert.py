@@ -75,3 +75,49 @@ def test_human_like_option_changes_decisions(env, params):
     plain = jax.vmap(lambda s: expert_action(s, params, env.config))(states)
     human = jax.vmap(lambda s, k: expert_action(s, params, env.config, ExpertParams.human_like(), k))(states, keys)
     assert np.mean(np.asarray(plain) != np.asarray(human)) > 0.05
+
+
+def _two_lanes_over(env, params, changing: bool):
+    """The ego in lane 0, its target lane 1 empty, and a car 4 m behind in lane 2, 2 m/s
+    faster, which (``changing``) has just begun a change into lane 1."""
+    from conftest import clear_traffic, place_vehicle
+
+    _, state = env.reset(jax.random.key(2), params)
+    state = place_vehicle(clear_traffic(state), 1, x=-4.0, lane=2, speed=float(state.vehicles.speed[0]) + 2.0)
+    if changing:
+        v = state.vehicles
+        state = state.replace(vehicles=v.replace(target_lane=v.target_lane.at[1].set(1),
+                                                 lane_change_elapsed=v.lane_change_elapsed.at[1].set(0.0)))  # fmt: skip
+    return state
+
+
+@pytest.mark.parametrize("changing", [False, True])
+def test_far_lane_watch_waits_for_a_car_two_lanes_over(env, params, changing):
+    state = _two_lanes_over(env, params, changing)
+    decide = jax.jit(lambda s, e: expert_action(s, params, env.config, e))
+    watching = ExpertParams.of(watch_far_lane=True)
+    assert int(decide(state, watching)) != actions.LANE_RIGHT
+    # The default expert goes unless the car has begun changing into its target lane.
+    assert (int(decide(state, ExpertParams.default())) == actions.LANE_RIGHT) == (not changing)
+    # The same car far behind and slower blocks nobody.
+    v = state.vehicles
+    gone = state.replace(vehicles=v.replace(x=v.x.at[1].set(-60.0), speed=v.speed.at[1].set(1.0)))
+    assert int(decide(gone, watching)) == actions.LANE_RIGHT
+
+
+def test_expert_without_intent_sees_a_lane_change_only_once_the_box_moves(env, params):
+    state = _two_lanes_over(env, params, changing=True)
+    decide = jax.jit(lambda s, e: expert_action(s, params, env.config, e))
+    blind = ExpertParams.default().replace(reads_intent=jnp.float32(0.0))
+    assert int(decide(state, ExpertParams.default())) != actions.LANE_RIGHT  # reads the reservation
+    assert int(decide(state, blind)) == actions.LANE_RIGHT  # the box is still in lane 2
+    assert int(decide(state, blind.replace(watch_far_lane=jnp.float32(1.0)))) != actions.LANE_RIGHT
+    v = state.vehicles  # half a lane over: now its box overlaps lane 1
+    moved = state.replace(vehicles=v.replace(y=v.y.at[1].add(-1.75)))
+    assert int(decide(moved, blind)) != actions.LANE_RIGHT
+
+
+def test_far_lane_watch_keeps_the_expert_safe(outcomes):
+    out = outcomes("expert_far_lane", 123)
+    assert out.collision.sum() == 0
+    assert out.success.mean() >= 0.93  # 3000-episode figure (benchmarks/policy_baselines.py): 97.0 %

@@ -1,6 +1,7 @@
 """Demonstrations from the command line.
 
     python -m jaxlc.demos generate --episodes 50 --seed 0 --out demos/expert.npz [--human-like] [--observe-steps 1]
+                                   [--watch-far-lane]
     python -m jaxlc.demos info demos/expert.npz [more.npz ...]
     python -m jaxlc.demos record --out demos/me.npz [--turn-based] [--append]
 """
@@ -33,7 +34,7 @@ def cmd_generate(args) -> int:
 
     demos = generate_demos(
         env, env.default_params, jax.random.key(args.seed), args.episodes, human_like=args.human_like,
-        observe_steps=args.observe_steps, progress=progress,
+        observe_steps=args.observe_steps, watch_far_lane=args.watch_far_lane, progress=progress,
     )
     demo_format.save(demos, args.out)
     print(summary(demos, args.out))
@@ -84,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     gen.add_argument("--human-like", action="store_true", help="reaction delay and occasional suboptimal choices")
     gen.add_argument("--observe-steps", type=int, default=0,
                      help="decisions the expert watches before its first lane change (the default config's demos: 1)")  # fmt: skip
+    gen.add_argument("--watch-far-lane", action="store_true",
+                     help="the expert also checks the gap against the lane beyond its target lane")  # fmt: skip
     info = sub.add_parser("info", help="summarise demo files (and their merge)")
     info.add_argument("files", nargs="+")
     rec = sub.add_parser("record", help="drive yourself with the keyboard (W/S/A/D, space; Esc stops)")

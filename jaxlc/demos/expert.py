@@ -13,6 +13,14 @@ Each decision it looks at the lane to its right (the next lane toward the should
   first observation is one frame repeated (no speeds in it), and a demonstrator that
   changes lanes at once, on speeds only it can know, teaches the learner to gamble;
   with ``observe_steps`` >= 1 the demonstrator, like a human, looks before it moves;
+* with ``watch_far_lane`` = 1, the vehicles of the lane beyond the target lane must pass
+  the same checks: any of them may begin its own change into the target lane at the
+  same decision, and for its first second that change shows as less than half a pixel
+  row of lateral motion in the learner's image (the scripted expert would otherwise see
+  it at once, from the lane the vehicle reserves);
+* ``reads_intent`` = 0 is a diagnostic: the expert then sees a lane-changing vehicle in
+  its target lane only once the box overlaps it, as an image shows it (with the exact
+  speeds still), which tells how much of the learners' collisions that alone explains;
 * no new command while a change is under way; in the shoulder lane and during changes
   it only steers its target speed toward ``cruise_speed``. When the distance left
   before the 240 m deadline gets short for the lanes still to cross, it slows down to
@@ -34,7 +42,7 @@ from flax import struct
 from jaxlc import actions
 from jaxlc.sim.params import KMH, EnvConfig, EnvParams
 from jaxlc.sim.state import EGO, EnvState
-from jaxlc.sim.traffic import occupancy
+from jaxlc.sim.traffic import footprint_lanes, occupancy
 
 
 @struct.dataclass
@@ -50,6 +58,8 @@ class ExpertParams:
     hesitation: jax.Array  # () probability of postponing an acceptable change
     speed_noise: jax.Array  # () probability of a random speed command instead of maintain
     observe_steps: jax.Array  # () int32 decisions of each episode before its first lane change
+    watch_far_lane: jax.Array  # () 1: vehicles in the lane beyond the target lane must leave a gap too (0: ignored)
+    reads_intent: jax.Array  # () 1: a vehicle is in the lane it changes into from the start (0: once its box is)
 
     @classmethod
     def default(cls) -> "ExpertParams":
@@ -58,7 +68,7 @@ class ExpertParams:
             front_margin=f(2.0), rear_margin=f(3.0), headway=f(0.3), min_ttc=f(3.0),
             cruise_speed=f(6.0), min_speed=f(12.0 * KMH), max_speed=f(46.0 * KMH),
             deadline_margin=f(20.0), hesitation=f(0.0), speed_noise=f(0.0),
-            observe_steps=jnp.asarray(0, jnp.int32),
+            observe_steps=jnp.asarray(0, jnp.int32), watch_far_lane=f(0.0), reads_intent=f(1.0),
         )  # fmt: skip
 
     @classmethod
@@ -67,21 +77,28 @@ class ExpertParams:
         return cls.default().replace(hesitation=jnp.float32(0.5), speed_noise=jnp.float32(0.1))
 
     @classmethod
-    def of(cls, human_like: bool = False, observe_steps: int = 0) -> "ExpertParams":
-        """The default or human-like expert that watches ``observe_steps`` decisions first."""
+    def of(cls, human_like: bool = False, observe_steps: int = 0, watch_far_lane: bool = False) -> "ExpertParams":
+        """The default or human-like expert that watches ``observe_steps`` decisions first
+        (and, with ``watch_far_lane``, the lane beyond its target lane)."""
         expert = cls.human_like() if human_like else cls.default()
-        return expert.replace(observe_steps=jnp.asarray(observe_steps, jnp.int32))
+        return expert.replace(observe_steps=jnp.asarray(observe_steps, jnp.int32),
+                              watch_far_lane=jnp.asarray(float(watch_far_lane), jnp.float32))  # fmt: skip
 
 
-def target_lane_gaps(state: EnvState, config: EnvConfig):
-    """Front and rear neighbours of the ego in the lane to its right.
+def target_lane_gaps(state: EnvState, config: EnvConfig, lanes_over: int = 1, reads_intent=True):
+    """Front and rear neighbours of the ego in the lane ``lanes_over`` to its right (1:
+    the target lane; 2: the lane beyond it, none when there is no such lane). A vehicle
+    changing lanes is in its target lane from the start of its change (it reserves it) or,
+    where ``reads_intent`` is false, only once its box overlaps that lane.
 
     Returns (front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear); gaps in
     metres bumper to bumper (negative when alongside).
     """
     v = state.vehicles
-    target = jnp.clip(v.lane[EGO] + 1, 0, config.num_lanes - 1)
-    in_lane = occupancy(v, config)["seen"][1:, target]  # (N,)
+    lane = v.lane[EGO] + lanes_over
+    exists = lane < config.num_lanes
+    seen = jnp.where(jnp.asarray(reads_intent) > 0, occupancy(v, config)["seen"], footprint_lanes(v.y, config))
+    in_lane = seen[1:, jnp.clip(lane, 0, config.num_lanes - 1)] & exists  # (N,)
     dx = v.x[1:] - v.x[EGO]
     front = in_lane & (dx >= 0)
     rear = in_lane & (dx < 0)
@@ -98,8 +115,10 @@ GAP_CHECKS = ("front gap", "front gap over the change", "front TTC", "rear gap",
               "rear TTC")  # fmt: skip
 
 
-def gap_checks(state: EnvState, params: EnvParams, config: EnvConfig, expert: ExpertParams) -> jax.Array:
-    """(6,) bool, which gap-acceptance checks (``GAP_CHECKS``) fail in the lane to the right.
+def gap_checks(state: EnvState, params: EnvParams, config: EnvConfig, expert: ExpertParams,
+               lanes_over: int = 1) -> jax.Array:  # fmt: skip
+    """(6,) bool, which gap-acceptance checks (``GAP_CHECKS``) fail in the lane to the right
+    (or, with ``lanes_over`` = 2, against the vehicles of the lane beyond it).
 
     A gap is accepted when none fails: the front and rear bumper gaps above their margins
     now, and above margin + headway * speed over one lane change at constant speeds, and
@@ -107,7 +126,8 @@ def gap_checks(state: EnvState, params: EnvParams, config: EnvConfig, expert: Ex
     v = state.vehicles
     speed = v.speed[EGO]
     horizon = params.ego_lane_change_duration
-    front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear = target_lane_gaps(state, config)
+    gaps = target_lane_gaps(state, config, lanes_over, expert.reads_intent)
+    front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear = gaps
     # Constant-speed extrapolation over one lane change: the smallest gap it reaches.
     worst_front = front_gap + jnp.minimum(0.0, (front_speed - speed) * horizon)
     worst_rear = rear_gap + jnp.minimum(0.0, (speed - rear_speed) * horizon)
@@ -139,9 +159,17 @@ def expert_action(
     speed = v.speed[EGO]
     target_speed = v.desired_speed[EGO]
     horizon = params.ego_lane_change_duration
-    _, front_speed, _, _, rear_speed, _ = target_lane_gaps(state, config)
+    _, front_speed, _, _, rear_speed, _ = target_lane_gaps(state, config, 1, expert.reads_intent)
     fails = gap_checks(state, params, config, expert)
     front_ok, rear_ok = ~jnp.any(fails[:3]), ~jnp.any(fails[3:])
+    # The lane beyond the target lane: a vehicle there may begin its own change into the
+    # same gap at the same decision, before the image shows any lateral motion.
+    far_fails = gap_checks(state, params, config, expert, lanes_over=2) & (expert.watch_far_lane > 0)
+    far_front_ok, far_rear_ok = ~jnp.any(far_fails[:3]), ~jnp.any(far_fails[3:])
+    _, far_front_speed, _, _, far_rear_speed, _ = target_lane_gaps(state, config, 2, expert.reads_intent)
+    front_speed = jnp.where(front_ok, far_front_speed, front_speed)  # the blocking vehicle's speed
+    rear_speed = jnp.where(rear_ok, far_rear_speed, rear_speed)
+    front_ok, rear_ok = front_ok & far_front_ok, rear_ok & far_rear_ok
     can_change = ~v.changing[EGO] & (v.lane[EGO] < config.shoulder_lane) & (state.step >= expert.observe_steps)
     go = can_change & front_ok & rear_ok
 

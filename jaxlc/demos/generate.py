@@ -45,6 +45,7 @@ def generate_demos(
     expert: ExpertParams | None = None,
     human_like: bool = False,
     observe_steps: int = 0,
+    watch_far_lane: bool = False,
     chunk_size: int = 256,
     progress=None,
 ) -> DemoSet:
@@ -52,13 +53,13 @@ def generate_demos(
 
     Episodes are run ``chunk_size`` at a time in one compiled program each; every
     episode ends within ``params.max_steps`` decisions, so nothing is cut short.
-    ``expert`` defaults to ``ExpertParams.of(human_like, observe_steps)``; ``human_like``
+    ``expert`` defaults to ``ExpertParams.of(human_like, observe_steps, watch_far_lane)``; ``human_like``
     also feeds the expert its random key (hesitation, speed noise). ``progress``
     (optional) is called with the number of episodes done so far.
     """
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
-    expert = ExpertParams.of(human_like, observe_steps) if expert is None else expert
+    expert = ExpertParams.of(human_like, observe_steps, watch_far_lane) if expert is None else expert
     steps = int(params.max_steps)
     chunk = min(chunk_size, num_episodes)
     run = jax.jit(
@@ -83,4 +84,6 @@ def generate_demos(
     notes = "human-like expert" if human_like else "expert"
     if int(expert.observe_steps) > 0:
         notes += f", no lane change in an episode's first {int(expert.observe_steps)} decisions"
+    if float(expert.watch_far_lane) > 0:
+        notes += ", gaps checked against the lane beyond the target lane too"
     return DemoSet.from_episodes(episodes, make_metadata(env.config, params, "expert", notes=notes))
