@@ -49,12 +49,11 @@ def test_no_lane_change_command_while_one_is_under_way(env, params):
     assert int(expert_action(clear, params, env.config)) == actions.LANE_RIGHT
 
 
-def test_observing_expert_looks_before_its_first_lane_change(env, params):
+def test_observing_expert_looks_before_its_first_lane_change(env, params, decide):
     _, state = env.reset(jax.random.key(1), params)
     v = state.vehicles
     clear = state.replace(vehicles=v.replace(x=v.x.at[1:].add(-1e4), speed=v.speed.at[1:].set(1.0)))
     watching = ExpertParams.default().replace(observe_steps=jnp.asarray(2, jnp.int32))
-    decide = jax.jit(lambda s, e: expert_action(s, params, env.config, e))
     assert int(decide(clear, ExpertParams.default())) == actions.LANE_RIGHT
     assert int(decide(clear, watching)) != actions.LANE_RIGHT
     assert int(decide(clear.replace(step=jnp.asarray(1, jnp.int32)), watching)) != actions.LANE_RIGHT
@@ -77,6 +76,12 @@ def test_human_like_option_changes_decisions(env, params):
     assert np.mean(np.asarray(plain) != np.asarray(human)) > 0.05
 
 
+@pytest.fixture(scope="module")
+def decide(env, params):
+    """The expert's decision in one state, compiled once for the tests that build states."""
+    return jax.jit(lambda s, e: expert_action(s, params, env.config, e))
+
+
 def _two_lanes_over(env, params, changing: bool):
     """The ego in lane 0, its target lane 1 empty, and a car 4 m behind in lane 2, 2 m/s
     faster, which (``changing``) has just begun a change into lane 1."""
@@ -92,9 +97,8 @@ def _two_lanes_over(env, params, changing: bool):
 
 
 @pytest.mark.parametrize("changing", [False, True])
-def test_far_lane_watch_waits_for_a_car_two_lanes_over(env, params, changing):
+def test_far_lane_watch_waits_for_a_car_two_lanes_over(env, params, decide, changing):
     state = _two_lanes_over(env, params, changing)
-    decide = jax.jit(lambda s, e: expert_action(s, params, env.config, e))
     watching = ExpertParams.of(watch_far_lane=True)
     assert int(decide(state, watching)) != actions.LANE_RIGHT
     # The default expert goes unless the car has begun changing into its target lane.
@@ -105,13 +109,12 @@ def test_far_lane_watch_waits_for_a_car_two_lanes_over(env, params, changing):
     assert int(decide(gone, watching)) == actions.LANE_RIGHT
 
 
-def test_expert_without_intent_sees_a_lane_change_only_once_the_box_moves(env, params):
+def test_expert_without_intent_sees_a_lane_change_only_once_the_box_moves(env, params, decide):
     state = _two_lanes_over(env, params, changing=True)
-    decide = jax.jit(lambda s, e: expert_action(s, params, env.config, e))
-    blind = ExpertParams.default().replace(reads_intent=jnp.float32(0.0))
+    blind = ExpertParams.of(reads_intent=False)
     assert int(decide(state, ExpertParams.default())) != actions.LANE_RIGHT  # reads the reservation
     assert int(decide(state, blind)) == actions.LANE_RIGHT  # the box is still in lane 2
-    assert int(decide(state, blind.replace(watch_far_lane=jnp.float32(1.0)))) != actions.LANE_RIGHT
+    assert int(decide(state, ExpertParams.of(watch_far_lane=True, reads_intent=False))) != actions.LANE_RIGHT
     v = state.vehicles  # half a lane over: now its box overlaps lane 1
     moved = state.replace(vehicles=v.replace(y=v.y.at[1].add(-1.75)))
     assert int(decide(moved, blind)) != actions.LANE_RIGHT

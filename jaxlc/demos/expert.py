@@ -77,15 +77,17 @@ class ExpertParams:
         return cls.default().replace(hesitation=jnp.float32(0.5), speed_noise=jnp.float32(0.1))
 
     @classmethod
-    def of(cls, human_like: bool = False, observe_steps: int = 0, watch_far_lane: bool = False) -> "ExpertParams":
+    def of(cls, human_like: bool = False, observe_steps: int = 0, watch_far_lane: bool = False,
+           reads_intent: bool = True) -> "ExpertParams":  # fmt: skip
         """The default or human-like expert that watches ``observe_steps`` decisions first
         (and, with ``watch_far_lane``, the lane beyond its target lane)."""
         expert = cls.human_like() if human_like else cls.default()
-        return expert.replace(observe_steps=jnp.asarray(observe_steps, jnp.int32),
-                              watch_far_lane=jnp.asarray(float(watch_far_lane), jnp.float32))  # fmt: skip
+        flag = lambda b: jnp.asarray(float(b), jnp.float32)
+        return expert.replace(observe_steps=jnp.asarray(observe_steps, jnp.int32), watch_far_lane=flag(watch_far_lane),
+                              reads_intent=flag(reads_intent))  # fmt: skip
 
 
-def target_lane_gaps(state: EnvState, config: EnvConfig, lanes_over: int = 1, reads_intent=True):
+def target_lane_gaps(state: EnvState, config: EnvConfig, lanes_over: int = 1, reads_intent: jax.Array | bool = True):
     """Front and rear neighbours of the ego in the lane ``lanes_over`` to its right (1:
     the target lane; 2: the lane beyond it, none when there is no such lane). A vehicle
     changing lanes is in its target lane from the start of its change (it reserves it) or,
