@@ -125,8 +125,12 @@ def gap_checks(state: EnvState, params: EnvParams, config: EnvConfig, expert: Ex
     A gap is accepted when none fails: the front and rear bumper gaps above their margins
     now, and above margin + headway * speed over one lane change at constant speeds, and
     both TTCs above ``min_ttc``. A check of a missing neighbour never fails."""
-    v = state.vehicles
-    speed = v.speed[EGO]
+    return _gaps_and_checks(state, params, config, expert, lanes_over)[1]
+
+
+def _gaps_and_checks(state: EnvState, params: EnvParams, config: EnvConfig, expert: ExpertParams, lanes_over: int):
+    """``target_lane_gaps`` of that lane and its failed ``gap_checks``, the gaps found once."""
+    speed = state.vehicles.speed[EGO]
     horizon = params.ego_lane_change_duration
     gaps = target_lane_gaps(state, config, lanes_over, expert.reads_intent)
     front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear = gaps
@@ -144,7 +148,7 @@ def gap_checks(state: EnvState, params: EnvParams, config: EnvConfig, expert: Ex
         worst_rear > expert.rear_margin + expert.headway * rear_speed,
         ttc_ok(rear_gap, rear_speed - speed),
     ])  # fmt: skip
-    return jnp.concatenate([has_front & ~front_ok, has_rear & ~rear_ok])
+    return gaps, jnp.concatenate([has_front & ~front_ok, has_rear & ~rear_ok])
 
 
 def expert_action(
@@ -161,15 +165,15 @@ def expert_action(
     speed = v.speed[EGO]
     target_speed = v.desired_speed[EGO]
     horizon = params.ego_lane_change_duration
-    _, front_speed, _, _, rear_speed, _ = target_lane_gaps(state, config, 1, expert.reads_intent)
-    fails = gap_checks(state, params, config, expert)
+    (_, front_speed, _, _, rear_speed, _), fails = _gaps_and_checks(state, params, config, expert, 1)
     front_ok, rear_ok = ~jnp.any(fails[:3]), ~jnp.any(fails[3:])
     # The lane beyond the target lane: a vehicle there may begin its own change into the
     # same gap at the same decision, before the image shows any lateral motion.
-    far_fails = gap_checks(state, params, config, expert, lanes_over=2) & (expert.watch_far_lane > 0)
+    (_, far_front_speed, _, _, far_rear_speed, _), far_fails = _gaps_and_checks(state, params, config, expert, 2)
+    far_fails = far_fails & (expert.watch_far_lane > 0)
     far_front_ok, far_rear_ok = ~jnp.any(far_fails[:3]), ~jnp.any(far_fails[3:])
-    _, far_front_speed, _, _, far_rear_speed, _ = target_lane_gaps(state, config, 2, expert.reads_intent)
-    front_speed = jnp.where(front_ok, far_front_speed, front_speed)  # the blocking vehicle's speed
+    # Where only the far lane blocks, the speed rules below react to its vehicle.
+    front_speed = jnp.where(front_ok, far_front_speed, front_speed)
     rear_speed = jnp.where(rear_ok, far_rear_speed, rear_speed)
     front_ok, rear_ok = front_ok & far_front_ok, rear_ok & far_rear_ok
     can_change = ~v.changing[EGO] & (v.lane[EGO] < config.shoulder_lane) & (state.step >= expert.observe_steps)
