@@ -62,6 +62,10 @@ class DemoSection:
     # The scripted demonstrator (and d3qn_dagger's teacher) also leaves a gap to the vehicles
     # of the lane beyond its target lane, which may begin changing into the same gap.
     watch_far_lane: bool = False
+    # Noise of the "expert" source (the "human_like" source fixes its own: 0.5 and 0.1). Speed
+    # noise alone varies the states the demos visit and keeps every lane-change label the expert's.
+    hesitation: float = 0.0  # probability of postponing an acceptable lane change, per decision
+    speed_noise: float = 0.0  # probability of a random speed command in place of "maintain"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -193,6 +197,18 @@ class Config:
     def hyper_params(self) -> D3QNHyper:
         return D3QNHyper.paper(**dataclasses.asdict(self.hyper))
 
+    def demonstrator_params(self):
+        """The scripted demonstrator (jaxlc.demos.expert.ExpertParams) of [demos]: its source,
+        observe_steps and watch_far_lane, and for the "expert" source its hesitation and
+        speed noise."""
+        from jaxlc.demos.expert import ExpertParams
+
+        d = self.demos
+        expert = ExpertParams.of(d.source == "human_like", d.observe_steps, d.watch_far_lane)
+        if d.source == "expert":
+            expert = expert.replace(hesitation=jnp.float32(d.hesitation), speed_noise=jnp.float32(d.speed_noise))
+        return expert
+
     def teacher_params(self):
         """The labelling expert (jaxlc.demos.expert.ExpertParams): the deterministic
         demonstrator, watching ``demos.observe_steps`` decisions first (and the far lane
@@ -250,6 +266,12 @@ def _validate(cfg: Config) -> None:
     _need(d.episodes >= 1, "demos.episodes", "an integer >= 1", d.episodes)
     _need(d.source in DEMO_SOURCES, "demos.source", f"one of {DEMO_SOURCES}", d.source)
     _need(d.observe_steps >= 0, "demos.observe_steps", "an integer >= 0", d.observe_steps)
+    for name in ("hesitation", "speed_noise"):
+        p = getattr(d, name)
+        _need(0.0 <= p <= 1.0, f"demos.{name}", "a probability in [0, 1]", p)
+        _need(p == 0.0 or d.source == "expert", f"demos.{name}",
+              '0 with demos.source = "human_like" (which fixes hesitation 0.5 and speed noise 0.1); '
+              'set it with demos.source = "expert"', p)  # fmt: skip
     for name in ("num_envs", "env_steps", "batch_size", "updates_per_step", "chunk_steps", "checkpoint_every",
                  "keep_checkpoints"):  # fmt: skip
         _need(getattr(t, name) >= 1, f"train.{name}", "an integer >= 1", getattr(t, name))

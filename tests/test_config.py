@@ -90,6 +90,22 @@ def test_overrides_are_typed_and_checked():
         load_config(None, ["demos.watch_far_lane=2"])
 
 
+def test_demonstrator_noise_reaches_the_demonstrator_and_not_the_teacher():
+    assert float(load_config(None).demonstrator_params().speed_noise) == 0.0
+    cfg = load_config(None, ["demos.speed_noise=0.3", "demos.hesitation=0.1", "demos.observe_steps=1"])
+    demonstrator, teacher = cfg.demonstrator_params(), cfg.teacher_params()
+    assert float(demonstrator.speed_noise) == pytest.approx(0.3)
+    assert float(demonstrator.hesitation) == pytest.approx(0.1)
+    assert int(demonstrator.observe_steps) == 1
+    assert float(teacher.speed_noise) == 0.0 and float(teacher.hesitation) == 0.0
+    human = load_config(None, ["demos.source=human_like"]).demonstrator_params()
+    assert float(human.hesitation) == 0.5 and float(human.speed_noise) == pytest.approx(0.1)
+    with pytest.raises(ConfigError, match=r"demos.speed_noise.*\[0, 1\]"):
+        load_config(None, ["demos.speed_noise=1.5"])
+    with pytest.raises(ConfigError, match="demos.hesitation.*human_like"):
+        load_config(None, ["demos.source=human_like", "demos.hesitation=0.2"])
+
+
 def test_the_teacher_watches_the_far_lane_when_the_demonstrator_does():
     assert float(load_config(None).teacher_params().watch_far_lane) == 0.0
     cfg = load_config(None, ["demos.watch_far_lane=true", "demos.observe_steps=1"])

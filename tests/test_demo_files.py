@@ -169,3 +169,11 @@ def test_cli_generate_and_info(tmp_path, capsys):
     assert actions.LANE_RIGHT not in first_two and "first 2 decisions" in w.metadata["notes"]
     assert "lane beyond the target lane" in w.metadata["notes"]
     assert demos_main(["generate", "--observe-steps", "-1", "--out", str(watched)]) == 2
+    noisy = tmp_path / "n.npz"
+    assert demos_main(["generate", "--episodes", "3", "--seed", "1", "--speed-noise", "0.5", "--out", str(noisy)]) == 0
+    n, plain = demo_format.load(noisy), demo_format.load(out)
+    assert "speed noise 0.5" in n.metadata["notes"] and "speed noise" not in plain.metadata["notes"]
+    assert np.mean(n.actions == actions.MAINTAIN) < np.mean(plain.actions == actions.MAINTAIN) - 0.1
+    assert demos_main(["generate", "--speed-noise", "1.5", "--out", str(noisy)]) == 2
+    assert demos_main(["generate", "--human-like", "--hesitation", "0.1", "--out", str(noisy)]) == 2
+    assert "[0, 1]" in capsys.readouterr().err

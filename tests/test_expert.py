@@ -76,6 +76,23 @@ def test_human_like_option_changes_decisions(env, params):
     assert np.mean(np.asarray(plain) != np.asarray(human)) > 0.05
 
 
+def test_speed_noise_alone_leaves_every_lane_change_decision_alone(env, params):
+    """The DART-like demonstrator (demos.speed_noise): random speed commands in place of
+    "maintain", the go / no-go of each lane change still the expert's."""
+    keys = jax.random.split(jax.random.key(4), 256)
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    v = states.vehicles  # past the first decision, at the cruise speed: "maintain" wherever no gap opens
+    states = states.replace(step=jnp.ones_like(states.step),
+                            vehicles=v.replace(desired_speed=v.desired_speed.at[:, 0].set(6.0)))  # fmt: skip
+    noisy_expert = ExpertParams.default().replace(speed_noise=jnp.float32(1.0))
+    plain = np.asarray(jax.vmap(lambda s: expert_action(s, params, env.config))(states))
+    noisy = np.asarray(jax.vmap(lambda s, k: expert_action(s, params, env.config, noisy_expert, k))(states, keys))
+    assert (plain == actions.LANE_RIGHT).any() and (plain == actions.MAINTAIN).any()
+    np.testing.assert_array_equal(noisy == actions.LANE_RIGHT, plain == actions.LANE_RIGHT)
+    assert set(noisy[plain == actions.MAINTAIN]) <= {actions.ACCELERATE, actions.BRAKE}
+    np.testing.assert_array_equal(noisy[plain != actions.MAINTAIN], plain[plain != actions.MAINTAIN])
+
+
 @pytest.fixture(scope="module")
 def decide(env, params):
     """The expert's decision in one state, compiled once for the tests that build states."""

@@ -1,7 +1,7 @@
 """Demonstrations from the command line.
 
     python -m jaxlc.demos generate --episodes 50 --seed 0 --out demos/expert.npz [--human-like] [--observe-steps 1]
-                                   [--watch-far-lane]
+                                   [--watch-far-lane] [--speed-noise 0.3] [--hesitation 0.2]
     python -m jaxlc.demos info demos/expert.npz [more.npz ...]
     python -m jaxlc.demos record --out demos/me.npz [--turn-based] [--append]
 """
@@ -20,12 +20,25 @@ from jaxlc.demos import format as demo_format
 
 
 def cmd_generate(args) -> int:
+    from jaxlc.demos.expert import ExpertParams
     from jaxlc.demos.generate import generate_demos
     from jaxlc.env import LaneChangeEnv
 
     if args.observe_steps < 0:
         print(f"error: --observe-steps must be >= 0, got {args.observe_steps}", file=sys.stderr)
         return 2
+    for flag, p in (("--hesitation", args.hesitation), ("--speed-noise", args.speed_noise)):
+        if p is not None and not 0.0 <= p <= 1.0:
+            print(f"error: {flag} must be a probability in [0, 1], got {p}", file=sys.stderr)
+            return 2
+        if p is not None and args.human_like:
+            print(f"error: {flag} cannot be combined with --human-like, which fixes hesitation 0.5 and speed noise 0.1",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+    expert = ExpertParams.of(args.human_like, args.observe_steps, args.watch_far_lane)
+    for name, p in (("hesitation", args.hesitation), ("speed_noise", args.speed_noise)):
+        if p is not None:
+            expert = expert.replace(**{name: np.float32(p)})
     env = LaneChangeEnv()
     t0 = time.perf_counter()
 
@@ -33,8 +46,8 @@ def cmd_generate(args) -> int:
         print(f"  {done}/{args.episodes} episodes ({time.perf_counter() - t0:.1f} s)", flush=True)
 
     demos = generate_demos(
-        env, env.default_params, jax.random.key(args.seed), args.episodes, human_like=args.human_like,
-        observe_steps=args.observe_steps, watch_far_lane=args.watch_far_lane, progress=progress,
+        env, env.default_params, jax.random.key(args.seed), args.episodes, expert=expert, human_like=args.human_like,
+        progress=progress,
     )
     demo_format.save(demos, args.out)
     print(summary(demos, args.out))
@@ -87,6 +100,10 @@ def main(argv: list[str] | None = None) -> int:
                      help="decisions the expert watches before its first lane change (the default config's demos: 1)")  # fmt: skip
     gen.add_argument("--watch-far-lane", action="store_true",
                      help="the expert also checks the gap against the lane beyond its target lane")  # fmt: skip
+    gen.add_argument("--hesitation", type=float, default=None,
+                     help="probability of postponing an acceptable lane change, per decision (default 0)")  # fmt: skip
+    gen.add_argument("--speed-noise", type=float, default=None,
+                     help="probability of a random speed command in place of maintain (default 0)")  # fmt: skip
     info = sub.add_parser("info", help="summarise demo files (and their merge)")
     info.add_argument("files", nargs="+")
     rec = sub.add_parser("record", help="drive yourself with the keyboard (W/S/A/D, space; Esc stops)")

@@ -53,17 +53,20 @@ def generate_demos(
 
     Episodes are run ``chunk_size`` at a time in one compiled program each; every
     episode ends within ``params.max_steps`` decisions, so nothing is cut short.
-    ``expert`` defaults to ``ExpertParams.of(human_like, observe_steps, watch_far_lane)``; ``human_like``
-    also feeds the expert its random key (hesitation, speed noise). ``progress``
-    (optional) is called with the number of episodes done so far.
+    ``expert`` defaults to ``ExpertParams.of(human_like, observe_steps, watch_far_lane)``
+    (``human_like`` then only names it in the notes). An expert with hesitation or speed
+    noise gets its random key; a noiseless one none, so its demos stay as they were.
+    ``progress`` (optional) is called with the number of episodes done so far.
     """
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     expert = ExpertParams.of(human_like, observe_steps, watch_far_lane) if expert is None else expert
+    hesitation, speed_noise = float(expert.hesitation), float(expert.speed_noise)
+    stochastic = hesitation > 0 or speed_noise > 0
     steps = int(params.max_steps)
     chunk = min(chunk_size, num_episodes)
     run = jax.jit(
-        lambda k: _record_chunk(env, params, expert, human_like, k, chunk, steps)
+        lambda k: _record_chunk(env, params, expert, stochastic, k, chunk, steps)
     )  # one compile for every chunk (the last one is padded and trimmed)
     episodes: list[Episode] = []
     for k in jax.random.split(key, -(-num_episodes // chunk)):
@@ -82,6 +85,8 @@ def generate_demos(
         if progress is not None:
             progress(len(episodes))
     notes = "human-like expert" if human_like else "expert"
+    if stochastic and not human_like:
+        notes += f", hesitation {hesitation:g}, speed noise {speed_noise:g}"
     if int(expert.observe_steps) > 0:
         notes += f", no lane change in an episode's first {int(expert.observe_steps)} decisions"
     if float(expert.watch_far_lane) > 0:

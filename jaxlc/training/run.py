@@ -66,8 +66,7 @@ def prepare_demos(cfg: Config, run_dir: str) -> demo_format.DemoSet | None:
     else:
         t0 = time.time()
         demos = generate_demos(env, params, jax.random.PRNGKey(cfg.demos.seed), cfg.demos.episodes,
-                               human_like=cfg.demos.source == "human_like", observe_steps=cfg.demos.observe_steps,
-                               watch_far_lane=cfg.demos.watch_far_lane)  # fmt: skip
+                               expert=cfg.demonstrator_params(), human_like=cfg.demos.source == "human_like")
         _say(f"generated {demos.num_episodes} {cfg.demos.source} demonstrations in {time.time() - t0:.1f} s")
     if cfg.demos.drop_collisions:
         demos = demos.without_collisions()
