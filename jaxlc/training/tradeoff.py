@@ -107,12 +107,14 @@ def plot(settings: list[Setting], path: str, title: str) -> None:
     ax.axhspan(100 * TARGET_SUCCESS, 100.5, color="#2ca02c", alpha=0.08)
     ax.axvline(0.0, color="#2ca02c", lw=1, ls="--")
     ax.annotate("target: 0 collisions, >= 95 % success", (0.02, 99.5), fontsize=8, color="#2ca02c")
+    palette = plt.get_cmap("tab20").colors  # 20 colours: the darker ten, then the lighter ten
     for i, s in enumerate(settings):
+        colour, marker = palette[(2 * i) % 20 + (i // 10) % 2], "osD^v"[i % 5]
         c_lo, c_hi = wilson(s.collisions, s.episodes)
         s_lo, s_hi = wilson(s.successes, s.episodes)
         x, y = 100 * s.collision_rate, 100 * s.success_rate
         ax.errorbar(x, y, xerr=[[x - 100 * c_lo], [100 * c_hi - x]], yerr=[[y - 100 * s_lo], [100 * s_hi - y]],
-                    fmt="o", color=f"C{i}", capsize=3, label=f"{s.label} ({s.collisions}/{s.episodes})")  # fmt: skip
+                    fmt=marker, color=colour, capsize=3, label=f"{s.label} ({s.collisions}/{s.episodes})")  # fmt: skip
     ax.set_xlabel("collision % (pooled episodes, 95 % Wilson interval)")
     ax.set_ylabel("success %")
     ax.set_xlim(left=-0.05)
