@@ -204,10 +204,10 @@ class Config:
         from jaxlc.demos.expert import ExpertParams
 
         d = self.demos
-        expert = ExpertParams.of(d.source == "human_like", d.observe_steps, d.watch_far_lane)
-        if d.source == "expert":
-            expert = expert.replace(hesitation=jnp.float32(d.hesitation), speed_noise=jnp.float32(d.speed_noise))
-        return expert
+        if d.source == "human_like":
+            return ExpertParams.of(True, d.observe_steps, d.watch_far_lane)
+        return ExpertParams.of(False, d.observe_steps, d.watch_far_lane, hesitation=d.hesitation,
+                               speed_noise=d.speed_noise)  # fmt: skip
 
     def teacher_params(self):
         """The labelling expert (jaxlc.demos.expert.ExpertParams): the deterministic

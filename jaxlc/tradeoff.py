@@ -20,7 +20,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="tradeoff.png", help="figure path (default: tradeoff.png)")
     p.add_argument("--title", default="held-out collision and success rates")
     args = p.parse_args(argv)
-    from jaxlc.training.tradeoff import TradeoffError, plot, read_setting, table
+    from jaxlc.training.report import plot_tradeoff
+    from jaxlc.training.tradeoff import TradeoffError, read_setting, table
 
     try:
         settings = [read_setting(spec) for spec in args.settings]
@@ -28,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(table(settings))
-    plot(settings, args.out, args.title)
+    plot_tradeoff(settings, args.out, args.title)
     print(f"\nfigure: {args.out}")
     return 0
 

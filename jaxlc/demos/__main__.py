@@ -35,10 +35,8 @@ def cmd_generate(args) -> int:
             print(f"error: {flag} cannot be combined with --human-like, which fixes hesitation 0.5 and speed noise 0.1",
                   file=sys.stderr)  # fmt: skip
             return 2
-    expert = ExpertParams.of(args.human_like, args.observe_steps, args.watch_far_lane)
-    for name, p in (("hesitation", args.hesitation), ("speed_noise", args.speed_noise)):
-        if p is not None:
-            expert = expert.replace(**{name: np.float32(p)})
+    expert = ExpertParams.of(args.human_like, args.observe_steps, args.watch_far_lane, hesitation=args.hesitation,
+                             speed_noise=args.speed_noise)  # fmt: skip
     env = LaneChangeEnv()
     t0 = time.perf_counter()
 

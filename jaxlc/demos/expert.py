@@ -78,13 +78,17 @@ class ExpertParams:
 
     @classmethod
     def of(cls, human_like: bool = False, observe_steps: int = 0, watch_far_lane: bool = False,
-           reads_intent: bool = True) -> "ExpertParams":  # fmt: skip
+           reads_intent: bool = True, hesitation: float | None = None,
+           speed_noise: float | None = None) -> "ExpertParams":  # fmt: skip
         """The default or human-like expert that watches ``observe_steps`` decisions first
-        (and, with ``watch_far_lane``, the lane beyond its target lane)."""
+        (and, with ``watch_far_lane``, the lane beyond its target lane); ``hesitation`` and
+        ``speed_noise``, where given, replace the preset's (0 / 0, human-like 0.5 / 0.1)."""
         expert = cls.human_like() if human_like else cls.default()
         flag = lambda b: jnp.asarray(float(b), jnp.float32)
-        return expert.replace(observe_steps=jnp.asarray(observe_steps, jnp.int32), watch_far_lane=flag(watch_far_lane),
-                              reads_intent=flag(reads_intent))  # fmt: skip
+        expert = expert.replace(observe_steps=jnp.asarray(observe_steps, jnp.int32),
+                                watch_far_lane=flag(watch_far_lane), reads_intent=flag(reads_intent))  # fmt: skip
+        noise = {"hesitation": hesitation, "speed_noise": speed_noise}
+        return expert.replace(**{k: jnp.float32(p) for k, p in noise.items() if p is not None})
 
 
 def target_lane_gaps(state: EnvState, config: EnvConfig, lanes_over: int = 1, reads_intent: jax.Array | bool = True):

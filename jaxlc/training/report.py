@@ -7,10 +7,12 @@ import os
 import numpy as np
 
 from jaxlc.config import Config, write_text_atomic
+from jaxlc.stats import wilson
 from jaxlc.training.metrics import curves
 
 COLOURS = {"d3qn_demo": "#d62728", "d3qn": "#1f77b4", "bc": "#2ca02c", "expert": "#7f7f7f", "maintain": "#bcbd22",
            "random": "#9467bd", "d3qn_dagger": "#ff7f0e"}  # fmt: skip
+TARGET_SUCCESS = 0.95  # issue 9's target for the greedy policy: no collision and at least 95 % success
 LABELS = {"d3qn_demo": "D3QN + demonstrations (proposed)", "d3qn": "vanilla D3QN", "bc": "imitation learning (BC)",
           "d3qn_dagger": "D3QN + demonstrations + expert labels (DAgger-style)"}  # fmt: skip
 
@@ -104,6 +106,35 @@ def plot_rates(results: dict[str, dict], path: str, title: str) -> None:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3, axis="y")
     fig.suptitle(title)
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_tradeoff(settings: list, path: str, title: str) -> None:
+    """Success against collision rate of jaxlc.training.tradeoff's settings, 95 % Wilson
+    intervals on both axes; the target is the corner of no collision and at least 95 %
+    success."""
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    ax.axhspan(100 * TARGET_SUCCESS, 100.5, color="#2ca02c", alpha=0.08)
+    ax.axvline(0.0, color="#2ca02c", lw=1, ls="--")
+    ax.annotate("target: 0 collisions, >= 95 % success", (0.02, 99.5), fontsize=8, color="#2ca02c")
+    palette = plt.get_cmap("tab20").colors  # 20 colours: the darker ten, then the lighter ten
+    for i, s in enumerate(settings):
+        colour, marker = palette[(2 * i) % 20 + (i // 10) % 2], "osD^v"[i % 5]
+        c_lo, c_hi = wilson(s.collisions, s.episodes)
+        s_lo, s_hi = wilson(s.successes, s.episodes)
+        x, y = 100 * s.collision_rate, 100 * s.success_rate
+        ax.errorbar(x, y, xerr=[[x - 100 * c_lo], [100 * c_hi - x]], yerr=[[y - 100 * s_lo], [100 * s_hi - y]],
+                    fmt=marker, color=colour, capsize=3, label=f"{s.label} ({s.collisions}/{s.episodes})")  # fmt: skip
+    ax.set_xlabel("collision % (pooled episodes, 95 % Wilson interval)")
+    ax.set_ylabel("success %")
+    ax.set_xlim(left=-0.05)
+    ax.set_ylim(top=100.2)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(title)
     _save(fig, path)
     plt.close(fig)
 

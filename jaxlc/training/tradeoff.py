@@ -14,9 +14,6 @@ import os
 from dataclasses import dataclass
 
 from jaxlc.stats import wilson
-from jaxlc.training.report import _pyplot, _save
-
-TARGET_SUCCESS = 0.95  # the issue's target: no collision and at least 95 % success
 
 
 class TradeoffError(ValueError):
@@ -97,30 +94,3 @@ def table(settings: list[Setting]) -> str:
             f"{', '.join(f'`{u}`' for u in s.sources)} |"
         )
     return "\n".join(rows)
-
-
-def plot(settings: list[Setting], path: str, title: str) -> None:
-    """Success against collision rate, 95 % intervals on both axes; the target is the
-    corner of no collision and at least 95 % success."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7.5, 5))
-    ax.axhspan(100 * TARGET_SUCCESS, 100.5, color="#2ca02c", alpha=0.08)
-    ax.axvline(0.0, color="#2ca02c", lw=1, ls="--")
-    ax.annotate("target: 0 collisions, >= 95 % success", (0.02, 99.5), fontsize=8, color="#2ca02c")
-    palette = plt.get_cmap("tab20").colors  # 20 colours: the darker ten, then the lighter ten
-    for i, s in enumerate(settings):
-        colour, marker = palette[(2 * i) % 20 + (i // 10) % 2], "osD^v"[i % 5]
-        c_lo, c_hi = wilson(s.collisions, s.episodes)
-        s_lo, s_hi = wilson(s.successes, s.episodes)
-        x, y = 100 * s.collision_rate, 100 * s.success_rate
-        ax.errorbar(x, y, xerr=[[x - 100 * c_lo], [100 * c_hi - x]], yerr=[[y - 100 * s_lo], [100 * s_hi - y]],
-                    fmt=marker, color=colour, capsize=3, label=f"{s.label} ({s.collisions}/{s.episodes})")  # fmt: skip
-    ax.set_xlabel("collision % (pooled episodes, 95 % Wilson interval)")
-    ax.set_ylabel("success %")
-    ax.set_xlim(left=-0.05)
-    ax.set_ylim(top=100.2)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
-    ax.set_title(title)
-    _save(fig, path)
-    plt.close(fig)
