@@ -146,6 +146,10 @@ class EvalSection:
     episodes: int = 1000  # held-out episodes per method, split evenly over its seeds (rounded up)
     seed: int = 9_000_000  # scenario seed of the held-out episodes (the same for every method)
     baselines: tuple[str, ...] = ("maintain", "random", "expert")  # reference policies on the same scenarios
+    # Decision-time caution for the Q-network methods (not BC): the greedy policy begins a
+    # lane change only where its Q-value beats the best decision in lane by this much; 0 is
+    # the paper's argmax. No retraining: python -m jaxlc.caution sweeps it on a trained run.
+    change_margin: float = 0.0
 
 
 _SCENARIO_FIELDS = tuple(
@@ -309,6 +313,7 @@ def _validate(cfg: Config) -> None:
     for name in ("front_margin", "rear_margin", "headway", "min_ttc"):
         _need(getattr(cfg.teacher, name) >= 0, f"teacher.{name}", ">= 0", getattr(cfg.teacher, name))
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
+    _need(0 <= e.change_margin < float("inf"), "eval.change_margin", "a finite number >= 0", e.change_margin)
     from jaxlc.policies import POLICIES
 
     for name in e.baselines:

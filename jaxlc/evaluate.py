@@ -25,12 +25,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=None, help="held-out scenario seed (default: eval.seed)")
     p.add_argument("--out", default=None, help="write eval.json, report.md and the figures here (a new or empty "
                    "directory) instead of rewriting RUN_DIR's")  # fmt: skip
+    p.add_argument("--change-margin", type=float, default=None, help="decision-time caution of the Q-network "
+                   "methods (default: the run's eval.change_margin; python -m jaxlc.caution sweeps it)")  # fmt: skip
     args = p.parse_args(argv)
     from jaxlc.training.run import RunError, reevaluate
 
     try:
         t0 = time.time()
-        evaluation = reevaluate(args.run_dir, args.episodes, args.seed, args.out)
+        evaluation = reevaluate(args.run_dir, args.episodes, args.seed, args.out, args.change_margin)
     except RunError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -4,18 +4,23 @@ import json
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from PIL import Image
 
 from jaxlc import ablate as ablate_cli
+from jaxlc import caution as caution_cli
 from jaxlc import robustness as robustness_cli
 from jaxlc.config import load_config
 from jaxlc.demos import format as demo_format
+from jaxlc.training import evaluation as ev
 from jaxlc.training.ablation import parse_values, study_arms, study_config
+from jaxlc.training.caution import caution_curve
+from jaxlc.training.evaluation import cautious_argmax
 from jaxlc.training.metrics import read_csv
 from jaxlc.training.robustness import evaluate_robustness
-from jaxlc.training.run import RunError
+from jaxlc.training.run import RunError, reevaluate
 from jaxlc.training.sweep import Variant, build_sweep
 
 SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
@@ -149,3 +154,50 @@ def test_robustness_on_unseen_traffic(study_run, capsys):
     with pytest.raises(RunError, match="env.num_vehicles"):
         evaluate_robustness(study_run, 2, {"too dense": ("env.num_vehicles=500",)})
     assert robustness_cli.main([study_run, "--episodes", "0"]) == 2
+
+
+def test_cautious_argmax_is_the_argmax_at_margin_zero_and_never_changes_lane_at_a_huge_one():
+    q = jax.random.normal(jax.random.PRNGKey(0), (256, 5))
+    np.testing.assert_array_equal(cautious_argmax(q, 0.0), np.argmax(q, axis=-1))
+    huge = np.asarray(cautious_argmax(q, 1e9))
+    np.testing.assert_array_equal(huge, np.argmax(q[:, :3], axis=-1))  # the best decision in lane
+    # maintain 0.1, accelerate 0.3; lane_right leads accelerate by 0.2: kept at 0.1, refused at 0.25
+    row = jnp.array([0.1, 0.3, -1.0, -2.0, 0.5])
+    assert int(cautious_argmax(row, 0.1)) == 4 and int(cautious_argmax(row, 0.25)) == 1
+    assert jax.jit(cautious_argmax)(q, jnp.float32(0.0)).dtype == jnp.int32
+
+
+def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(study_run, tmp_path):
+    with open(os.path.join(study_run, "ablation.json")) as f:
+        saved = json.load(f)["arms"]
+    out = str(tmp_path / "caution")
+    result = caution_curve(study_run, (0.0, 1e6), out_dir=out)  # the study's eval seed and size
+    assert result["margins"] == [0.0, 1e6] and list(result["methods"]) == list(saved)
+    for arm, (plain, never) in result["methods"].items():
+        assert plain["episodes"] == saved[arm]["episodes"] == 4
+        for key in ("success_rate", "collision_rate", "return_mean"):
+            assert plain[key] == pytest.approx(saved[arm][key]), (arm, key)
+        assert never["success_rate"] == 0.0  # the shoulder lane is three changes away
+    compiled = ev.evaluate_networks._cache_size()
+    again = caution_curve(study_run, (0.05, 0.1), methods=["3 episodes"], out_dir=out)
+    assert ev.evaluate_networks._cache_size() <= compiled + 1  # a smaller member set; the margin is traced
+    assert list(again["methods"]) == ["3 episodes"] and len(again["methods"]["3 episodes"]) == 2
+    with open(os.path.join(out, "caution.md")) as f:
+        assert "| 3 episodes | 0.1 |" in f.read()
+    assert Image.open(os.path.join(out, "caution.png")).size[0] > 300
+    for margins, methods, match in [((), None, "at least one"), ((0.1, -1.0), None, r"\[-1.0\]"),
+                                    ((0.1, 0.1), None, "repeats"), ((0.1,), ["bc"], "Q-network methods")]:  # fmt: skip
+        with pytest.raises(RunError, match=match):
+            caution_curve(study_run, margins, methods=methods, out_dir=out)
+    assert caution_cli.main([study_run, "--margins", "0,-2", "--out", out]) == 2
+
+
+def test_evaluate_with_a_change_margin_records_it(study_run, tmp_path):
+    out = str(tmp_path / "cautious")
+    evaluation = reevaluate(study_run, out_dir=out, change_margin=1e6)
+    assert evaluation["change_margin"] == 1e6
+    assert all(r["success_rate"] == 0.0 for r in evaluation["methods"].values())
+    with open(os.path.join(out, "report.md")) as f:
+        assert "Decision-time caution" in f.read()
+    with pytest.raises(RunError, match="--change-margin"):
+        reevaluate(study_run, out_dir=str(tmp_path / "bad"), change_margin=-1.0)

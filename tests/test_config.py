@@ -56,6 +56,8 @@ def write(tmp_path, text):
         ("[scenario]\ngoal_distnce = 3\n", ["scenario.goal_distnce", "goal_distance"]),
         ("[env]\nnum_vehicles = 200\n", ["[env]", "num_vehicles"]),
         ("[eval]\nbaselines = ['nobody']\n", ["eval.baselines", "expert"]),
+        ("[eval]\nchange_margin = -0.1\n", ["eval.change_margin", "finite number >= 0"]),
+        ("[eval]\nchange_margin = inf\n", ["eval.change_margin", "finite number >= 0"]),
         ("[train]\nnum_envs = 8\n[replay]\ncapacity = 4\n", ["replay.capacity", "num_envs"]),
         ("[train\n", ["not valid TOML"]),
     ],

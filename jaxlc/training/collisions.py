@@ -91,9 +91,14 @@ def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: E
 
 @functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes", "num_steps"))
 def trace_networks(env, params, agent_config, stacked_params, keys, episodes: int, num_steps: int,
-                   expert: ExpertParams) -> Trace:  # fmt: skip
-    """Traces of M greedy networks, network i on ``keys[i]``'s scenarios: (M, T, E, ...)."""
-    one = lambda p, k: trace_episodes(env, ev.greedy_policy(p, agent_config), k, params, episodes, num_steps, expert)
+                   expert: ExpertParams, change_margin: jax.Array | float = 0.0) -> Trace:  # fmt: skip
+    """Traces of M greedy networks (cautious by ``change_margin``), network i on ``keys[i]``'s
+    scenarios: (M, T, E, ...)."""
+
+    def one(p, k):
+        policy = ev.greedy_policy(p, agent_config, change_margin)
+        return trace_episodes(env, policy, k, params, episodes, num_steps, expert)
+
     return jax.vmap(one)(stacked_params, keys)
 
 
@@ -174,20 +179,22 @@ def diagnose_collisions(run_dir: str, episodes: int | None = None) -> dict:
     run = load_trained(run_dir)
     cfg = run.cfg
     env, params = cfg.make_env(), cfg.env_params()
-    per_seed, eval_seed = cfg.eval_episodes_per_seed, cfg.eval.seed
+    per_seed, eval_seed, margin = cfg.eval_episodes_per_seed, cfg.eval.seed, cfg.eval.change_margin
     eval_path = os.path.join(run_dir, "eval.json")
     if os.path.exists(eval_path):  # a re-evaluation may have changed them
         with open(eval_path) as f:
             saved = json.load(f)
         per_seed, eval_seed = saved.get("episodes_per_seed", per_seed), saved.get("eval_seed", eval_seed)
+        margin = saved.get("change_margin", margin)
     if episodes is not None:
         per_seed = -(-episodes // len(cfg.seeds))
     num_steps = int(params.max_steps)
     expert = ExpertParams.default()  # its gap acceptance only: no observe_steps wait
-    out = {"episodes_per_seed": per_seed, "eval_seed": eval_seed, "policies": {}}
+    out = {"episodes_per_seed": per_seed, "eval_seed": eval_seed, "change_margin": margin, "policies": {}}
     if run.rl_params is not None:
         keys = jnp.stack([ev.eval_key(eval_seed, s) for _, s in run.members])
-        trace = trace_networks(env, params, cfg.agent_config(), run.rl_params, keys, per_seed, num_steps, expert)
+        agent = cfg.agent_config()
+        trace = trace_networks(env, params, agent, run.rl_params, keys, per_seed, num_steps, expert, margin)
         for method in arms(run.members):
             idx = np.array([i for i, (m, _) in enumerate(run.members) if m == method])
             out["policies"][method] = classify(jax.tree.map(lambda x, idx=idx: x[idx], trace))

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxlc import actions
 from jaxlc.agent import d3qn
 from jaxlc.env import LaneChangeEnv
 from jaxlc.policies import Policy, make_policy
@@ -26,12 +27,24 @@ def eval_key(eval_seed: int, seed: int) -> jax.Array:
     return jax.random.fold_in(jax.random.PRNGKey(eval_seed), seed)
 
 
-def greedy_policy(net_params, agent_config: d3qn.D3QNConfig) -> Policy:
-    """The trained network's argmax as a ``policy(key, obs, state, params)``."""
+def cautious_argmax(q: jax.Array, change_margin: jax.Array | float) -> jax.Array:
+    """(..., A) scores -> (...,) int32 decisions: the argmax, except that a lane change is
+    begun only where it beats the best decision in lane by ``change_margin`` (0: the plain
+    argmax). Decision-time caution: a change the network barely prefers waits a decision."""
+    in_lane = q[..., : actions.LANE_LEFT]  # maintain, accelerate, brake; the two changes come last
+    best = jnp.argmax(q, axis=-1)
+    lead = jnp.take_along_axis(q, best[..., None], axis=-1)[..., 0] - in_lane.max(axis=-1)
+    hesitate = (best >= actions.LANE_LEFT) & (lead < change_margin)
+    return jnp.where(hesitate, jnp.argmax(in_lane, axis=-1), best).astype(jnp.int32)
+
+
+def greedy_policy(net_params, agent_config: d3qn.D3QNConfig, change_margin: jax.Array | float = 0.0) -> Policy:
+    """The trained network's argmax as a ``policy(key, obs, state, params)``; with a
+    ``change_margin`` (Q-networks: eval.change_margin) its cautious argmax."""
 
     def policy(key, obs, state, params):
         del key, state, params
-        return d3qn.greedy(net_params, obs[None], agent_config)[0]
+        return cautious_argmax(d3qn.q_values(net_params, obs[None], agent_config)[0], change_margin)
 
     return policy
 
@@ -39,14 +52,15 @@ def greedy_policy(net_params, agent_config: d3qn.D3QNConfig) -> Policy:
 @functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes"))
 def evaluate_networks(
     env: LaneChangeEnv, env_params: EnvParams, agent_config: d3qn.D3QNConfig, stacked_params, keys: jax.Array,
-    episodes: int,
+    episodes: int, change_margin: jax.Array | float = 0.0,
 ) -> EpisodeOutcomes:  # fmt: skip
     """Greedy outcomes of M networks (params stacked on a leading axis), network i on
     ``keys[i]``'s scenarios: fields (M, episodes). One compiled program, shared by
-    every call with the same env, network and episode count."""
+    every call with the same env, network and episode count; ``change_margin`` is
+    traced, so a sweep over margins compiles once."""
 
     def one(net_params, key):
-        return episode_outcomes(env, greedy_policy(net_params, agent_config), key, env_params, episodes)
+        return episode_outcomes(env, greedy_policy(net_params, agent_config, change_margin), key, env_params, episodes)
 
     return jax.vmap(one)(stacked_params, keys)
 

@@ -163,6 +163,31 @@ def plot_robustness(result: dict, path: str) -> None:
     plt.close(fig)
 
 
+def plot_caution(result: dict, path: str) -> None:
+    """Success against collision rate as the change margin grows, one panel per method
+    (each on its own scale: vanilla D3QN's rates are an order of magnitude apart)."""
+    plt = _pyplot()
+    methods = list(result["methods"])
+    fig, axes = plt.subplots(1, len(methods), figsize=(5.5 * len(methods), 4.2), squeeze=False)
+    for j, (ax, method) in enumerate(zip(axes[0], methods)):
+        rows = result["methods"][method]
+        c = np.array([100 * r["collision_rate"] for r in rows])
+        s = np.array([100 * r["success_rate"] for r in rows])
+        c_ci = np.array([[100 * v for v in r["collision_ci95"]] for r in rows])
+        s_ci = np.array([[100 * v for v in r["success_ci95"]] for r in rows])
+        xerr, yerr = np.stack([c - c_ci[:, 0], c_ci[:, 1] - c]), np.stack([s - s_ci[:, 0], s_ci[:, 1] - s])
+        ax.errorbar(c, s, xerr=xerr, yerr=yerr, marker="o", capsize=2, color=_colour(method, j))
+        for r, x, y in zip(rows, c, s):
+            ax.annotate(f"{r['change_margin']:g}", (x, y), textcoords="offset points", xytext=(5, -10), fontsize=8)
+        ax.set_title(LABELS.get(method, method), fontsize=9)
+        ax.set_xlabel("collision % (95 % interval)")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("success %")
+    fig.suptitle(f"change margin (labels) without retraining; scenario seeds {result['eval_seeds']}", fontsize=10)
+    _save(fig, path)
+    plt.close(fig)
+
+
 def robustness_table(result: dict) -> str:
     conditions = list(result["conditions"])
     policies = [k for k in result["conditions"][conditions[0]] if k != "overrides"]
@@ -209,7 +234,10 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
         (f"Greedy policies on {cfg.eval_episodes_per_seed} held-out episodes per seed (seed s of every policy plays the same "
          "scenarios); rates pooled over seeds with 95 % Wilson intervals; traffic speed is the mean speed of the "
          "surrounding vehicles, mean +- std over episodes. Reference policies: `maintain` never changes lane, "
-         "`random` is uniform over the 5 actions, `expert` is the scripted demonstrator (privileged state)."),
+         "`random` is uniform over the 5 actions, `expert` is the scripted demonstrator (privileged state)."
+         + (f" Decision-time caution: the Q-network methods begin a lane change only where its Q-value beats the "
+            f"best decision in lane by {margin} (`eval.change_margin`; BC is the plain argmax)."
+            if (margin := evaluation.get("change_margin", 0.0)) else "")),
         "",
         table(evaluation),
         "",

@@ -263,10 +263,12 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     ``episodes`` per seed."""
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
     seeds = list(cfg.seeds)
-    out = {"methods": {}, "baselines": {}, "eval_seed": cfg.eval.seed, "episodes_per_seed": episodes}
+    out = {"methods": {}, "baselines": {}, "eval_seed": cfg.eval.seed, "episodes_per_seed": episodes,
+           "change_margin": cfg.eval.change_margin}  # fmt: skip
     if rl_params is not None:
         keys = jnp.stack([ev.eval_key(cfg.eval.seed, s) for _, s in members])
-        outcomes = jax.tree.map(np.asarray, ev.evaluate_networks(env, params, agent, rl_params, keys, episodes))
+        outcomes = ev.evaluate_networks(env, params, agent, rl_params, keys, episodes, cfg.eval.change_margin)
+        outcomes = jax.tree.map(np.asarray, outcomes)
         for method in arms(members):
             idx = [i for i, (m, _) in enumerate(members) if m == method]
             out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
@@ -300,12 +302,13 @@ def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict],
     if best is not None:
         seed = cfg.seeds[0]
         if best == "bc":
-            net, agent = jax.tree.map(lambda x: x[0], bc_params), bc_agent(cfg)
+            net, agent, margin = jax.tree.map(lambda x: x[0], bc_params), bc_agent(cfg), 0.0
         else:
             i = members.index((best, seed))
-            net, agent = jax.tree.map(lambda x: x[i], rl_params), cfg.agent_config()
+            net, agent, margin = jax.tree.map(lambda x: x[i], rl_params), cfg.agent_config(), cfg.eval.change_margin
         key = jax.random.fold_in(ev.eval_key(cfg.eval.seed, seed), 10**6)
-        frames = viz.run_episode(cfg.make_env(), ev.greedy_policy(net, agent), seed, cfg.env_params(), key=key)
+        policy = ev.greedy_policy(net, agent, margin)
+        frames = viz.run_episode(cfg.make_env(), policy, seed, cfg.env_params(), key=key)
         plot_trace(frames.hud, os.path.join(run_dir, "trace.png"),
                    f"{best}, seed {seed}: one held-out episode ({frames.outcome})")  # fmt: skip
         viz.write_gif(frames, os.path.join(run_dir, "episode.gif"))
@@ -415,12 +418,14 @@ def load_trained(run_dir: str) -> TrainedRun:
 
 
 def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None,
-               out_dir: str | None = None) -> dict:  # fmt: skip
+               out_dir: str | None = None, change_margin: float | None = None) -> dict:  # fmt: skip
     """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs, or
     write them to ``out_dir`` (a new or empty directory) and leave the run's untouched:
     a validation evaluation on other scenarios then keeps the held-out one."""
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
+    if change_margin is not None and not 0 <= change_margin < float("inf"):
+        raise RunError(f"--change-margin must be a finite number >= 0, got {change_margin}")
     if out_dir is not None and os.path.exists(out_dir) and not (os.path.isdir(out_dir) and not os.listdir(out_dir)):
         raise RunError(f"--out {out_dir} exists and is not an empty directory; name a new or empty one")
     run = load_trained(run_dir)
@@ -429,6 +434,8 @@ def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None 
         cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, seed=eval_seed))
     if episodes is not None:
         cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, episodes=episodes))
+    if change_margin is not None:
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, change_margin=change_margin))
     t0 = time.time()
     evaluation = evaluate_run(cfg, run.rl_params, run.bc_params, cfg.eval_episodes_per_seed, run.members)
     evaluation["demos"] = {"summary": _demo_summary(run.demos)}

@@ -1,0 +1,122 @@
+"""Decision-time caution: a trained run's Q-networks under several change margins, no retraining.
+
+    result = caution_curve("runs/default", margins=(0.0, 0.05, 0.1), eval_seeds=(7_000_000,))
+
+With margin m the greedy policy begins a lane change only where that change's Q-value
+beats the best decision in lane by m (``eval.change_margin``; 0 is the paper's argmax).
+A change the network barely prefers is the kind that collides: its value is a small
+expected gain against a rare penalty. Every margin and method plays the same scenarios
+(seed s of a method on ``fold_in(PRNGKey(eval_seed), s)``, as in the held-out
+evaluation), pooled over the seeds and the eval seeds. Choose a margin on scenario
+seeds other than the run's held-out ``eval.seed``, then report it there. Writes
+caution.json, caution.md and caution.png into the output directory.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlc.config import write_text_atomic
+from jaxlc.training import evaluation as ev
+from jaxlc.training.run import RunError, arms, load_trained
+
+
+def check_margins(margins) -> tuple[float, ...]:
+    margins = tuple(float(m) for m in margins)
+    if not margins:
+        raise RunError("--margins: name at least one change margin")
+    bad = [m for m in margins if not (0 <= m and math.isfinite(m))]
+    if bad:
+        raise RunError(f"--margins: {bad} are not finite numbers >= 0")
+    if len(set(margins)) != len(margins):
+        raise RunError(f"--margins: {list(margins)} repeats a value")
+    return margins
+
+
+def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes: int | None = None,
+                  out_dir: str | None = None) -> dict:  # fmt: skip
+    """Rates of each Q-network method at each margin; ``episodes`` per method and eval
+    seed, split over the run's seeds (default eval.episodes)."""
+    from jaxlc.training.report import plot_caution
+
+    margins = check_margins(margins)
+    if episodes is not None and episodes < 1:
+        raise RunError(f"--episodes must be >= 1, got {episodes}")
+    run = load_trained(run_dir)
+    cfg = run.cfg
+    if run.rl_params is None:
+        raise RunError(f"{run_dir}: no Q-network method to make cautious (run.methods = {list(cfg.run.methods)})")
+    available = arms(run.members)
+    methods = tuple(available if methods is None else methods)
+    unknown = [m for m in methods if m not in available]
+    if unknown or not methods:
+        raise RunError(f"--methods {list(methods)}: expected names from this run's Q-network methods {available}")
+    eval_seeds = tuple(int(s) for s in (eval_seeds or (cfg.eval.seed,)))
+    per_seed = cfg.eval_episodes_per_seed if episodes is None else -(-episodes // len(cfg.seeds))
+    idx = [i for i, (m, _) in enumerate(run.members) if m in methods]
+    members = [run.members[i] for i in idx]
+    nets = jax.tree.map(lambda x: x[np.array(idx)], run.rl_params)
+    keys = [jnp.stack([ev.eval_key(e, s) for _, s in members]) for e in eval_seeds]
+    env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
+    result = {"run": os.path.abspath(run_dir), "eval_seeds": list(eval_seeds), "episodes_per_seed": per_seed,
+              "margins": list(margins), "methods": {m: [] for m in methods}, "timings_s": {}}  # fmt: skip
+    for margin in margins:
+        t0 = time.time()
+        runs = [ev.evaluate_networks(env, params, agent, nets, k, per_seed, jnp.float32(margin)) for k in keys]
+        outcomes = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs], axis=1), *runs)  # (M, E)
+        for method in methods:
+            rows = [i for i, (m, _) in enumerate(members) if m == method]
+            seeds = [s for m, s in members if m == method]
+            summary = ev.summarize(jax.tree.map(lambda x, rows=rows: x[rows], outcomes), seeds)
+            result["methods"][method].append({"change_margin": margin, **summary})
+        result["timings_s"][str(margin)] = time.time() - t0
+        print(f"margin {margin:g}: " + ", ".join(
+            f"{m} {_count(r[-1], 'collision')} collisions, {100 * r[-1]['success_rate']:.1f} % success"
+            for m, r in result["methods"].items()
+        ) + f" ({time.time() - t0:.0f} s)", flush=True)  # fmt: skip
+    out_dir = out_dir or run_dir
+    os.makedirs(out_dir, exist_ok=True)
+    write_text_atomic(os.path.join(out_dir, "caution.json"), json.dumps(result, indent=2) + "\n")
+    plot_caution(result, os.path.join(out_dir, "caution.png"))
+    write_text_atomic(os.path.join(out_dir, "caution.md"), report(result) + "\n")
+    return result
+
+
+def _count(r: dict, key: str) -> str:
+    return f"{round(r[f'{key}_rate'] * r['episodes'])} / {r['episodes']}"
+
+
+def table(result: dict) -> str:
+    header = ("| method | change margin | collisions | collision % [95 % CI] | success % [95 % CI] | "
+              "failure (240 m passed) % | decisions per episode |")  # fmt: skip
+    lines = [header, "| --- | --- | --- | --- | --- | --- | --- |"]
+    for method, rows in result["methods"].items():
+        for r in rows:
+            c, s = r["collision_ci95"], r["success_ci95"]
+            lines.append(
+                f"| {method} | {r['change_margin']:g} | {_count(r, 'collision')} | {100 * r['collision_rate']:.2f} "
+                f"[{100 * c[0]:.2f}, {100 * c[1]:.2f}] | {100 * r['success_rate']:.1f} [{100 * s[0]:.1f}, "
+                f"{100 * s[1]:.1f}] | {100 * r['failure_rate']:.1f} | {r['length_mean']:.1f} |"
+            )
+    return "\n".join(lines)
+
+
+def report(result: dict) -> str:
+    return "\n".join([
+        "# Decision-time caution: change margins without retraining",
+        "",
+        (f"`{result['run']}`; scenario seeds {result['eval_seeds']}, {result['episodes_per_seed']} episodes per "
+         "network and scenario seed, pooled over seeds (95 % Wilson intervals). A lane change is begun only "
+         "where its Q-value beats the best decision in lane by the margin; margin 0 is the plain argmax."),
+        "",
+        table(result),
+        "",
+        "![caution](caution.png)",
+    ])  # fmt: skip
