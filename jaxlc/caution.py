@@ -2,8 +2,9 @@
 
     python -m jaxlc.caution runs/default --margins 0,0.05,0.1,0.2 --seeds 6000000,7000000 --methods d3qn_demo
 
-The run's Q-networks, without retraining, begin a lane change only where its Q-value
-beats the best decision in lane by the margin; every margin plays the same scenarios.
+The run's Q-networks, without retraining, take a lane-change action only where its
+Q-value beats the best decision in lane by the margin (and that decision otherwise);
+every margin plays the same scenarios.
 Pick a margin on scenario seeds other than the held-out eval.seed (9000000 by default),
 then confirm it there (``--seeds 9000000``) or with ``python -m jaxlc.evaluate RUN_DIR
 --change-margin M --out DIR``. Writes caution.json, caution.md and caution.png into

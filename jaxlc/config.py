@@ -146,9 +146,9 @@ class EvalSection:
     episodes: int = 1000  # held-out episodes per method, split evenly over its seeds (rounded up)
     seed: int = 9_000_000  # scenario seed of the held-out episodes (the same for every method)
     baselines: tuple[str, ...] = ("maintain", "random", "expert")  # reference policies on the same scenarios
-    # Decision-time caution for the Q-network methods (not BC): the greedy policy begins a
-    # lane change only where its Q-value beats the best decision in lane by this much; 0 is
-    # the paper's argmax. No retraining: python -m jaxlc.caution sweeps it on a trained run.
+    # Decision-time caution for the Q-network methods (not BC): the greedy policy takes a
+    # lane-change action only where its Q-value beats the best decision in lane by this
+    # much, and that decision otherwise; 0 is the paper's argmax. No retraining: python -m jaxlc.caution sweeps it on a trained run.
     change_margin: float = 0.0
 
 

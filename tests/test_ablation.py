@@ -10,6 +10,7 @@ import pytest
 from PIL import Image
 
 from jaxlc import ablate as ablate_cli
+from jaxlc import actions
 from jaxlc import caution as caution_cli
 from jaxlc import robustness as robustness_cli
 from jaxlc.config import load_config
@@ -20,7 +21,7 @@ from jaxlc.training.caution import caution_curve
 from jaxlc.training.evaluation import cautious_argmax
 from jaxlc.training.metrics import read_csv
 from jaxlc.training.robustness import evaluate_robustness
-from jaxlc.training.run import RunError, reevaluate
+from jaxlc.training.run import RunError, load_trained, reevaluate
 from jaxlc.training.sweep import Variant, build_sweep
 
 SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
@@ -156,6 +157,13 @@ def test_robustness_on_unseen_traffic(study_run, capsys):
     assert robustness_cli.main([study_run, "--episodes", "0"]) == 2
 
 
+def ego_start_lateral(run_dir: str) -> float:
+    """The ego's lateral position at reset: the centre of lane 0, where it stays unless it changes lane."""
+    cfg = load_config(os.path.join(run_dir, "config.toml"))
+    _, state = cfg.make_env().reset_env(jax.random.PRNGKey(0), cfg.env_params())
+    return float(state.vehicles.y[0])
+
+
 def test_cautious_argmax_is_the_argmax_at_margin_zero_and_never_changes_lane_at_a_huge_one():
     q = jax.random.normal(jax.random.PRNGKey(0), (256, 5))
     np.testing.assert_array_equal(cautious_argmax(q, 0.0), np.argmax(q, axis=-1))
@@ -173,11 +181,17 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
     out = str(tmp_path / "caution")
     result = caution_curve(study_run, (0.0, 1e6), out_dir=out)  # the study's eval seed and size
     assert result["margins"] == [0.0, 1e6] and list(result["methods"]) == list(saved)
+    lane_0 = ego_start_lateral(study_run)
     for arm, (plain, never) in result["methods"].items():
         assert plain["episodes"] == saved[arm]["episodes"] == 4
-        for key in ("success_rate", "collision_rate", "return_mean"):
+        for key in ("success_rate", "collision_rate", "return_mean", "lateral_mean", "length_mean"):
             assert plain[key] == pytest.approx(saved[arm][key]), (arm, key)
-        assert never["success_rate"] == 0.0  # the shoulder lane is three changes away
+        assert never["lateral_mean"] == pytest.approx(lane_0, abs=1e-3), arm  # no change ever begun
+    # These untrained networks never leave lane 0, but one arm's lane actions there (which
+    # only hold the speed) give way to its best decision in lane: the margin reaches the policy.
+    moved = [(r[0]["return_mean"], r[0]["length_mean"]) != (r[1]["return_mean"], r[1]["length_mean"])
+             for r in result["methods"].values()]  # fmt: skip
+    assert any(moved)
     compiled = ev.evaluate_networks._cache_size()
     again = caution_curve(study_run, (0.05, 0.1), methods=["3 episodes"], out_dir=out)
     assert ev.evaluate_networks._cache_size() <= compiled + 1  # a smaller member set; the margin is traced
@@ -186,17 +200,57 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
         assert "| 3 episodes | 0.1 |" in f.read()
     assert Image.open(os.path.join(out, "caution.png")).size[0] > 300
     for margins, methods, match in [((), None, "at least one"), ((0.1, -1.0), None, r"\[-1.0\]"),
-                                    ((0.1, 0.1), None, "repeats"), ((0.1,), ["bc"], "Q-network methods")]:  # fmt: skip
+                                    ((0.1, 0.1), None, "repeats"), ((0.1,), ["bc"], r"\['bc'\].*Q-network methods"),
+                                    ((0.1,), ["3 episodes"] * 2, "repeats a name")]:  # fmt: skip
         with pytest.raises(RunError, match=match):
             caution_curve(study_run, margins, methods=methods, out_dir=out)
+    for seeds in ([], [5, 5]):
+        with pytest.raises(RunError, match="distinct scenario seeds"):
+            caution_curve(study_run, (0.1,), eval_seeds=seeds, out_dir=out)
     assert caution_cli.main([study_run, "--margins", "0,-2", "--out", out]) == 2
+
+
+def prefer_lane_right(net_params, by: float):
+    """The same networks with every advantage (or Q) head's lane-right bias raised by ``by``:
+    their argmax is then a right change everywhere, leading the best decision in lane by ``by``."""
+
+    def shift(path, leaf):
+        keys = [getattr(k, "key", None) for k in path]
+        if keys[-2:] in (["advantage", "bias"], ["q", "bias"]):
+            return leaf.at[..., actions.LANE_RIGHT].add(by)
+        return leaf
+
+    return jax.tree_util.tree_map_with_path(shift, net_params)
+
+
+def test_a_network_that_leads_with_a_change_keeps_to_its_lane_under_a_larger_margin(study_run):
+    from jaxlc.demos.expert import ExpertParams
+    from jaxlc.training.collisions import trace_networks
+
+    run = load_trained(study_run)
+    cfg = run.cfg
+    env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
+    keys = jnp.stack([ev.eval_key(cfg.eval.seed, s) for _, s in run.members])
+    nets = prefer_lane_right(run.rl_params, 5.0)
+    lane_0 = ego_start_lateral(study_run)
+    left_lane_0 = {}
+    for margin in (0.0, 4.0, 6.0):
+        o = ev.evaluate_networks(env, params, agent, nets, keys, cfg.eval_episodes_per_seed, margin)
+        left_lane_0[margin] = bool(np.any(np.abs(np.asarray(o.lateral_position) - lane_0) > 1.0))
+    assert left_lane_0 == {0.0: True, 4.0: True, 6.0: False}
+    # The collision diagnosis traces the same policy: changes begun at 0, none at 6.
+    per_seed, steps = cfg.eval_episodes_per_seed, int(params.max_steps)
+    for margin, changes in ((0.0, True), (6.0, False)):
+        t = trace_networks(env, params, agent, nets, keys, per_seed, steps, ExpertParams.default(), margin)
+        assert bool(np.any(t.ego_changing)) == changes, margin
 
 
 def test_evaluate_with_a_change_margin_records_it(study_run, tmp_path):
     out = str(tmp_path / "cautious")
     evaluation = reevaluate(study_run, out_dir=out, change_margin=1e6)
     assert evaluation["change_margin"] == 1e6
-    assert all(r["success_rate"] == 0.0 for r in evaluation["methods"].values())
+    lane_0 = ego_start_lateral(study_run)
+    assert all(r["lateral_mean"] == pytest.approx(lane_0, abs=1e-3) for r in evaluation["methods"].values())
     with open(os.path.join(out, "report.md")) as f:
         assert "Decision-time caution" in f.read()
     with pytest.raises(RunError, match="--change-margin"):

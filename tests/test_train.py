@@ -142,6 +142,23 @@ def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
     assert collisions_cli.main([run_dir, "--episodes", "0"]) == 2
 
 
+def test_a_change_margin_is_recorded_and_leaves_bc_alone(smoke_run, tmp_path):
+    run_dir = str(tmp_path / "copy")
+    shutil.copytree(smoke_run, run_dir)
+    from jaxlc.training.collisions import diagnose_collisions
+    from jaxlc.training.run import reevaluate
+
+    plain = reevaluate(run_dir, episodes=3, out_dir=str(tmp_path / "plain"))  # the shapes of the tests above
+    plain_bc = diagnose_collisions(run_dir, episodes=3)["policies"]["bc"]
+    cautious = reevaluate(run_dir, episodes=3, change_margin=1e6)  # in place: eval.json records the margin
+    assert plain["change_margin"] == 0.0 and cautious["change_margin"] == 1e6
+    assert plain["methods"]["bc"]["episodes"] == 4
+    assert cautious["methods"]["bc"] == plain["methods"]["bc"]  # BC keeps its argmax
+    result = diagnose_collisions(run_dir, episodes=3)  # replays eval.json's margin (its effect: test_ablation)
+    assert result["change_margin"] == 1e6 and result["policies"]["bc"] == plain_bc
+    assert "change margin 1000000.0" in Path(run_dir, "collisions.md").read_text()
+
+
 def test_bad_command_line_values_are_reported(tmp_path, capsys):
     assert train_cli.main(["--config", SMOKE, "--methods", "d3qn,ppo", "--out", str(tmp_path / "x")]) == 2
     assert "run.methods" in capsys.readouterr().err

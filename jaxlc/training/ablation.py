@@ -245,6 +245,7 @@ def write_study_outputs(run_dir: str, cfg: Config, study: str, values, arm_resul
         "arms": arm_results,
         "eval_seed": cfg.eval.seed,
         "episodes_per_seed": cfg.eval_episodes_per_seed,
+        "change_margin": cfg.eval.change_margin,
         "spread_success": _spread(arm_results, "success_rate"),
         "spread_collision": _spread(arm_results, "collision_rate"),
         "training": learning_summary(rows, names, list(cfg.seeds)),
@@ -273,7 +274,8 @@ def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
         "",
         (f"d3qn_demo, seeds {list(cfg.seeds)}, {cfg.train.env_steps} env steps per member, replay mode "
          f"`{cfg.replay.mode}`, all arms in one vmapped sweep (arms of one seed share their initial weights and "
-         f"scenarios). Held-out: {result['episodes_per_seed']} greedy episodes per seed and arm."),
+         f"scenarios). Held-out: {result['episodes_per_seed']} greedy episodes per seed and arm"
+         + (f", change margin {m} (eval.change_margin)." if (m := result.get("change_margin")) else ".")),
         "",
         table({"methods": result["arms"]}),
         "",

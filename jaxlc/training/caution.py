@@ -2,8 +2,8 @@
 
     result = caution_curve("runs/default", margins=(0.0, 0.05, 0.1), eval_seeds=(7_000_000,))
 
-With margin m the greedy policy begins a lane change only where that change's Q-value
-beats the best decision in lane by m (``eval.change_margin``; 0 is the paper's argmax).
+With margin m the greedy policy takes a lane-change action only where its Q-value beats
+the best decision in lane by m, and that decision otherwise (``eval.change_margin``; 0 is the paper's argmax).
 A change the network barely prefers is the kind that collides: its value is a small
 expected gain against a rare penalty. Every margin and method plays the same scenarios
 (seed s of a method on ``fold_in(PRNGKey(eval_seed), s)``, as in the held-out
@@ -57,8 +57,16 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
     methods = tuple(available if methods is None else methods)
     unknown = [m for m in methods if m not in available]
     if unknown or not methods:
-        raise RunError(f"--methods {list(methods)}: expected names from this run's Q-network methods {available}")
-    eval_seeds = tuple(int(s) for s in (eval_seeds or (cfg.eval.seed,)))
+        raise RunError(f"--methods: {unknown or 'none named'}: expected names from this run's Q-network methods "
+                       f"{available}")  # fmt: skip
+    if len(set(methods)) != len(methods):
+        raise RunError(f"--methods: {list(methods)} repeats a name")
+    if eval_seeds is None:
+        eval_seeds = (cfg.eval.seed,)
+        print(f"scenario seed: the run's held-out eval.seed {cfg.eval.seed} (choose a margin on other seeds)")
+    eval_seeds = tuple(int(s) for s in eval_seeds)
+    if not eval_seeds or len(set(eval_seeds)) != len(eval_seeds):
+        raise RunError(f"--seeds: {list(eval_seeds)}: expected one or more distinct scenario seeds")
     per_seed = cfg.eval_episodes_per_seed if episodes is None else -(-episodes // len(cfg.seeds))
     idx = [i for i, (m, _) in enumerate(run.members) if m in methods]
     members = [run.members[i] for i in idx]
@@ -83,9 +91,12 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
         ) + f" ({time.time() - t0:.0f} s)", flush=True)  # fmt: skip
     out_dir = out_dir or run_dir
     os.makedirs(out_dir, exist_ok=True)
+    if os.path.exists(os.path.join(out_dir, "caution.json")):
+        print(f"replacing the earlier caution.json, .md and .png in {out_dir}")
+    text = report(result)
+    plot_caution(result, os.path.join(out_dir, "caution.png"))  # first: the likeliest to fail
     write_text_atomic(os.path.join(out_dir, "caution.json"), json.dumps(result, indent=2) + "\n")
-    plot_caution(result, os.path.join(out_dir, "caution.png"))
-    write_text_atomic(os.path.join(out_dir, "caution.md"), report(result) + "\n")
+    write_text_atomic(os.path.join(out_dir, "caution.md"), text + "\n")
     return result
 
 

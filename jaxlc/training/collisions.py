@@ -256,7 +256,9 @@ def collision_report(result: dict) -> str:
         "",
         (f"{result['episodes_per_seed']} held-out episodes per seed (the scenarios of eval.json). A lane change "
          "begun at decision 1 was chosen on the episode's first observation, one frame repeated: the speeds of "
-         "the vehicles in the target lane cannot be seen in it."),
+         "the vehicles in the target lane cannot be seen in it."
+         + (f" Q-network methods with change margin {m} (eval.change_margin), as evaluated."
+            if (m := result.get("change_margin")) else "")),
         "",
         collision_table(result),
         "",

@@ -28,9 +28,11 @@ def eval_key(eval_seed: int, seed: int) -> jax.Array:
 
 
 def cautious_argmax(q: jax.Array, change_margin: jax.Array | float) -> jax.Array:
-    """(..., A) scores -> (...,) int32 decisions: the argmax, except that a lane change is
-    begun only where it beats the best decision in lane by ``change_margin`` (0: the plain
-    argmax). Decision-time caution: a change the network barely prefers waits a decision."""
+    """(..., A) scores -> (...,) int32 decisions: the argmax, except that a lane-change
+    action is taken only where it beats the best decision in lane by ``change_margin``, and
+    that decision otherwise (0: the plain argmax). Decision-time caution: a change the
+    network barely prefers waits a decision. (During a change, or toward a lane that does
+    not exist, a lane action only holds the speed, so there the swap changes the speed.)"""
     in_lane = q[..., : actions.LANE_LEFT]  # maintain, accelerate, brake; the two changes come last
     best = jnp.argmax(q, axis=-1)
     lead = jnp.take_along_axis(q, best[..., None], axis=-1)[..., 0] - in_lane.max(axis=-1)

@@ -45,7 +45,8 @@ def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: d
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     conditions = CONDITIONS if conditions is None else conditions
     run = load_trained(run_dir)
-    result = {"episodes_per_seed": None, "eval_seed": run.cfg.eval.seed, "conditions": {}, "timings_s": {}}
+    result = {"episodes_per_seed": None, "eval_seed": run.cfg.eval.seed, "change_margin": run.cfg.eval.change_margin,
+              "conditions": {}, "timings_s": {}}  # fmt: skip
     for name, overrides in conditions.items():
         cfg = condition_config(run_dir, overrides)
         ev = dataclasses.replace(cfg.eval, baselines=("expert",), episodes=episodes or cfg.eval.episodes)
@@ -72,7 +73,9 @@ def _write_report(run_dir: str, result: dict) -> None:
         "# Robustness: the trained policies on scenarios they were not trained on",
         "",
         (f"{result['episodes_per_seed']} held-out episodes per seed, policy and condition (the same scenarios for "
-         "every policy of a condition); rates pooled over seeds, 95 % Wilson intervals."),
+         "every policy of a condition); rates pooled over seeds, 95 % Wilson intervals."
+         + (f" Q-network methods with change margin {m} (eval.change_margin)." if (m := result.get("change_margin"))
+            else "")),
         "",
         robustness_table(result),
         "",
