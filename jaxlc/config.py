@@ -148,7 +148,8 @@ class EvalSection:
     baselines: tuple[str, ...] = ("maintain", "random", "expert")  # reference policies on the same scenarios
     # Decision-time caution for the Q-network methods (not BC): the greedy policy takes a
     # lane-change action only where its Q-value beats the best decision in lane by this
-    # much, and that decision otherwise; 0 is the paper's argmax. No retraining: python -m jaxlc.caution sweeps it on a trained run.
+    # much, and that decision otherwise; 0 is the paper's argmax. No retraining:
+    # python -m jaxlc.caution sweeps it on a trained run.
     change_margin: float = 0.0
 
 
@@ -254,6 +255,11 @@ class Config:
 
 
 # --- validation ---------------------------------------------------------------------------
+def is_change_margin(value: float) -> bool:
+    """eval.change_margin, --change-margin and caution's --margins: finite and >= 0."""
+    return 0 <= value < float("inf")  # False for NaN too
+
+
 def _need(ok: bool, key: str, expected: str, value: Any) -> None:
     if not ok:
         raise ConfigError(f"{key} = {value!r} is not allowed: expected {expected}")
@@ -313,7 +319,7 @@ def _validate(cfg: Config) -> None:
     for name in ("front_margin", "rear_margin", "headway", "min_ttc"):
         _need(getattr(cfg.teacher, name) >= 0, f"teacher.{name}", ">= 0", getattr(cfg.teacher, name))
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
-    _need(0 <= e.change_margin < float("inf"), "eval.change_margin", "a finite number >= 0", e.change_margin)
+    _need(is_change_margin(e.change_margin), "eval.change_margin", "a finite number >= 0", e.change_margin)
     from jaxlc.policies import POLICIES
 
     for name in e.baselines:

@@ -84,3 +84,27 @@ def place_vehicle(state: EnvState, i: int, x: float, lane: int, speed: float, la
             lateral_speed=v.lateral_speed.at[i].set(0.0),
         )
     )
+
+
+def ego_start_lateral(run_dir: str) -> float:
+    """The ego's lateral position at reset in a run's scenario: the centre of lane 0,
+    where it stays unless it changes lane."""
+    from jaxlc.config import load_config
+
+    cfg = load_config(os.path.join(run_dir, "config.toml"))
+    _, state = cfg.make_env().reset_env(jax.random.PRNGKey(0), cfg.env_params())
+    return float(state.vehicles.y[EGO])
+
+
+def prefer_lane_right(net_params, by: float):
+    """The same networks with every advantage (or Q) head's lane-right bias raised by ``by``:
+    their argmax is then a right change everywhere, leading the best decision in lane by ``by``."""
+    from jaxlc import actions
+
+    def shift(path, leaf):
+        keys = [getattr(k, "key", None) for k in path]
+        if keys[-2:] in (["advantage", "bias"], ["q", "bias"]):
+            return jnp.asarray(leaf).at[..., actions.LANE_RIGHT].add(by)
+        return leaf
+
+    return jax.tree_util.tree_map_with_path(shift, net_params)

@@ -7,10 +7,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import ego_start_lateral, prefer_lane_right
 from PIL import Image
 
 from jaxlc import ablate as ablate_cli
-from jaxlc import actions
 from jaxlc import caution as caution_cli
 from jaxlc import robustness as robustness_cli
 from jaxlc.config import load_config
@@ -157,13 +157,6 @@ def test_robustness_on_unseen_traffic(study_run, capsys):
     assert robustness_cli.main([study_run, "--episodes", "0"]) == 2
 
 
-def ego_start_lateral(run_dir: str) -> float:
-    """The ego's lateral position at reset: the centre of lane 0, where it stays unless it changes lane."""
-    cfg = load_config(os.path.join(run_dir, "config.toml"))
-    _, state = cfg.make_env().reset_env(jax.random.PRNGKey(0), cfg.env_params())
-    return float(state.vehicles.y[0])
-
-
 def test_cautious_argmax_is_the_argmax_at_margin_zero_and_never_changes_lane_at_a_huge_one():
     q = jax.random.normal(jax.random.PRNGKey(0), (256, 5))
     np.testing.assert_array_equal(cautious_argmax(q, 0.0), np.argmax(q, axis=-1))
@@ -208,19 +201,6 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
         with pytest.raises(RunError, match="distinct scenario seeds"):
             caution_curve(study_run, (0.1,), eval_seeds=seeds, out_dir=out)
     assert caution_cli.main([study_run, "--margins", "0,-2", "--out", out]) == 2
-
-
-def prefer_lane_right(net_params, by: float):
-    """The same networks with every advantage (or Q) head's lane-right bias raised by ``by``:
-    their argmax is then a right change everywhere, leading the best decision in lane by ``by``."""
-
-    def shift(path, leaf):
-        keys = [getattr(k, "key", None) for k in path]
-        if keys[-2:] in (["advantage", "bias"], ["q", "bias"]):
-            return leaf.at[..., actions.LANE_RIGHT].add(by)
-        return leaf
-
-    return jax.tree_util.tree_map_with_path(shift, net_params)
 
 
 def test_a_network_that_leads_with_a_change_keeps_to_its_lane_under_a_larger_margin(study_run):

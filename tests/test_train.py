@@ -1,6 +1,7 @@
 """The main job end to end on the smoke config: train, checkpoint, resume, evaluate, report."""
 
 import csv
+import dataclasses
 import json
 import os
 import shutil
@@ -9,6 +10,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from conftest import ego_start_lateral, prefer_lane_right
 from PIL import Image
 
 from jaxlc import collisions as collisions_cli
@@ -146,7 +148,7 @@ def test_a_change_margin_is_recorded_and_leaves_bc_alone(smoke_run, tmp_path):
     run_dir = str(tmp_path / "copy")
     shutil.copytree(smoke_run, run_dir)
     from jaxlc.training.collisions import diagnose_collisions
-    from jaxlc.training.run import reevaluate
+    from jaxlc.training.run import evaluate_run, load_trained, reevaluate
 
     plain = reevaluate(run_dir, episodes=3, out_dir=str(tmp_path / "plain"))  # the shapes of the tests above
     plain_bc = diagnose_collisions(run_dir, episodes=3)["policies"]["bc"]
@@ -154,9 +156,14 @@ def test_a_change_margin_is_recorded_and_leaves_bc_alone(smoke_run, tmp_path):
     assert plain["change_margin"] == 0.0 and cautious["change_margin"] == 1e6
     assert plain["methods"]["bc"]["episodes"] == 4
     assert cautious["methods"]["bc"] == plain["methods"]["bc"]  # BC keeps its argmax
+    # ... also where its argmax is a lane change (these smoke networks never leave lane 0).
+    run = load_trained(run_dir)
+    cfg = dataclasses.replace(run.cfg, eval=dataclasses.replace(run.cfg.eval, change_margin=1e6))
+    leaning = evaluate_run(cfg, None, prefer_lane_right(run.bc_params, 5.0), 2, [])["methods"]["bc"]
+    assert leaning["lateral_mean"] != pytest.approx(ego_start_lateral(run_dir), abs=1e-3)
     result = diagnose_collisions(run_dir, episodes=3)  # replays eval.json's margin (its effect: test_ablation)
     assert result["change_margin"] == 1e6 and result["policies"]["bc"] == plain_bc
-    assert "change margin 1000000.0" in Path(run_dir, "collisions.md").read_text()
+    assert "lane by 1e+06 (`eval.change_margin`" in Path(run_dir, "collisions.md").read_text()
 
 
 def test_bad_command_line_values_are_reported(tmp_path, capsys):

@@ -267,15 +267,15 @@ def _spread(arms: dict, key: str) -> float:
 
 
 def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
-    from jaxlc.training.report import table
+    from jaxlc.training.report import margin_note, table
 
     lines = [
         f"# Ablation `{result['study']}`: {', '.join(str(v) for v in result['values'])}",
         "",
         (f"d3qn_demo, seeds {list(cfg.seeds)}, {cfg.train.env_steps} env steps per member, replay mode "
          f"`{cfg.replay.mode}`, all arms in one vmapped sweep (arms of one seed share their initial weights and "
-         f"scenarios). Held-out: {result['episodes_per_seed']} greedy episodes per seed and arm"
-         + (f", change margin {m} (eval.change_margin)." if (m := result.get("change_margin")) else ".")),
+         f"scenarios). Held-out: {result['episodes_per_seed']} greedy episodes per seed and arm."
+         + margin_note(result.get("change_margin", 0.0))),
         "",
         table({"methods": result["arms"]}),
         "",

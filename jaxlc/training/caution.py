@@ -3,7 +3,8 @@
     result = caution_curve("runs/default", margins=(0.0, 0.05, 0.1), eval_seeds=(7_000_000,))
 
 With margin m the greedy policy takes a lane-change action only where its Q-value beats
-the best decision in lane by m, and that decision otherwise (``eval.change_margin``; 0 is the paper's argmax).
+the best decision in lane by m, and that decision otherwise (``eval.change_margin``; 0 is
+the paper's argmax).
 A change the network barely prefers is the kind that collides: its value is a small
 expected gain against a rare penalty. Every margin and method plays the same scenarios
 (seed s of a method on ``fold_in(PRNGKey(eval_seed), s)``, as in the held-out
@@ -15,7 +16,6 @@ caution.json, caution.md and caution.png into the output directory.
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 
@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlc.config import write_text_atomic
+from jaxlc.config import is_change_margin, write_text_atomic
 from jaxlc.training import evaluation as ev
 from jaxlc.training.run import RunError, arms, load_trained
 
@@ -32,7 +32,7 @@ def check_margins(margins) -> tuple[float, ...]:
     margins = tuple(float(m) for m in margins)
     if not margins:
         raise RunError("--margins: name at least one change margin")
-    bad = [m for m in margins if not (0 <= m and math.isfinite(m))]
+    bad = [m for m in margins if not is_change_margin(m)]
     if bad:
         raise RunError(f"--margins: {bad} are not finite numbers >= 0")
     if len(set(margins)) != len(margins):
@@ -77,7 +77,8 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
               "margins": list(margins), "methods": {m: [] for m in methods}, "timings_s": {}}  # fmt: skip
     for margin in margins:
         t0 = time.time()
-        runs = [ev.evaluate_networks(env, params, agent, nets, k, per_seed, jnp.float32(margin)) for k in keys]
+        # A Python float, as evaluate_run passes: one trace for every margin and both callers.
+        runs = [ev.evaluate_networks(env, params, agent, nets, k, per_seed, margin) for k in keys]
         outcomes = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs], axis=1), *runs)  # (M, E)
         for method in methods:
             rows = [i for i, (m, _) in enumerate(members) if m == method]
@@ -124,8 +125,9 @@ def report(result: dict) -> str:
         "# Decision-time caution: change margins without retraining",
         "",
         (f"`{result['run']}`; scenario seeds {result['eval_seeds']}, {result['episodes_per_seed']} episodes per "
-         "network and scenario seed, pooled over seeds (95 % Wilson intervals). A lane change is begun only "
-         "where its Q-value beats the best decision in lane by the margin; margin 0 is the plain argmax."),
+         "network and scenario seed, pooled over seeds (95 % Wilson intervals). A lane-change action is taken "
+         "only where its Q-value beats the best decision in lane by the margin (that decision otherwise); "
+         "margin 0 is the plain argmax."),
         "",
         table(result),
         "",

@@ -251,14 +251,14 @@ def failed_check_table(result: dict) -> str:
 
 
 def collision_report(result: dict) -> str:
+    from jaxlc.training.report import margin_note
+
     lines = [
         "# Where the collisions come from",
         "",
         (f"{result['episodes_per_seed']} held-out episodes per seed (the scenarios of eval.json). A lane change "
          "begun at decision 1 was chosen on the episode's first observation, one frame repeated: the speeds of "
-         "the vehicles in the target lane cannot be seen in it."
-         + (f" Q-network methods with change margin {m} (eval.change_margin), as evaluated."
-            if (m := result.get("change_margin")) else "")),
+         "the vehicles in the target lane cannot be seen in it." + margin_note(result.get("change_margin", 0.0))),
         "",
         collision_table(result),
         "",

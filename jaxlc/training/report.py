@@ -163,6 +163,14 @@ def plot_robustness(result: dict, path: str) -> None:
     plt.close(fig)
 
 
+def margin_note(margin: float) -> str:
+    """The sentence a report adds when its Q-network policies were cautious (eval.change_margin > 0)."""
+    if not margin:
+        return ""
+    return (f" Decision-time caution: the Q-network methods take a lane-change action only where its Q-value "
+            f"beats the best decision in lane by {margin:g} (`eval.change_margin`; BC keeps its argmax).")
+
+
 def plot_caution(result: dict, path: str) -> None:
     """Success against collision rate as the change margin grows, one panel per method
     (each on its own scale: vanilla D3QN's rates are an order of magnitude apart)."""
@@ -235,9 +243,7 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
          "scenarios); rates pooled over seeds with 95 % Wilson intervals; traffic speed is the mean speed of the "
          "surrounding vehicles, mean +- std over episodes. Reference policies: `maintain` never changes lane, "
          "`random` is uniform over the 5 actions, `expert` is the scripted demonstrator (privileged state)."
-         + (f" Decision-time caution: the Q-network methods begin a lane change only where its Q-value beats the "
-            f"best decision in lane by {margin} (`eval.change_margin`; BC is the plain argmax)."
-            if (margin := evaluation.get("change_margin", 0.0)) else "")),
+         + margin_note(evaluation.get("change_margin", 0.0))),
         "",
         table(evaluation),
         "",

@@ -67,15 +67,14 @@ def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: d
 
 
 def _write_report(run_dir: str, result: dict) -> None:
-    from jaxlc.training.report import robustness_table
+    from jaxlc.training.report import margin_note, robustness_table
 
     lines = [
         "# Robustness: the trained policies on scenarios they were not trained on",
         "",
         (f"{result['episodes_per_seed']} held-out episodes per seed, policy and condition (the same scenarios for "
          "every policy of a condition); rates pooled over seeds, 95 % Wilson intervals."
-         + (f" Q-network methods with change margin {m} (eval.change_margin)." if (m := result.get("change_margin"))
-            else "")),
+         + margin_note(result.get("change_margin", 0.0))),
         "",
         robustness_table(result),
         "",

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlc.agent import bc as bc_lib
-from jaxlc.config import DEMO_METHODS, Config, dump_toml, dumps_toml, load_config, write_text_atomic
+from jaxlc.config import DEMO_METHODS, Config, dump_toml, dumps_toml, is_change_margin, load_config, write_text_atomic
 from jaxlc.demos import format as demo_format
 from jaxlc.demos.generate import generate_demos
 from jaxlc.training import evaluation as ev
@@ -424,7 +424,7 @@ def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None 
     a validation evaluation on other scenarios then keeps the held-out one."""
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
-    if change_margin is not None and not 0 <= change_margin < float("inf"):
+    if change_margin is not None and not is_change_margin(change_margin):
         raise RunError(f"--change-margin must be a finite number >= 0, got {change_margin}")
     if out_dir is not None and os.path.exists(out_dir) and not (os.path.isdir(out_dir) and not os.listdir(out_dir)):
         raise RunError(f"--out {out_dir} exists and is not an empty directory; name a new or empty one")
