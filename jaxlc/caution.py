@@ -9,6 +9,11 @@ Pick a margin on scenario seeds other than the held-out eval.seed (9000000 by de
 then confirm it there (``--seeds 9000000``) or with ``python -m jaxlc.evaluate RUN_DIR
 --change-margin M --out DIR``. Writes caution.json, caution.md and caution.png into
 RUN_DIR, or into ``--out DIR``.
+
+``--ensemble mean,unanimous`` adds each method's seed networks deciding together, as one
+policy on the same scenarios: the argmax of their mean Q, with the margin on the mean
+("mean") or a lane change only where every network leads with it by the margin
+("unanimous").
 """
 
 from __future__ import annotations
@@ -36,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--methods", default=None, help="comma-separated Q-network methods (default: all of the run's)")
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes per method and scenario seed (default: eval.episodes)")  # fmt: skip
+    p.add_argument("--ensemble", default="",
+                   help="comma-separated rules (mean, unanimous): also each method's seed networks deciding "
+                        "together, on the same scenarios")  # fmt: skip
     p.add_argument("--out", default=None, help="write caution.json, .md and .png here instead of into RUN_DIR")
     args = p.parse_args(argv)
     from jaxlc.training.caution import caution_curve, table
@@ -44,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     methods = None if args.methods is None else [m.strip() for m in args.methods.split(",") if m.strip()]
     try:
         t0 = time.time()
-        result = caution_curve(args.run_dir, args.margins, args.seeds, methods, args.episodes, args.out)
+        rules = [r.strip() for r in args.ensemble.split(",") if r.strip()]
+        result = caution_curve(args.run_dir, args.margins, args.seeds, methods, args.episodes, args.out, rules)
     except RunError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -1,7 +1,7 @@
 """Train, evaluate and report a sweep: ``python -m jaxlc.train [--config configs/default.toml]``.
 
-    python -m jaxlc.train                                  # the default config (~56 min on 2 CPU cores)
-    python -m jaxlc.train --config configs/quick.toml      # a third of its env steps (~21 min)
+    python -m jaxlc.train                                  # the default config (~61 min on 2 CPU cores)
+    python -m jaxlc.train --config configs/quick.toml      # a third of its env steps (~23 min)
     python -m jaxlc.train --config configs/paper.toml      # the paper's protocol
     python -m jaxlc.train --seeds 5 --methods d3qn_demo,d3qn --set train.env_steps=60000
     python -m jaxlc.train --demos my_demos.npz             # human (or expert) demonstration files

@@ -3,6 +3,7 @@
 import json
 import os
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,7 +19,7 @@ from jaxlc.demos import format as demo_format
 from jaxlc.training import evaluation as ev
 from jaxlc.training.ablation import parse_values, study_arms, study_config
 from jaxlc.training.caution import caution_curve
-from jaxlc.training.evaluation import cautious_argmax
+from jaxlc.training.evaluation import cautious_argmax, ensemble_argmax
 from jaxlc.training.metrics import read_csv
 from jaxlc.training.robustness import evaluate_robustness
 from jaxlc.training.run import RunError, load_trained, reevaluate
@@ -223,6 +224,65 @@ def test_a_network_that_leads_with_a_change_keeps_to_its_lane_under_a_larger_mar
     for margin, changes in ((0.0, True), (6.0, False)):
         t = trace_networks(env, params, agent, nets, keys, per_seed, steps, ExpertParams.default(), margin)
         assert bool(np.any(t.ego_changing)) == changes, margin
+
+
+def test_an_ensemble_takes_the_mean_argmax_and_a_unanimous_one_lets_any_member_veto_a_change():
+    q = jax.random.normal(jax.random.PRNGKey(1), (64, 5))
+    for rule in ("mean", "unanimous"):  # one member, or identical ones: that network's cautious argmax
+        for margin in (0.0, 0.3):
+            expected = np.asarray(cautious_argmax(q, margin))
+            for members in (1, 3):
+                same = jnp.broadcast_to(q[:, None], (64, members, 5))
+                got = jax.vmap(lambda x, rule=rule, margin=margin: ensemble_argmax(x, margin, rule))(same)
+                np.testing.assert_array_equal(got, expected)
+    # A leads with lane right by 0.6, B would rather accelerate: the mean (right 0.35 over
+    # accelerate 0.3) changes lane, a unanimous ensemble keeps to the lane and accelerates.
+    pair = jnp.array([[0.0, 0.1, -1.0, -2.0, 0.7], [0.0, 0.5, -1.0, -2.0, 0.0]])
+    assert int(ensemble_argmax(pair, 0.0, "mean")) == 4 and int(ensemble_argmax(pair, 0.1, "mean")) == 1
+    assert int(ensemble_argmax(pair, 0.0, "unanimous")) == 1
+    assert int(ensemble_argmax(pair.at[1, 4].set(0.6), 0.0, "unanimous")) == 4  # B now leads with it too
+    with pytest.raises(ValueError, match="ensemble rule 'vote'"):
+        ensemble_argmax(pair, 0.0, "vote")
+
+
+def test_an_ensemble_plays_the_scenarios_of_its_members_and_a_veto_keeps_it_in_lane(study_run):
+    run = load_trained(study_run)
+    cfg = run.cfg
+    env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
+    one = jax.tree.map(lambda x: x[:1], run.rl_params)  # member 0
+    key = jnp.stack([ev.eval_key(cfg.eval.seed, run.members[0][1])])
+    per_seed = cfg.eval_episodes_per_seed
+    # Lane right +30 and -20: the mean is the network with +5, which leaves lane 0 (previous test).
+    pair = jax.tree.map(lambda *xs: jnp.concatenate(xs), prefer_lane_right(one, 30.0), prefer_lane_right(one, -20.0))
+    mean = ev.evaluate_ensemble(env, params, agent, pair, key, per_seed, 0.0, "mean")
+    single = ev.evaluate_networks(env, params, agent, prefer_lane_right(one, 5.0), key, per_seed, 0.0)
+    chex.assert_trees_all_close(jax.tree.map(np.asarray, mean), jax.tree.map(np.asarray, single), atol=1e-4)
+    lane_0 = ego_start_lateral(study_run)
+    assert np.any(np.abs(np.asarray(mean.lateral_position) - lane_0) > 1.0)
+    vetoed = ev.evaluate_ensemble(env, params, agent, pair, key, per_seed, 0.0, "unanimous")
+    np.testing.assert_allclose(np.asarray(vetoed.lateral_position), lane_0, atol=1e-3)
+
+
+def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
+    out = str(tmp_path / "together")
+    result = caution_curve(study_run, (0.0, 1e6), methods=["3 episodes"], out_dir=out,
+                           ensemble_rules=("mean", "unanimous"))  # fmt: skip
+    rows = result["ensembles"]["3 episodes"]
+    assert list(rows) == ["mean", "unanimous"]
+    lane_0 = ego_start_lateral(study_run)
+    for rule, (plain, never) in rows.items():
+        assert plain["episodes"] == result["methods"]["3 episodes"][0]["episodes"] == 4, rule
+        assert plain["seeds"] == result["methods"]["3 episodes"][0]["seeds"]
+        assert never["lateral_mean"] == pytest.approx(lane_0, abs=1e-3), rule
+    with open(os.path.join(out, "caution.md")) as f:
+        text = f.read()
+    assert "| 3 episodes, 2 seeds together (unanimous) | 0 |" in text and "seeds together" in text
+    with open(os.path.join(out, "caution.json")) as f:
+        assert json.load(f)["ensembles"]["3 episodes"]["mean"][1]["change_margin"] == 1e6
+    for rules, match in [(("vote",), r"\['vote'\].*mean"), (("mean", "mean"), "repeats a rule")]:
+        with pytest.raises(RunError, match=match):
+            caution_curve(study_run, (0.0,), out_dir=out, ensemble_rules=rules)
+    assert caution_cli.main([study_run, "--margins", "0", "--ensemble", "vote", "--out", out]) == 2
 
 
 def test_evaluate_with_a_change_margin_records_it(study_run, tmp_path):

@@ -9,8 +9,10 @@ A change the network barely prefers is the kind that collides: its value is a sm
 expected gain against a rare penalty. Every margin and method plays the same scenarios
 (seed s of a method on ``fold_in(PRNGKey(eval_seed), s)``, as in the held-out
 evaluation), pooled over the seeds and the eval seeds. Choose a margin on scenario
-seeds other than the run's held-out ``eval.seed``, then report it there. Writes
-caution.json, caution.md and caution.png into the output directory.
+seeds other than the run's held-out ``eval.seed``, then report it there. With
+``ensemble_rules`` ("mean", "unanimous") each method's seed networks also play as one
+policy (``evaluation.ensemble_argmax``) on the same scenarios. Writes caution.json,
+caution.md and caution.png into the output directory.
 """
 
 from __future__ import annotations
@@ -40,13 +42,26 @@ def check_margins(margins) -> tuple[float, ...]:
     return margins
 
 
+def check_rules(rules) -> tuple[str, ...]:
+    rules = tuple(rules)
+    unknown = [r for r in rules if r not in ev.ENSEMBLE_RULES]
+    if unknown:
+        raise RunError(f"--ensemble: {unknown}: expected rules from {list(ev.ENSEMBLE_RULES)}")
+    if len(set(rules)) != len(rules):
+        raise RunError(f"--ensemble: {list(rules)} repeats a rule")
+    return rules
+
+
 def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes: int | None = None,
-                  out_dir: str | None = None) -> dict:  # fmt: skip
+                  out_dir: str | None = None, ensemble_rules=()) -> dict:  # fmt: skip
     """Rates of each Q-network method at each margin; ``episodes`` per method and eval
-    seed, split over the run's seeds (default eval.episodes)."""
+    seed, split over the run's seeds (default eval.episodes). With ``ensemble_rules``,
+    also each method's seed networks deciding together (``evaluation.ensemble_argmax``)
+    on the same scenarios, at the same margins: result["ensembles"][method][rule]."""
     from jaxlc.training.report import plot_caution
 
     margins = check_margins(margins)
+    ensemble_rules = check_rules(ensemble_rules)
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     run = load_trained(run_dir)
@@ -75,20 +90,28 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
     result = {"run": os.path.abspath(run_dir), "eval_seeds": list(eval_seeds), "episodes_per_seed": per_seed,
               "margins": list(margins), "methods": {m: [] for m in methods}, "timings_s": {}}  # fmt: skip
+    if ensemble_rules:
+        result["ensembles"] = {m: {r: [] for r in ensemble_rules} for m in methods}
     for margin in margins:
         t0 = time.time()
         # A Python float, as evaluate_run passes: one trace for every margin and both callers.
         runs = [ev.evaluate_networks(env, params, agent, nets, k, per_seed, margin) for k in keys]
-        outcomes = jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs], axis=1), *runs)  # (M, E)
+        outcomes = _pool(runs)  # (M, E)
         for method in methods:
             rows = [i for i, (m, _) in enumerate(members) if m == method]
             seeds = [s for m, s in members if m == method]
             summary = ev.summarize(jax.tree.map(lambda x, rows=rows: x[rows], outcomes), seeds)
             result["methods"][method].append({"change_margin": margin, **summary})
+            for rule in ensemble_rules:
+                # The method's S networks as one policy on each of their S scenario sets.
+                together = jax.tree.map(lambda x, rows=rows: x[np.array(rows)], nets)
+                parts = [ev.evaluate_ensemble(env, params, agent, together, k[np.array(rows)], per_seed, margin, rule)
+                         for k in keys]  # fmt: skip
+                result["ensembles"][method][rule].append({"change_margin": margin, **ev.summarize(_pool(parts), seeds)})
         result["timings_s"][str(margin)] = time.time() - t0
         print(f"margin {margin:g}: " + ", ".join(
-            f"{m} {_count(r[-1], 'collision')} collisions, {100 * r[-1]['success_rate']:.1f} % success"
-            for m, r in result["methods"].items()
+            f"{name} {_count(r[-1], 'collision')} collisions, {100 * r[-1]['success_rate']:.1f} % success"
+            for name, r in _arms(result)
         ) + f" ({time.time() - t0:.0f} s)", flush=True)  # fmt: skip
     out_dir = out_dir or run_dir
     os.makedirs(out_dir, exist_ok=True)
@@ -101,6 +124,23 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
     return result
 
 
+def _pool(parts):
+    """Outcome fields (M, E_i), one per scenario seed -> (M, sum of E_i)."""
+    return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs], axis=1), *parts)
+
+
+def _arms(result: dict):
+    """(name, rows) of every single-network method and every ensemble, in table order."""
+    for method, rows in result["methods"].items():
+        yield method, rows
+        for rule, ens_rows in result.get("ensembles", {}).get(method, {}).items():
+            yield ensemble_name(method, rule, len(rows[0]["seeds"])), ens_rows
+
+
+def ensemble_name(method: str, rule: str, members: int) -> str:
+    return f"{method}, {members} seeds together ({rule})"
+
+
 def _count(r: dict, key: str) -> str:
     return f"{round(r[f'{key}_rate'] * r['episodes'])} / {r['episodes']}"
 
@@ -109,11 +149,11 @@ def table(result: dict) -> str:
     header = ("| method | change margin | collisions | collision % [95 % CI] | success % [95 % CI] | "
               "failure (240 m passed) % | decisions per episode |")  # fmt: skip
     lines = [header, "| --- | --- | --- | --- | --- | --- | --- |"]
-    for method, rows in result["methods"].items():
+    for name, rows in _arms(result):
         for r in rows:
             c, s = r["collision_ci95"], r["success_ci95"]
             lines.append(
-                f"| {method} | {r['change_margin']:g} | {_count(r, 'collision')} | {100 * r['collision_rate']:.2f} "
+                f"| {name} | {r['change_margin']:g} | {_count(r, 'collision')} | {100 * r['collision_rate']:.2f} "
                 f"[{100 * c[0]:.2f}, {100 * c[1]:.2f}] | {100 * r['success_rate']:.1f} [{100 * s[0]:.1f}, "
                 f"{100 * s[1]:.1f}] | {100 * r['failure_rate']:.1f} | {r['length_mean']:.1f} |"
             )
@@ -127,7 +167,11 @@ def report(result: dict) -> str:
         (f"`{result['run']}`; scenario seeds {result['eval_seeds']}, {result['episodes_per_seed']} episodes per "
          "network and scenario seed, pooled over seeds (95 % Wilson intervals). A lane-change action is taken "
          "only where its Q-value beats the best decision in lane by the margin (that decision otherwise); "
-         "margin 0 is the plain argmax."),
+         "margin 0 is the plain argmax."
+         + (" \"S seeds together\": the method's seed networks as one policy on the same scenarios, choosing "
+            "the argmax of their mean Q; \"mean\" applies the margin to the mean, \"unanimous\" takes a lane "
+            "change only where every network's own Q for it leads its best decision in lane by the margin."
+            if result.get("ensembles") else "")),
         "",
         table(result),
         "",

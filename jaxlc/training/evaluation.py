@@ -33,11 +33,38 @@ def cautious_argmax(q: jax.Array, change_margin: jax.Array | float) -> jax.Array
     that decision otherwise (0: the plain argmax). Decision-time caution: a change the
     network barely prefers waits a decision. (During a change, or toward a lane that does
     not exist, a lane action only holds the speed, so there the swap changes the speed.)"""
-    in_lane = q[..., : actions.LANE_LEFT]  # maintain, accelerate, brake; the two changes come last
     best = jnp.argmax(q, axis=-1)
-    lead = jnp.take_along_axis(q, best[..., None], axis=-1)[..., 0] - in_lane.max(axis=-1)
+    return _hold_unless(q, best, _lead(q, best), change_margin)
+
+
+def _lead(q: jax.Array, action: jax.Array) -> jax.Array:
+    """(..., A), (...,) -> (...,): how far ``action``'s score beats the best decision in lane."""
+    in_lane = q[..., : actions.LANE_LEFT]  # maintain, accelerate, brake; the two changes come last
+    return jnp.take_along_axis(q, action[..., None], axis=-1)[..., 0] - in_lane.max(axis=-1)
+
+
+def _hold_unless(q: jax.Array, best: jax.Array, lead: jax.Array, change_margin) -> jax.Array:
+    """``best``, except a lane-change action whose ``lead`` is under the margin: then q's best in lane."""
     hesitate = (best >= actions.LANE_LEFT) & (lead < change_margin)
-    return jnp.where(hesitate, jnp.argmax(in_lane, axis=-1), best).astype(jnp.int32)
+    return jnp.where(hesitate, jnp.argmax(q[..., : actions.LANE_LEFT], axis=-1), best).astype(jnp.int32)
+
+
+ENSEMBLE_RULES = ("mean", "unanimous")
+
+
+def ensemble_argmax(q: jax.Array, change_margin: jax.Array | float, rule: str) -> jax.Array:
+    """(M, A) scores of M networks -> () int32: one decision for the ensemble. Both rules
+    take the argmax of the members' mean; "mean" then applies the change margin to the
+    mean (``cautious_argmax`` of it), "unanimous" takes a lane-change action only where
+    *every* member's own score for it beats that member's best decision in lane by the
+    margin (a veto for any member that would rather wait), the mean's best in lane otherwise."""
+    if rule not in ENSEMBLE_RULES:
+        raise ValueError(f"ensemble rule {rule!r}: expected one of {ENSEMBLE_RULES}")
+    mean = q.mean(axis=0)
+    if rule == "mean":
+        return cautious_argmax(mean, change_margin)
+    best = jnp.argmax(mean)
+    return _hold_unless(mean, best, _lead(q, jnp.broadcast_to(best, q.shape[:1])).min(), change_margin)
 
 
 def greedy_policy(net_params, agent_config: d3qn.D3QNConfig, change_margin: jax.Array | float = 0.0) -> Policy:
@@ -47,6 +74,18 @@ def greedy_policy(net_params, agent_config: d3qn.D3QNConfig, change_margin: jax.
     def policy(key, obs, state, params):
         del key, state, params
         return cautious_argmax(d3qn.q_values(net_params, obs[None], agent_config)[0], change_margin)
+
+    return policy
+
+
+def ensemble_policy(stacked_params, agent_config: d3qn.D3QNConfig, change_margin: jax.Array | float,
+                    rule: str) -> Policy:  # fmt: skip
+    """M networks (params stacked on a leading axis) deciding together (``ensemble_argmax``)."""
+
+    def policy(key, obs, state, params):
+        del key, state, params
+        q = jax.vmap(lambda p: d3qn.q_values(p, obs[None], agent_config)[0])(stacked_params)  # (M, A)
+        return ensemble_argmax(q, change_margin, rule)
 
     return policy
 
@@ -65,6 +104,18 @@ def evaluate_networks(
         return episode_outcomes(env, greedy_policy(net_params, agent_config, change_margin), key, env_params, episodes)
 
     return jax.vmap(one)(stacked_params, keys)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes", "rule"))
+def evaluate_ensemble(
+    env: LaneChangeEnv, env_params: EnvParams, agent_config: d3qn.D3QNConfig, stacked_params, keys: jax.Array,
+    episodes: int, change_margin: jax.Array | float, rule: str,
+) -> EpisodeOutcomes:  # fmt: skip
+    """Greedy outcomes of one ensemble of M networks on each of ``keys``' scenario sets:
+    fields (len(keys), episodes). With a method's S seed networks and their S held-out
+    keys it plays exactly the scenarios of ``evaluate_networks`` on them, pooled."""
+    policy = ensemble_policy(stacked_params, agent_config, change_margin, rule)
+    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
 
 
 @functools.partial(jax.jit, static_argnames=("env", "name", "episodes"))

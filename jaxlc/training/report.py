@@ -177,16 +177,23 @@ def plot_caution(result: dict, path: str) -> None:
     plt = _pyplot()
     methods = list(result["methods"])
     fig, axes = plt.subplots(1, len(methods), figsize=(5.5 * len(methods), 4.2), squeeze=False)
+    ensembles = result.get("ensembles", {})
     for j, (ax, method) in enumerate(zip(axes[0], methods)):
         rows = result["methods"][method]
-        c = np.array([100 * r["collision_rate"] for r in rows])
-        s = np.array([100 * r["success_rate"] for r in rows])
-        c_ci = np.array([[100 * v for v in r["collision_ci95"]] for r in rows])
-        s_ci = np.array([[100 * v for v in r["success_ci95"]] for r in rows])
-        xerr, yerr = np.stack([c - c_ci[:, 0], c_ci[:, 1] - c]), np.stack([s - s_ci[:, 0], s_ci[:, 1] - s])
-        ax.errorbar(c, s, xerr=xerr, yerr=yerr, marker="o", capsize=2, color=_colour(method, j))
-        for r, x, y in zip(rows, c, s):
-            ax.annotate(f"{r['change_margin']:g}", (x, y), textcoords="offset points", xytext=(5, -10), fontsize=8)
+        curves = [("one network per seed", rows, "o", "-", _colour(method, j))]
+        for k, (rule, ens_rows) in enumerate(ensembles.get(method, {}).items()):
+            curves.append((f"{len(rows[0]['seeds'])} seeds together ({rule})", ens_rows, "sD^v"[k % 4], "--", "0.3"))
+        for label, rs, marker, ls, colour in curves:
+            c = np.array([100 * r["collision_rate"] for r in rs])
+            s = np.array([100 * r["success_rate"] for r in rs])
+            c_ci = np.array([[100 * v for v in r["collision_ci95"]] for r in rs])
+            s_ci = np.array([[100 * v for v in r["success_ci95"]] for r in rs])
+            xerr, yerr = np.stack([c - c_ci[:, 0], c_ci[:, 1] - c]), np.stack([s - s_ci[:, 0], s_ci[:, 1] - s])
+            ax.errorbar(c, s, xerr=xerr, yerr=yerr, marker=marker, ls=ls, capsize=2, color=colour, label=label)
+            for r, x, y in zip(rs, c, s):
+                ax.annotate(f"{r['change_margin']:g}", (x, y), textcoords="offset points", xytext=(5, -10), fontsize=8)
+        if len(curves) > 1:
+            ax.legend(fontsize=7)
         ax.set_title(LABELS.get(method, method), fontsize=9)
         ax.set_xlabel("collision % (95 % interval)")
         ax.grid(alpha=0.3)
