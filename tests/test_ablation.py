@@ -273,7 +273,18 @@ def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
     for rule, (plain, never) in rows.items():
         assert plain["episodes"] == result["methods"]["3 episodes"][0]["episodes"] == 4, rule
         assert plain["seeds"] == result["methods"]["3 episodes"][0]["seeds"]
-        assert never["lateral_mean"] == pytest.approx(lane_0, abs=1e-3), rule
+        assert never["lateral_mean"] == pytest.approx(lane_0, abs=1e-3), rule  # a sanity check: these never change
+    # The rows are this arm's networks together on this arm's scenario sets (not another arm's).
+    run = load_trained(study_run)
+    cfg = run.cfg
+    arm = np.array([i for i, (m, _) in enumerate(run.members) if m == "3 episodes"])
+    keys = jnp.stack([ev.eval_key(cfg.eval.seed, run.members[i][1]) for i in arm])
+    nets = jax.tree.map(lambda x: x[arm], run.rl_params)
+    for rule in ("mean", "unanimous"):
+        direct = ev.evaluate_ensemble(cfg.make_env(), cfg.env_params(), cfg.agent_config(), nets, keys,
+                                      cfg.eval_episodes_per_seed, 0.0, rule)  # fmt: skip
+        assert rows[rule][0]["return_mean"] == pytest.approx(float(np.mean(direct.episode_return)), abs=1e-5), rule
+        assert rows[rule][0]["length_mean"] == pytest.approx(float(np.mean(direct.length)), abs=1e-5), rule
     with open(os.path.join(out, "caution.md")) as f:
         text = f.read()
     assert "| 3 episodes, 2 seeds together (unanimous) | 0 |" in text and "seeds together" in text

@@ -90,22 +90,23 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
     result = {"run": os.path.abspath(run_dir), "eval_seeds": list(eval_seeds), "episodes_per_seed": per_seed,
               "margins": list(margins), "methods": {m: [] for m in methods}, "timings_s": {}}  # fmt: skip
+    rows_of = {method: np.array([i for i, (m, _) in enumerate(members) if m == method]) for method in methods}
+    seeds_of = {method: [s for m, s in members if m == method] for method in methods}
     if ensemble_rules:
         result["ensembles"] = {m: {r: [] for r in ensemble_rules} for m in methods}
+        # Each method's S networks, as one policy, on each of their S scenario sets.
+        together = {m: jax.tree.map(lambda x, r=rows_of[m]: x[r], nets) for m in methods}
     for margin in margins:
         t0 = time.time()
         # A Python float, as evaluate_run passes: one trace for every margin and both callers.
         runs = [ev.evaluate_networks(env, params, agent, nets, k, per_seed, margin) for k in keys]
         outcomes = _pool(runs)  # (M, E)
         for method in methods:
-            rows = [i for i, (m, _) in enumerate(members) if m == method]
-            seeds = [s for m, s in members if m == method]
+            rows, seeds = rows_of[method], seeds_of[method]
             summary = ev.summarize(jax.tree.map(lambda x, rows=rows: x[rows], outcomes), seeds)
             result["methods"][method].append({"change_margin": margin, **summary})
             for rule in ensemble_rules:
-                # The method's S networks as one policy on each of their S scenario sets.
-                together = jax.tree.map(lambda x, rows=rows: x[np.array(rows)], nets)
-                parts = [ev.evaluate_ensemble(env, params, agent, together, k[np.array(rows)], per_seed, margin, rule)
+                parts = [ev.evaluate_ensemble(env, params, agent, together[method], k[rows], per_seed, margin, rule)
                          for k in keys]  # fmt: skip
                 result["ensembles"][method][rule].append({"change_margin": margin, **ev.summarize(_pool(parts), seeds)})
         result["timings_s"][str(margin)] = time.time() - t0
