@@ -1,5 +1,6 @@
 """Shared, compiled-once fixtures. Tests use the default (paper) scenario unless noted."""
 
+import dataclasses
 import os
 import shutil
 import tempfile
@@ -25,14 +26,44 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs",
                   float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))  # fmt: skip
 
 
+FAST_TIER_XLA_FLAG = "--xla_backend_optimization_level=0"
+
+
+def pytest_configure(config):
+    """The fast tier (the default "not slow" selection) compiles with LLVM's optimisation
+    off: it is bound by compile time, not run time, and the programs compute the same
+    results. The slow tier (pytest -m slow) keeps XLA's default, what users run. Set here,
+    before the first computation initialises the backend; subprocesses inherit it."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if config.option.markexpr == "not slow" and "xla_backend_optimization_level" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {FAST_TIER_XLA_FLAG}".strip()
+
+
 def pytest_sessionfinish(session, exitstatus):
     if _OWN_CACHE:
         shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 
+def _jitted(method):
+    compiled = jax.jit(method, static_argnums=0)
+    return lambda self, *args: compiled(self, *args)
+
+
+@dataclasses.dataclass(frozen=True)
+class JittedEnv(LaneChangeEnv):
+    """LaneChangeEnv with its entry points jitted. A test that calls them outside jit then
+    runs one compiled program instead of dispatching op by op (which compiles hundreds of
+    one-op programs, seconds per call signature); inside jit or vmap they simply nest."""
+
+    reset = _jitted(LaneChangeEnv.reset)
+    step = _jitted(LaneChangeEnv.step)
+    reset_env = _jitted(LaneChangeEnv.reset_env)
+    step_env = _jitted(LaneChangeEnv.step_env)
+
+
 @pytest.fixture(scope="session")
 def env():
-    return LaneChangeEnv()
+    return JittedEnv()
 
 
 @pytest.fixture(scope="session")

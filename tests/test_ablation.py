@@ -98,6 +98,7 @@ def test_arms_change_only_their_field_and_share_their_start():
         study_config(sampling, "demo_episodes", (1,))
 
 
+@pytest.mark.slow
 def test_study_outputs(study_run):
     result = json.load(open(os.path.join(study_run, "ablation.json")))
     assert result["study"] == "demo_episodes" and result["values"] == [1, 3]
@@ -127,6 +128,7 @@ def test_study_outputs(study_run):
     assert ablate_cli.main(["demo_share", "--values", "2"]) == 2
 
 
+@pytest.mark.slow
 def test_collision_diagnosis_of_a_study_replays_its_evaluation(study_run):
     """python -m jaxlc.collisions on a study directory: one policy per arm, on the
     scenarios the study evaluated (so the same collision counts as its ablation.json)."""
@@ -142,6 +144,7 @@ def test_collision_diagnosis_of_a_study_replays_its_evaluation(study_run):
         assert got["collisions"] == round(arm["collision_rate"] * arm["episodes"])
 
 
+@pytest.mark.slow
 def test_robustness_on_unseen_traffic(study_run, capsys):
     conditions = {"as trained": (), "dense (25 vehicles)": ("env.num_vehicles=25",)}
     result = evaluate_robustness(study_run, episodes=4, conditions=conditions)  # the study's own eval size
@@ -169,6 +172,7 @@ def test_cautious_argmax_is_the_argmax_at_margin_zero_and_never_changes_lane_at_
     assert jax.jit(cautious_argmax)(q, jnp.float32(0.0)).dtype == jnp.int32
 
 
+@pytest.mark.slow
 def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(study_run, tmp_path):
     with open(os.path.join(study_run, "ablation.json")) as f:
         saved = json.load(f)["arms"]
@@ -204,6 +208,7 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
     assert caution_cli.main([study_run, "--margins", "0,-2", "--out", out]) == 2
 
 
+@pytest.mark.slow
 def test_a_network_that_leads_with_a_change_keeps_to_its_lane_under_a_larger_margin(study_run):
     from jaxlc.demos.expert import ExpertParams
     from jaxlc.training.collisions import trace_networks
@@ -245,6 +250,7 @@ def test_an_ensemble_takes_the_mean_argmax_and_a_unanimous_one_lets_any_member_v
         ensemble_argmax(pair, 0.0, "vote")
 
 
+@pytest.mark.slow
 def test_an_ensemble_plays_the_scenarios_of_its_members_and_a_veto_keeps_it_in_lane(study_run):
     run = load_trained(study_run)
     cfg = run.cfg
@@ -263,6 +269,7 @@ def test_an_ensemble_plays_the_scenarios_of_its_members_and_a_veto_keeps_it_in_l
     np.testing.assert_allclose(np.asarray(vetoed.lateral_position), lane_0, atol=1e-3)
 
 
+@pytest.mark.slow
 def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
     out = str(tmp_path / "together")
     result = caution_curve(study_run, (0.0, 1e6), methods=["3 episodes"], out_dir=out,
@@ -296,6 +303,7 @@ def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
     assert caution_cli.main([study_run, "--margins", "0", "--ensemble", "vote", "--out", out]) == 2
 
 
+@pytest.mark.slow
 def test_evaluate_with_a_change_margin_records_it(study_run, tmp_path):
     out = str(tmp_path / "cautious")
     evaluation = reevaluate(study_run, out_dir=out, change_margin=1e6)

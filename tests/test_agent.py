@@ -28,9 +28,9 @@ def test_conv_implementations_agree_with_a_naive_convolution():
 
 def test_paper_network_shapes_and_shared_parameters():
     obs = jax.random.randint(jax.random.key(0), (3, 45, 80, 4), 0, 256).astype(jnp.uint8)
-    params = QNetwork(conv_impl="xla").init(jax.random.key(1), obs)
-    q_xla = QNetwork(conv_impl="xla").apply(params, obs)
-    q_im2col = QNetwork(conv_impl="im2col").apply(params, obs)
+    params = jax.jit(QNetwork(conv_impl="xla").init)(jax.random.key(1), obs)
+    q_xla = jax.jit(QNetwork(conv_impl="xla").apply)(params, obs)
+    q_im2col = jax.jit(QNetwork(conv_impl="im2col").apply)(params, obs)
     chex.assert_shape(q_xla, (3, 5))
     np.testing.assert_allclose(q_xla, q_im2col, rtol=1e-4, atol=1e-5)
     shapes = jax.tree.map(jnp.shape, params)["params"]

@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from benchmarks import env_throughput
 
 
@@ -14,6 +16,7 @@ def test_env_throughput_quick_runs_and_writes_json(tmp_path, capsys):
     assert "| jaxlc, 8 envs |" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_suite_quick_runs_every_section(tmp_path, capsys):
     from benchmarks import suite
 
@@ -34,8 +37,6 @@ def test_suite_quick_runs_every_section(tmp_path, capsys):
 
 
 def test_suite_rejects_unknown_sections():
-    import pytest
-
     from benchmarks import suite
 
     with pytest.raises(SystemExit):

@@ -169,7 +169,11 @@ def test_final_observation_matches_the_observation_while_the_episode_goes_on(par
         assert not (bool(te) or bool(tr))
         diff = np.abs(np.asarray(info["final_observation"], int) - np.asarray(obs, int))
         assert diff.max() <= 1 and np.mean(diff > 0) < 0.01
-    eager = env_step_eager(params)
+
+
+@pytest.mark.slow
+def test_final_observation_is_exact_without_jit(params):
+    eager = env_step_eager(params)  # op by op: tens of seconds of one-op compiles
     np.testing.assert_array_equal(eager[0], eager[1])
 
 

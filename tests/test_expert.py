@@ -11,21 +11,28 @@ from jaxlc.rollout import episode_outcomes
 
 @pytest.fixture(scope="module")
 def outcomes(env, params):
-    def run(name, seed):
+    def run(name, seed, episodes):
         policy = make_policy(name, env)
-        return jax.tree.map(np.asarray, jax.jit(lambda k: episode_outcomes(env, policy, k, params, 256))(jax.random.key(seed)))
+        run = jax.jit(lambda k: episode_outcomes(env, policy, k, params, episodes))
+        return jax.tree.map(np.asarray, run(jax.random.key(seed)))
 
     return run
 
 
-def test_expert_is_safe_and_succeeds(outcomes):
-    out = outcomes("expert", 123)
+# The fast tier plays 64 episodes per policy; the slow tier the 256 of these claims.
+EPISODES = pytest.mark.parametrize("episodes", [64, pytest.param(256, marks=pytest.mark.slow)])
+
+
+@EPISODES
+def test_expert_is_safe_and_succeeds(outcomes, episodes):
+    out = outcomes("expert", 123, episodes)
     assert out.collision.sum() == 0
     assert out.success.mean() >= 0.95  # 1000-episode figure (benchmarks/policy_baselines.py): >= 97 %
 
 
-def test_human_like_expert_is_safe_too(outcomes):
-    out = outcomes("human_like", 321)
+@EPISODES
+def test_human_like_expert_is_safe_too(outcomes, episodes):
+    out = outcomes("human_like", 321, episodes)
     assert out.collision.sum() == 0
     assert out.success.mean() >= 0.9
 
@@ -137,7 +144,8 @@ def test_expert_without_intent_sees_a_lane_change_only_once_the_box_moves(env, p
     assert int(decide(moved, blind)) != actions.LANE_RIGHT
 
 
-def test_far_lane_watch_keeps_the_expert_safe(outcomes):
-    out = outcomes("expert_far_lane", 123)
+@EPISODES
+def test_far_lane_watch_keeps_the_expert_safe(outcomes, episodes):
+    out = outcomes("expert_far_lane", 123, episodes)
     assert out.collision.sum() == 0
     assert out.success.mean() >= 0.93  # 3000-episode figure (benchmarks/policy_baselines.py): 97.0 %

@@ -24,6 +24,7 @@ def test_stored_without_outputs_and_opens_with_install_and_backend(name):
         assert cell.outputs == [] and cell.execution_count is None, f"{name}: outputs are not stripped"
     assert 'find_spec("jaxlc")' in code[0].source and "pip" in code[0].source  # installs jaxlc when missing
     assert "jax.devices()" in code[1].source and "jax.default_backend()" in code[1].source
+    assert "%matplotlib inline" in code[1].source  # figures show whatever MPLBACKEND says
 
 
 @pytest.fixture(scope="module")
@@ -38,12 +39,14 @@ def kernel_dir(tmp_path_factory):
     return str(root)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_runs_top_to_bottom(name, kernel_dir, monkeypatch):
     from nbclient import NotebookClient
 
     monkeypatch.setenv("JUPYTER_PATH", kernel_dir)
     monkeypatch.setenv("JAXLC_NOTEBOOK_SMALL", "1")  # the kernel inherits the environment
+    monkeypatch.setenv("MPLBACKEND", "Agg")  # as headless servers export it: the notebook must not rely on it
     book = nbformat.read(os.path.join(NOTEBOOKS_DIR, name), as_version=4)
     client = NotebookClient(book, timeout=600, kernel_name="jaxlc-tests",
                             resources={"metadata": {"path": NOTEBOOKS_DIR}})  # fmt: skip

@@ -6,6 +6,7 @@ examples run without recompiling."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from conftest import clear_traffic
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -15,6 +16,8 @@ from jaxlc.sim.idm import IDMParams, idm_acceleration
 from jaxlc.sim.params import KMH
 
 SETTINGS = settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+# The slow tier draws many more scenarios through the same compiled programs.
+MANY = settings(SETTINGS, max_examples=96)
 FLOAT = dict(allow_nan=False, allow_infinity=False, width=32)
 
 
@@ -67,13 +70,14 @@ def _traffic_rollout(env, steps=150, n=16):
 _ROLLOUTS = {}
 
 
-@SETTINGS
-@given(
+TRAFFIC_SCENARIOS = dict(
     seed=st.integers(0, 2**31 - 1), speed_min=st.floats(15.0, 40.0), speed_span=st.floats(5.0, 40.0),
     headway=st.floats(1.2, 2.0), max_accel=st.floats(1.0, 2.0), politeness=st.floats(0.0, 0.5),
-)  # fmt: skip
-def test_traffic_alone_stays_safe_on_the_road_and_within_speed_bounds(env, params, seed, speed_min, speed_span,
-                                                                      headway, max_accel, politeness):  # fmt: skip
+)
+
+
+def traffic_alone_stays_safe_on_the_road_and_within_speed_bounds(env, params, seed, speed_min, speed_span, headway,
+                                                                 max_accel, politeness):  # fmt: skip
     p = _scenario(params, speed_min, speed_span, headway, max_accel, politeness)
     p.validate(env.config)
     run = _ROLLOUTS.setdefault("traffic", _traffic_rollout(env))
@@ -84,6 +88,14 @@ def test_traffic_alone_stays_safe_on_the_road_and_within_speed_bounds(env, param
     assert v_min.min() >= 0.0  # nobody reverses
     assert over.max() <= 1e-3  # nobody drives faster than its desired speed
     assert accel.max() <= max_accel + 1e-3  # IDM's maximum acceleration holds in the integrated motion
+
+
+test_traffic_alone_stays_safe_on_the_road_and_within_speed_bounds = SETTINGS(
+    given(**TRAFFIC_SCENARIOS)(traffic_alone_stays_safe_on_the_road_and_within_speed_bounds)
+)
+test_traffic_alone_stays_safe_many_scenarios = pytest.mark.slow(
+    MANY(given(**TRAFFIC_SCENARIOS)(traffic_alone_stays_safe_on_the_road_and_within_speed_bounds))
+)
 
 
 def _lane_change_rollout(env, decisions=16):
@@ -101,9 +113,10 @@ def _lane_change_rollout(env, decisions=16):
     return jax.jit(run)
 
 
-@SETTINGS
-@given(seed=st.integers(0, 2**31 - 1), duration=st.floats(4.0, 7.0), speed_kmh=st.floats(10.0, 50.0))
-def test_ego_lateral_position_moves_monotonically_during_a_lane_change(env, params, seed, duration, speed_kmh):
+LANE_CHANGES = dict(seed=st.integers(0, 2**31 - 1), duration=st.floats(4.0, 7.0), speed_kmh=st.floats(10.0, 50.0))
+
+
+def ego_lateral_position_moves_monotonically_during_a_lane_change(env, params, seed, duration, speed_kmh):
     p = params.replace(ego_lane_change_duration=jnp.float32(duration), ego_initial_speed=jnp.float32(speed_kmh * KMH))
     p.validate(env.config)
     run = _ROLLOUTS.setdefault("lane_change", _lane_change_rollout(env))
@@ -112,3 +125,11 @@ def test_ego_lateral_position_moves_monotonically_during_a_lane_change(env, para
     steps = np.diff(np.concatenate([[0.0], y]))
     assert steps.min() >= -1e-3, f"the ego moved back toward the left by {-steps.min():.4f} m"
     assert abs(y[-1] - env.config.lane_width) < 0.05  # it ends on the next lane's centre
+
+
+test_ego_lateral_position_moves_monotonically_during_a_lane_change = SETTINGS(
+    given(**LANE_CHANGES)(ego_lateral_position_moves_monotonically_during_a_lane_change)
+)
+test_ego_lateral_position_moves_monotonically_many_scenarios = pytest.mark.slow(
+    MANY(given(**LANE_CHANGES)(ego_lateral_position_moves_monotonically_during_a_lane_change))
+)

@@ -17,9 +17,10 @@ def park_ego(state):
     )
 
 
-def test_traffic_alone_never_collides_256_seeds_600_steps(env, params):
+@pytest.mark.parametrize("n", [48, pytest.param(256, marks=pytest.mark.slow)])
+def test_traffic_alone_never_collides_over_600_steps(env, params, n):
     p = params.replace(max_steps=jnp.int32(10_000))
-    n, steps = 256, 600
+    steps = 600
 
     def run(key):
         _, state = env.reset(key, p)

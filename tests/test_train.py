@@ -103,6 +103,27 @@ def test_run_directory_is_never_overwritten_or_mixed(smoke_run, capsys):
         run_experiment(None, os.path.dirname(smoke_run), resume=True)
 
 
+def test_resume_after_the_last_checkpoint_ends_like_the_uninterrupted_run(smoke_run, tmp_path):
+    """In-process resume from the older checkpoint (the newest one and the outputs gone, as
+    after a crash between them): the same metrics, networks and evaluation. The real kill -9
+    of a subprocess is in the slow tier."""
+    run_dir = str(tmp_path / "resumed")
+    shutil.copytree(smoke_run, run_dir)
+    ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"))
+    older, newest = ckpts.steps()
+    ckpts.close()
+    shutil.rmtree(os.path.join(run_dir, "checkpoints", str(newest)))
+    for name in ("eval.json", "report.md"):  # the CSV holds rows past the older checkpoint: resume drops them
+        os.remove(os.path.join(run_dir, name))
+    assert train_cli.main(["--resume", run_dir]) == 0
+    assert read_csv(os.path.join(run_dir, "train_metrics.csv")) == read_csv(os.path.join(smoke_run, "train_metrics.csv"))
+    for x, y in zip(jax.tree.leaves(final_state(run_dir)[3]), jax.tree.leaves(final_state(smoke_run)[3])):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    ea, eb = (json.loads(Path(d, "eval.json").read_text()) for d in (run_dir, smoke_run))
+    assert ea["methods"] == eb["methods"] and ea["baselines"] == eb["baselines"]
+    assert older < newest and Path(run_dir, "report.md").exists()
+
+
 def test_evaluate_cli_reevaluates_a_saved_run(smoke_run):
     assert evaluate_cli.main([smoke_run, "--episodes", "3"]) == 0
     evaluation = json.loads(Path(smoke_run, "eval.json").read_text())
@@ -126,6 +147,7 @@ def test_evaluate_out_leaves_the_run_directory_untouched(smoke_run, tmp_path, ca
     assert json.loads((out / "eval.json").read_text()) == evaluation
 
 
+@pytest.mark.slow
 def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
     run_dir = str(tmp_path / "copy")  # a copy: the 2-process test compares the smoke run's file list
     shutil.copytree(smoke_run, run_dir)
@@ -144,6 +166,7 @@ def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
     assert collisions_cli.main([run_dir, "--episodes", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_a_change_margin_is_recorded_and_leaves_bc_alone(smoke_run, tmp_path):
     run_dir = str(tmp_path / "copy")
     shutil.copytree(smoke_run, run_dir)
@@ -221,6 +244,7 @@ def test_default_run_directory_never_collides(tmp_path):
     assert train_cli.fresh_run_dir(str(base)) == str(base) + "-2"
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_ends_like_an_uninterrupted_run(smoke_run, tmp_path):
     """A real kill -9 of `python -m jaxlc.train` after its first checkpoints, then --resume."""
     import signal
@@ -291,6 +315,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_processes_train_like_one(smoke_run, tmp_path):
     """`python -m jaxlc.train` as two jax.distributed processes (one CPU device each, the
     members split between them) ends like the same run in one process (the smoke run)."""

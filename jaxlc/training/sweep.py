@@ -142,7 +142,10 @@ class Sweep:
         if self.member_sharding is not None:
             keys = jax.device_put(keys, self.member_sharding)
         state = init_members(keys, self.env_params, self.demos, self.program)
-        return state if self.member_sharding is None else jax.device_put(state, self.member_sharding)
+        # Committed to its device(s) like a state restored from a checkpoint, so that a
+        # resumed run (and a trained run's evaluation) reuses the compiled programs: jit
+        # lowers committed and uncommitted inputs to different programs.
+        return jax.device_put(state, self.member_sharding or jax.local_devices()[0])
 
     def warmup(self, state: MemberState) -> tuple[MemberState, StepLog]:
         """``cfg.warmup_steps`` vector steps without updates (fills the buffers)."""

@@ -1,0 +1,66 @@
+"""Training learns (slow tier; brax's train_test.py is the model).
+
+A small network trains d3qn_demo and vanilla d3qn on the paper's scenario for about three
+minutes (tests/configs/learn.toml). The thresholds sit well inside what a correct program
+reaches and well outside what it reaches with the TD target's reward dropped, the epsilon
+schedule stuck at its start, or the demonstrations never sampled.
+"""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from jaxlc import train as train_cli
+from jaxlc.training.metrics import read_csv
+
+LEARN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs", "learn.toml")
+
+
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory):
+    run_dir = str(tmp_path_factory.mktemp("learn") / "run")
+    assert train_cli.main(["--config", LEARN, "--out", run_dir]) == 0
+    with open(os.path.join(run_dir, "eval.json")) as f:
+        evaluation = json.load(f)
+    return evaluation, read_csv(os.path.join(run_dir, "train_metrics.csv"))
+
+
+def _mean(rows, key, method, seed, lo, hi):
+    values = [r[key] for r in rows if r["method"] == method and r["seed"] == seed and lo < r["env_steps"] <= hi]
+    assert len(values) >= 20, (method, seed, lo, hi)  # enough episodes for the mean to mean something
+    return float(np.mean(values))
+
+
+@pytest.mark.slow
+def test_greedy_policies_succeed_far_more_often_than_the_baselines(learned):
+    evaluation, _ = learned
+    baselines = evaluation["baselines"]
+    assert baselines["maintain"]["success_rate"] == 0.0 and baselines["random"]["success_rate"] < 0.35
+    for method in ("d3qn_demo", "d3qn"):
+        r = evaluation["methods"][method]
+        assert r["success_rate"] >= 0.6, (method, r["success_rate"])
+        assert all(s["success_rate"] >= 0.45 for s in r["per_seed"].values()), (method, r["per_seed"])
+        assert r["collision_rate"] <= 0.15, (method, r["collision_rate"])
+
+
+@pytest.mark.slow
+def test_exploration_ends_and_training_episodes_succeed(learned):
+    # Epsilon reaches 0.05 after 3,000 of 24,000 env steps: the last third of training acts
+    # almost greedily, and succeeds far more often than the random policy's 24 %.
+    _, rows = learned
+    for method in ("d3qn_demo", "d3qn"):
+        for seed in (0, 1):
+            assert _mean(rows, "success", method, seed, 16_000, 24_000) >= 0.55, (method, seed)
+
+
+@pytest.mark.slow
+def test_demonstrations_help_early(learned):
+    # Paired seeds (the same initial networks and scenarios): over the first half of training
+    # the demonstrations' safe, rewarding transitions earn d3qn_demo a higher return per episode.
+    _, rows = learned
+    for seed in (0, 1):
+        demo = _mean(rows, "return", "d3qn_demo", seed, 0, 12_000)
+        vanilla = _mean(rows, "return", "d3qn", seed, 0, 12_000)
+        assert demo >= vanilla + 0.2, (seed, demo, vanilla)
