@@ -26,17 +26,17 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs",
                   float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))  # fmt: skip
 
 
-FAST_TIER_XLA_FLAG = "--xla_backend_optimization_level=0"
+TESTS_XLA_FLAG = "--xla_backend_optimization_level=0"
 
 
 def pytest_configure(config):
-    """The fast tier (the default "not slow" selection) compiles with LLVM's optimisation
-    off: it is bound by compile time, not run time, and the programs compute the same
-    results. The slow tier (pytest -m slow) keeps XLA's default, what users run. Set here,
-    before the first computation initialises the backend; subprocesses inherit it."""
+    """The tests compile with LLVM's optimisation off: they are bound by compile time, not
+    run time, and the programs compute the same results. (tests/test_learning.py trains in a
+    subprocess at XLA's default, what users run.) Set before the first computation
+    initialises the backend; subprocesses inherit it. A level the caller set is kept."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if config.option.markexpr == "not slow" and "xla_backend_optimization_level" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {FAST_TIER_XLA_FLAG}".strip()
+    if "xla_backend_optimization_level" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {TESTS_XLA_FLAG}".strip()
 
 
 def pytest_sessionfinish(session, exitstatus):

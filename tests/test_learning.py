@@ -8,20 +8,29 @@ schedule stuck at its start, or the demonstrations never sampled.
 
 import json
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
+from conftest import TESTS_XLA_FLAG
 
-from jaxlc import train as train_cli
 from jaxlc.training.metrics import read_csv
 
-LEARN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs", "learn.toml")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+LEARN = os.path.join(ROOT, "tests", "configs", "learn.toml")
 
 
 @pytest.fixture(scope="module")
 def learned(tmp_path_factory):
+    """The run, as a user starts it: `python -m jaxlc.train` with XLA's default optimisation
+    (conftest.py turns it off for the rest of the tests, which compile far more than they run)."""
     run_dir = str(tmp_path_factory.mktemp("learn") / "run")
-    assert train_cli.main(["--config", LEARN, "--out", run_dir]) == 0
+    flags = os.environ.get("XLA_FLAGS", "").replace(TESTS_XLA_FLAG, "").strip()
+    env = dict(os.environ, XLA_FLAGS=flags, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    cmd = [sys.executable, "-m", "jaxlc.train", "--config", LEARN, "--out", run_dir]
+    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
     with open(os.path.join(run_dir, "eval.json")) as f:
         evaluation = json.load(f)
     return evaluation, read_csv(os.path.join(run_dir, "train_metrics.csv"))
