@@ -201,7 +201,7 @@ def test_behaviour_cloning_fits_a_small_expert_set(env, params):
     hyper = bc.BCHyper.default(learning_rate=1e-3, batch_size=32, num_steps=300)
     params_bc, losses, accs = jax.jit(lambda k: bc.train_bc(k, obs, acts, config, hyper))(jax.random.key(0))
     assert float(losses[-20:].mean()) < 0.5 * float(losses[:20].mean())
-    _, acc = bc.bc_loss(params_bc, obs, acts, config)
+    _, acc = jax.jit(lambda p: bc.bc_loss(p, obs, acts, config))(params_bc)
     assert float(acc) >= 0.95
 
 

@@ -161,6 +161,16 @@ def test_cli_generate_and_info(tmp_path, capsys):
     assert "episodes 3" in text and "collisions 0" in text and "lane_right" in text
     assert "all 2 files merged" in text and "episodes 6" in text
     assert demos_main(["info", str(tmp_path / "missing.npz")]) == 2
+    assert demos_main(["generate", "--observe-steps", "-1", "--out", str(tmp_path / "w.npz")]) == 2
+    assert demos_main(["generate", "--speed-noise", "1.5", "--out", str(tmp_path / "n.npz")]) == 2
+    assert demos_main(["generate", "--human-like", "--hesitation", "0.1", "--out", str(tmp_path / "n.npz")]) == 2
+    assert "[0, 1]" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_cli_generate_options_reach_the_demonstrator(tmp_path):
+    out = tmp_path / "e.npz"
+    assert demos_main(["generate", "--episodes", "3", "--seed", "1", "--out", str(out)]) == 0
     watched = tmp_path / "w.npz"
     args = ["--episodes", "3", "--seed", "1", "--observe-steps", "2", "--watch-far-lane"]
     assert demos_main(["generate", *args, "--out", str(watched)]) == 0
@@ -168,12 +178,8 @@ def test_cli_generate_and_info(tmp_path, capsys):
     first_two = np.concatenate([w.actions[start : start + 2] for start in np.cumsum(np.r_[0, w.lengths[:-1]])])
     assert actions.LANE_RIGHT not in first_two and "first 2 decisions" in w.metadata["notes"]
     assert "lane beyond the target lane" in w.metadata["notes"]
-    assert demos_main(["generate", "--observe-steps", "-1", "--out", str(watched)]) == 2
     noisy = tmp_path / "n.npz"
     assert demos_main(["generate", "--episodes", "3", "--seed", "1", "--speed-noise", "0.5", "--out", str(noisy)]) == 0
     n, plain = demo_format.load(noisy), demo_format.load(out)
     assert "speed noise 0.5" in n.metadata["notes"] and "speed noise" not in plain.metadata["notes"]
     assert np.mean(n.actions == actions.MAINTAIN) < np.mean(plain.actions == actions.MAINTAIN) - 0.1
-    assert demos_main(["generate", "--speed-noise", "1.5", "--out", str(noisy)]) == 2
-    assert demos_main(["generate", "--human-like", "--hesitation", "0.1", "--out", str(noisy)]) == 2
-    assert "[0, 1]" in capsys.readouterr().err

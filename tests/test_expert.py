@@ -78,8 +78,8 @@ def test_expert_waits_for_a_car_alongside(env, params):
 def test_human_like_option_changes_decisions(env, params):
     keys = jax.random.split(jax.random.key(3), 256)
     _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-    plain = jax.vmap(lambda s: expert_action(s, params, env.config))(states)
-    human = jax.vmap(lambda s, k: expert_action(s, params, env.config, ExpertParams.human_like(), k))(states, keys)
+    plain = jax.jit(jax.vmap(lambda s: expert_action(s, params, env.config)))(states)
+    human = jax.jit(jax.vmap(lambda s, k: expert_action(s, params, env.config, ExpertParams.human_like(), k)))(states, keys)
     assert np.mean(np.asarray(plain) != np.asarray(human)) > 0.05
 
 
@@ -92,8 +92,8 @@ def test_speed_noise_alone_leaves_every_lane_change_decision_alone(env, params):
     states = states.replace(step=jnp.ones_like(states.step),
                             vehicles=v.replace(desired_speed=v.desired_speed.at[:, 0].set(6.0)))  # fmt: skip
     noisy_expert = ExpertParams.default().replace(speed_noise=jnp.float32(1.0))
-    plain = np.asarray(jax.vmap(lambda s: expert_action(s, params, env.config))(states))
-    noisy = np.asarray(jax.vmap(lambda s, k: expert_action(s, params, env.config, noisy_expert, k))(states, keys))
+    plain = np.asarray(jax.jit(jax.vmap(lambda s: expert_action(s, params, env.config)))(states))
+    noisy = np.asarray(jax.jit(jax.vmap(lambda s, k: expert_action(s, params, env.config, noisy_expert, k)))(states, keys))
     assert (plain == actions.LANE_RIGHT).any() and (plain == actions.MAINTAIN).any()
     np.testing.assert_array_equal(noisy == actions.LANE_RIGHT, plain == actions.LANE_RIGHT)
     assert set(noisy[plain == actions.MAINTAIN]) <= {actions.ACCELERATE, actions.BRAKE}

@@ -70,10 +70,10 @@ def _traffic_rollout(env, steps=150, n=16):
 _ROLLOUTS = {}
 
 
-TRAFFIC_SCENARIOS = dict(
-    seed=st.integers(0, 2**31 - 1), speed_min=st.floats(15.0, 40.0), speed_span=st.floats(5.0, 40.0),
-    headway=st.floats(1.2, 2.0), max_accel=st.floats(1.0, 2.0), politeness=st.floats(0.0, 0.5),
-)
+TRAFFIC_SCENARIOS = {
+    "seed": st.integers(0, 2**31 - 1), "speed_min": st.floats(15.0, 40.0), "speed_span": st.floats(5.0, 40.0),
+    "headway": st.floats(1.2, 2.0), "max_accel": st.floats(1.0, 2.0), "politeness": st.floats(0.0, 0.5),
+}
 
 
 def traffic_alone_stays_safe_on_the_road_and_within_speed_bounds(env, params, seed, speed_min, speed_span, headway,
@@ -113,7 +113,7 @@ def _lane_change_rollout(env, decisions=16):
     return jax.jit(run)
 
 
-LANE_CHANGES = dict(seed=st.integers(0, 2**31 - 1), duration=st.floats(4.0, 7.0), speed_kmh=st.floats(10.0, 50.0))
+LANE_CHANGES = {"seed": st.integers(0, 2**31 - 1), "duration": st.floats(4.0, 7.0), "speed_kmh": st.floats(10.0, 50.0)}
 
 
 def ego_lateral_position_moves_monotonically_during_a_lane_change(env, params, seed, duration, speed_kmh):

@@ -187,7 +187,7 @@ def test_matches_the_real_environment_across_auto_resets():
     params = env.default_params.replace(max_steps=jnp.asarray(8, jnp.int32), goal_distance=jnp.float32(34.0))
     n, steps = 3, 40
     step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
-    obs, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(0), n), params)
+    obs, st = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(jax.random.key(0), n), params)
     rec = {k: [] for k in ("obs", "final", "next", "reward", "terminated", "truncated", "action")}
     key = jax.random.key(1)
     for _ in range(steps):

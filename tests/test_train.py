@@ -124,6 +124,7 @@ def test_resume_after_the_last_checkpoint_ends_like_the_uninterrupted_run(smoke_
     assert older < newest and Path(run_dir, "report.md").exists()
 
 
+@pytest.mark.slow
 def test_evaluate_cli_reevaluates_a_saved_run(smoke_run):
     assert evaluate_cli.main([smoke_run, "--episodes", "3"]) == 0
     evaluation = json.loads(Path(smoke_run, "eval.json").read_text())
