@@ -39,6 +39,15 @@ def pytest_configure(config):
         os.environ["XLA_FLAGS"] = f"{flags} {TESTS_XLA_FLAG}".strip()
 
 
+# The longest module (the smoke run and what reads it) runs first: pytest-xdist hands out
+# whole files in collection order, and a long file handed out last keeps the run waiting.
+LONGEST_FIRST = ("test_train.py",)
+
+
+def pytest_collection_modifyitems(config, items):
+    items.sort(key=lambda item: item.path.name not in LONGEST_FIRST)  # stable: order kept otherwise
+
+
 def pytest_sessionfinish(session, exitstatus):
     if _OWN_CACHE:
         shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
