@@ -2,6 +2,7 @@
 
 import json
 import os
+from pathlib import Path
 
 import chex
 import jax
@@ -100,7 +101,7 @@ def test_arms_change_only_their_field_and_share_their_start():
 
 @pytest.mark.slow
 def test_study_outputs(study_run):
-    result = json.load(open(os.path.join(study_run, "ablation.json")))
+    result = json.loads(Path(study_run, "ablation.json").read_text())
     assert result["study"] == "demo_episodes" and result["values"] == [1, 3]
     assert list(result["arms"]) == ["1 episodes", "3 episodes"]
     cfg = load_config(os.path.join(study_run, "config.toml"))
@@ -115,14 +116,14 @@ def test_study_outputs(study_run):
     for name in ("ablation.png", "curves.png"):
         with Image.open(os.path.join(study_run, name)) as im:
             assert im.format == "PNG"
-    assert "| 1 episodes |" in open(os.path.join(study_run, "report.md")).read()
+    assert "| 1 episodes |" in Path(study_run, "report.md").read_text()
     for arm, t in result["training"].items():  # training-episode rates, from the CSV
         rows = [r for r in read_csv(os.path.join(study_run, "train_metrics.csv")) if r["method"] == arm]
         per_seed = [np.mean([r["success"] for r in rows if r["seed"] == s]) for s in (0, 1)]
         assert t["success_all"]["mean"] == pytest.approx(np.mean(per_seed))
     os.remove(os.path.join(study_run, "report.md"))
     assert ablate_cli.main(["--report", study_run]) == 0  # rewritten from the saved results
-    assert json.load(open(os.path.join(study_run, "ablation.json")))["arms"] == result["arms"]
+    assert json.loads(Path(study_run, "ablation.json").read_text())["arms"] == result["arms"]
     assert os.path.exists(os.path.join(study_run, "report.md"))
     assert ablate_cli.main(["--resume", study_run, "--seeds", "2"]) == 2  # resume takes no other arguments
     assert ablate_cli.main(["demo_share", "--values", "2"]) == 2
@@ -155,7 +156,7 @@ def test_robustness_on_unseen_traffic(study_run, capsys):
             assert cond[name]["episodes"] == 4 and 0 <= cond[name]["collision_rate"] <= 1
     assert result["conditions"]["dense (25 vehicles)"]["overrides"] == ["env.num_vehicles=25"]
     assert os.path.exists(os.path.join(study_run, "robustness.png"))
-    assert "| dense (25 vehicles) |" in open(os.path.join(study_run, "robustness.md")).read()
+    assert "| dense (25 vehicles) |" in Path(study_run, "robustness.md").read_text()
     with pytest.raises(RunError, match="env.num_vehicles"):
         evaluate_robustness(study_run, 2, {"too dense": ("env.num_vehicles=500",)})
     assert robustness_cli.main([study_run, "--episodes", "0"]) == 2

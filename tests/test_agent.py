@@ -112,7 +112,7 @@ def test_td_errors_match_a_hand_computation_on_the_network():
     best = np.argmax(np.asarray(q_next_online), axis=1)
     want = np.asarray(batch.reward) + np.asarray(batch.discount) * np.asarray(q_next_target)[np.arange(8), best]
     want = want - np.asarray(q)[np.arange(8), np.asarray(batch.action)]
-    loss, (td, metrics) = d3qn.loss_fn(state.params, target, batch, d3qn.D3QNHyper.paper(), config)
+    loss, (td, _) = d3qn.loss_fn(state.params, target, batch, d3qn.D3QNHyper.paper(), config)
     np.testing.assert_allclose(td, want, rtol=1e-5, atol=1e-6)
     demo = np.asarray(batch.is_demo)
     assert float(loss) == pytest.approx(np.mean(want[demo] ** 2) + np.mean(want[~demo] ** 2), rel=1e-5)
@@ -199,7 +199,7 @@ def test_behaviour_cloning_fits_a_small_expert_set(env, params):
     obs, acts = jnp.asarray(demos.observations()), jnp.asarray(demos.actions)
     config = d3qn.D3QNConfig(conv_features=(8, 16, 16), hidden=(64,))
     hyper = bc.BCHyper.default(learning_rate=1e-3, batch_size=32, num_steps=300)
-    params_bc, losses, accs = jax.jit(lambda k: bc.train_bc(k, obs, acts, config, hyper))(jax.random.key(0))
+    params_bc, losses, _ = jax.jit(lambda k: bc.train_bc(k, obs, acts, config, hyper))(jax.random.key(0))
     assert float(losses[-20:].mean()) < 0.5 * float(losses[:20].mean())
     _, acc = jax.jit(lambda p: bc.bc_loss(p, obs, acts, config))(params_bc)
     assert float(acc) >= 0.95

@@ -21,7 +21,7 @@ def test_shapes_and_dtypes(env, params, reset, step):
     chex.assert_type(obs, jnp.uint8)
     state.validate(15, (45, 80, 4))
     chex.assert_shape(state.vehicles.x, (16,))
-    obs2, state2, reward, terminated, truncated, info = step(jax.random.key(1), state, actions.MAINTAIN, params)
+    _, state2, reward, terminated, truncated, info = step(jax.random.key(1), state, actions.MAINTAIN, params)
     chex.assert_trees_all_equal_shapes_and_dtypes(state, state2)
     chex.assert_shape([reward, terminated, truncated], ())
     chex.assert_type(reward, jnp.float32)
@@ -72,8 +72,8 @@ def test_same_key_same_episode_different_keys_differ(params, rollout_fn):
 def test_auto_reset_and_final_observation(env, params, reset, step):
     # A goal 1 m away makes the first decision fail the episode.
     short = params.replace(goal_distance=jnp.float32(1.0))
-    obs, state = reset(jax.random.key(0), short)
-    obs2, state2, reward, terminated, truncated, info = step(jax.random.key(11), state, actions.MAINTAIN, short)
+    _, state = reset(jax.random.key(0), short)
+    obs2, state2, _, terminated, truncated, info = step(jax.random.key(11), state, actions.MAINTAIN, short)
     assert bool(terminated) and bool(info["failure"]) and not bool(truncated)
     assert int(state2.step) == 0 and float(state2.vehicles.x[0]) == 0.0
     _, fresh = reset(jax.random.key(11), short)
@@ -133,7 +133,7 @@ def test_params_accepts_per_vehicle_idm(env, params):
     per_vehicle = params.traffic_idm.replace(time_headway=jnp.linspace(1.0, 2.0, 15, dtype=jnp.float32))
     p = params.replace(traffic_idm=per_vehicle)
     p.validate(env.config)
-    obs, state = env.reset(jax.random.key(0), p)
+    _, state = env.reset(jax.random.key(0), p)
     out = env.step(jax.random.key(1), state, jnp.int32(0), p)
     chex.assert_tree_all_finite(out[1].vehicles)
 
@@ -147,7 +147,7 @@ def test_reward_lane_term_cannot_be_farmed(env, params, rollout_fn):
             state, total, done = carry
             ka, ks = jax.random.split(k)
             a = jax.random.randint(ka, (), 0, 5)
-            _, state2, r, te, tr, info = env.step_env(ks, state, a, p)
+            _, state2, r, te, tr, _ = env.step_env(ks, state, a, p)
             keep = lambda new, old: jax.tree.map(lambda n_, o_: jnp.where(done, o_, n_), new, old)
             return (keep(state2, state), total + jnp.where(done, 0.0, r), done | te | tr), None
 

@@ -18,7 +18,7 @@ from jaxlc.sim.params import KMH
 SETTINGS = settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 # The slow tier draws many more scenarios through the same compiled programs.
 MANY = settings(SETTINGS, max_examples=96)
-FLOAT = dict(allow_nan=False, allow_infinity=False, width=32)
+FLOAT = {"allow_nan": False, "allow_infinity": False, "width": 32}
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)

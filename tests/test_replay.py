@@ -50,8 +50,8 @@ def fake_rollout(num_envs: int, steps: int, seed: int = 0, p_end: float = 0.15, 
                 row[k].append(v)
             stack[e] = nxt
             length[e] = 0 if done else length[e]
-        for k in rec:
-            rec[k].append(np.stack(row[k]))
+        for k, column in rec.items():
+            column.append(np.stack(row[k]))
     out = {k: np.stack(v) for k, v in rec.items()}
     out["reward"] = out["reward"].astype(np.float32)
     out["action"] = out["action"].astype(np.int32)

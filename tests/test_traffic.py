@@ -1,5 +1,7 @@
 """Traffic alone never collides; spawned scenes satisfy the scenario's rules."""
 
+import itertools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -85,7 +87,7 @@ def test_spawn_speeds_let_every_follower_brake_comfortably(env, params, spawned)
         for lane in range(4):
             members = np.where(v.lane[i] == lane)[0]
             order = members[np.argsort(v.x[i, members])]
-            for follower, leader in zip(order[:-1], order[1:]):
+            for follower, leader in itertools.pairwise(order):
                 if follower == 0:
                     continue  # the ego keeps its start speed
                 gap = v.x[i, leader] - v.x[i, follower] - 4.5

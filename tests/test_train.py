@@ -332,7 +332,7 @@ def test_two_processes_train_like_one(smoke_run, tmp_path):
             [sys.executable, "-m", "jaxlc.train", "--config", SMOKE, "--out", multi,
              "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
             cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+        )
         for i in range(2)
     ]
     outs = [p.communicate(timeout=600)[0] for p in procs]
