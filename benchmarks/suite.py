@@ -40,7 +40,8 @@ from benchmarks import env_throughput, replay_bench, update_in_scan
 from benchmarks.env_throughput import RESULTS_DIR, machine_info, summary
 from jaxlc import LaneChangeEnv
 from jaxlc.agent.networks import resolve_conv_impl
-from jaxlc.config import Config, load_config, write_text_atomic
+from jaxlc.config import Config, load_config
+from jaxlc.files import write_text
 from jaxlc.training import evaluation as ev
 from jaxlc.training.memory import tree_bytes
 from jaxlc.training.sweep import build_sweep, init_members, run_members
@@ -219,7 +220,11 @@ def markdown(results: dict) -> str:
             lines.append(f"| highway-env exit-v0, {label} | {p['steps_per_s_median']:,.1f} | {p['steps_per_s_min']:,.1f} "
                          f"| {p['steps_per_s_max']:,.1f} | {p['steps_per_s_median'] / peer[1]:.2f}x |")  # fmt: skip
         r = results["env"]["render"]
-        lines += ["", f"BEV renderer alone, {r['num_envs']} envs: {fmt(r['frames_per_s'])} frames/s (median | min | max)", ""]
+        lines += [
+            "",
+            f"BEV renderer alone, {r['num_envs']} envs: {fmt(r['frames_per_s'])} frames/s (median | min | max)",
+            "",
+        ]
         if not peer:
             lines += ["highway-env not measured (install the `bench` extra): no ratio.", ""]
     if "replay" in results:
@@ -243,7 +248,9 @@ def markdown(results: dict) -> str:
                   "| seeds | s per chunk (median) | min | max | cost vs 1 seed | seeds per unit cost |",
                   "| ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
         for r in results["scaling"]["runs"]:
-            lines.append(f"| {r['seeds']} | {fmt(r['chunk_s'], 2)} | {r['cost_vs_1_seed']:.2f}x | {r['seeds_per_cost']:.2f} |")
+            lines.append(
+                f"| {r['seeds']} | {fmt(r['chunk_s'], 2)} | {r['cost_vs_1_seed']:.2f}x | {r['seeds_per_cost']:.2f} |"
+            )
         lines.append("")
     if "ttr" in results:
         t = results["ttr"]
@@ -276,7 +283,9 @@ def plot_scaling(results: dict, path: str) -> None:
     seeds = [r["seeds"] for r in runs]
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(seeds, [r["chunk_s"]["median"] for r in runs], marker="o", label="measured (median)")
-    ax.plot(seeds, [runs[0]["chunk_s"]["median"] * s for s in seeds], ls="--", color="grey", label="one program per seed")
+    ax.plot(
+        seeds, [runs[0]["chunk_s"]["median"] * s for s in seeds], ls="--", color="grey", label="one program per seed"
+    )
     ax.set_xlabel("seeds in one vmapped program")
     ax.set_ylabel("wall time of one training chunk (s)")
     ax.set_xticks(seeds)
@@ -334,8 +343,8 @@ def main(argv: list[str] | None = None) -> int:
     tag = results["machine"]["backend"] + ("_quick" if args.quick else "")
     table = markdown(results)
     print("\n" + table)
-    write_text_atomic(os.path.join(folder, f"suite_{tag}.json"), json.dumps(results, indent=2) + "\n")
-    write_text_atomic(os.path.join(folder, f"suite_{tag}.md"), table + "\n")
+    write_text(os.path.join(folder, f"suite_{tag}.json"), json.dumps(results, indent=2) + "\n")
+    write_text(os.path.join(folder, f"suite_{tag}.md"), table + "\n")
     if "scaling" in results:
         plot_scaling(results, os.path.join(folder, f"sweep_scaling_{tag}.png"))
     print(f"\nwritten {os.path.join(folder, f'suite_{tag}.json')} ({results['seconds']['total']:.0f} s)")

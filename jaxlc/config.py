@@ -1,22 +1,30 @@
-"""Experiment configs: TOML files in ``configs/`` loaded into frozen, validated dataclasses.
+"""Experiment configs: frozen, validated dataclasses, read from TOML files.
 
-    cfg = load_config("configs/default.toml", overrides=["train.env_steps=2000"])
-    cfg.train.batch_size, cfg.agent_config(), cfg.hyper(), cfg.env(), cfg.env_params()
+    cfg = load_config("quick", overrides=["train.env_steps=2000"])  # a built-in name or a path
+    cfg.train.batch_size, cfg.agent_config(), cfg.hyper_params(), cfg.make_env(), cfg.env_params()
 
-Every section of the file is one dataclass below; a key that is not a field, a value of
-the wrong type, or a value out of range is a ``ConfigError`` that names
-``section.key`` and says what is allowed. Sections and keys left out keep their
-defaults, so a config file only says what differs; a top-level ``base = "default.toml"``
-starts from another file instead. ``dump_toml`` writes the resolved
-config (every field) so a run directory records exactly what ran.
+The dataclasses' defaults below are the default run, the one source of every default:
+``configs/default.toml`` is generated from them (``jaxlc config > jaxlc/configs/default.toml``;
+a test keeps the two equal) and the other configs only say how they differ. Every section of
+a file is one dataclass; a key that is not a field, a value of the wrong type, or a value out
+of range is a ``ConfigError`` that names ``section.key`` and says what is allowed. A
+top-level ``base = "other.toml"`` starts from another file instead of the defaults.
+Schedules are fractions of the run, so ``train.env_steps=N`` keeps them consistent.
+``dumps_toml`` writes the resolved config (every field, with its comment) so a run directory
+records exactly what ran; it loads back to the same config.
 """
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import functools
+import inspect
+import io
+import math
 import os
 import sys
-import tempfile
+import tokenize
 from typing import Any
 
 import jax.numpy as jnp
@@ -24,6 +32,7 @@ import jax.numpy as jnp
 from jaxlc.agent.d3qn import LOSSES, TARGET_UPDATES, D3QNConfig, D3QNHyper
 from jaxlc.agent.networks import CONV_IMPLS
 from jaxlc.env import LaneChangeEnv
+from jaxlc.files import write_text
 from jaxlc.replay import MODES
 from jaxlc.sim.params import EnvConfig, EnvParams
 
@@ -45,89 +54,116 @@ class ConfigError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class RunSection:
-    name: str = "default"
+    """Which methods train, and on how many seeds."""
+
+    name: str = "default"  # the run directory is runs/<name> unless --out names one
     seeds: int = 3  # training seeds per method
     first_seed: int = 0  # seeds are first_seed .. first_seed + seeds - 1
-    methods: tuple[str, ...] = PAPER_METHODS
+    # From d3qn_demo, d3qn, bc (the paper's Table 3) and d3qn_dagger: d3qn_demo whose own
+    # transitions the scripted expert labels as they are collected (see [teacher]).
+    methods: tuple[str, ...] = METHODS
 
 
 @dataclasses.dataclass(frozen=True)
 class DemoSection:
-    episodes: int = 50  # expert episodes generated when no files are given
+    """The demonstrations: files, or scripted expert episodes generated for the run."""
+
+    episodes: int = 500  # scripted expert episodes generated when no files are given
     source: str = "expert"  # "expert" or "human_like" (the scripted demonstrators)
     seed: int = 7_000_000  # scenario seed of the generated demonstrations
     files: tuple[str, ...] = ()  # demo files (human or expert); replace the generated ones
-    drop_collisions: bool = True  # the paper keeps safe demonstrations only
-    observe_steps: int = 0  # decisions the scripted demonstrator watches before its first lane change
-    # The scripted demonstrator (and d3qn_dagger's teacher) also leaves a gap to the vehicles
-    # of the lane beyond its target lane, which may begin changing into the same gap.
-    watch_far_lane: bool = False
-    # Noise of the "expert" source (the "human_like" source fixes its own: 0.5 and 0.1). Speed
-    # noise alone varies the states the demos visit and keeps every lane-change label the expert's.
+    drop_collisions: bool = True  # keep safe demonstrations only, as the paper does
+    # Decisions the demonstrator watches before its first lane change: the learner's first
+    # observation is one frame repeated and shows no speeds.
+    observe_steps: int = 1
+    # The demonstrator (and d3qn_dagger's teacher) also leaves a gap to the vehicles of the
+    # lane beyond its target lane, which may begin changing into the same gap.
+    watch_far_lane: bool = True
+    # Noise of the "expert" source (the "human_like" source fixes its own: 0.5 and 0.1).
     hesitation: float = 0.0  # probability of postponing an acceptable lane change, per decision
-    speed_noise: float = 0.0  # probability of a random speed command in place of "maintain"
+    # Probability of a random speed command in place of "maintain": more positions relative
+    # to the gaps, every lane-change label still the expert's (the teacher stays noiseless).
+    speed_noise: float = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainSection:
+    """Sizes of the training loop, per sweep member (static: a change recompiles)."""
+
     num_envs: int = 8  # environments per sweep member
-    env_steps: int = 24_000  # transitions collected per member (all its environments together)
+    env_steps: int = 120_000  # transitions collected per member (all its environments together)
     learning_starts: int = 512  # transitions collected (epsilon-greedy) before the first update
-    batch_size: int = 32
+    batch_size: int = 32  # transitions per gradient update
     updates_per_step: int = 1  # gradient updates per vector step (num_envs transitions)
     chunk_steps: int = 50  # vector steps per compiled chunk (one progress / log point)
-    checkpoint_every: int = 4  # chunks between checkpoints (and always at the end)
-    keep_checkpoints: int = 2
+    checkpoint_every: int = 10  # chunks between checkpoints (and always at the end)
+    keep_checkpoints: int = 2  # the newest checkpoints kept on disk
     shard_members: bool = True  # spread the members over all local devices (when they divide evenly)
 
 
 @dataclasses.dataclass(frozen=True)
 class AgentSection:
-    conv_features: tuple[int, ...] = (16, 32, 64)
-    hidden: tuple[int, ...] = (256, 128)
-    dueling: bool = True
-    conv_impl: str = "auto"
-    loss: str = "squared"
-    twin: bool = False
-    target_update: str = "period"
-    target_period: int = 500
-    max_grad_norm: float = 10.0
+    """The Q-network and its update (static: a change recompiles)."""
+
+    conv_features: tuple[int, ...] = (16, 32, 64)  # channels of the stride-2 3x3 convolutions
+    hidden: tuple[int, ...] = (256, 128)  # units of the dense layers after them
+    dueling: bool = True  # value and advantage streams
+    conv_impl: str = "auto"  # "xla", "im2col" or "auto" (the faster on this backend)
+    loss: str = "squared"  # TD loss: "squared" or "huber"
+    twin: bool = False  # two Q-networks, the target the minimum of both (clipped double Q)
+    target_update: str = "period"  # "period" (a copy every target_period updates) or "polyak"
+    target_period: int = 500  # updates between target-network copies
+    max_grad_norm: float = 10.0  # the gradient's global norm is clipped to this
 
 
 @dataclasses.dataclass(frozen=True)
 class HyperSection:
-    gamma: float = 0.9
-    learning_rate: float = 0.005
-    lr_decay_steps: float = 1.0
-    lr_final_fraction: float = 1.0
-    epsilon_start: float = 1.0
-    epsilon_end: float = 0.1
-    epsilon_decay_steps: float = 10_000.0  # transitions (per member)
-    huber_delta: float = 1.0
-    polyak_tau: float = 0.005
-    margin: float = 0.8
-    margin_weight: float = 0.0
-    l2_weight: float = 0.0
-    teacher_margin_weight: float = 1.0  # d3qn_dagger only: the margin loss on its own, expert-labelled transitions
+    """Traced D3QN hyperparameters: one value per sweep member, so an ablation can vary them."""
+
+    gamma: float = 0.95  # discount
+    learning_rate: float = 5e-4  # initial Adam step size
+    # The step size decays linearly over this fraction of the run's gradient updates ...
+    lr_decay_fraction: float = 1.0
+    lr_final_fraction: float = 0.05  # ... to this fraction of itself (1: constant)
+    epsilon_start: float = 1.0  # exploration: the probability of a random action, at first ...
+    epsilon_end: float = 0.1  # ... and after the decay
+    # Epsilon goes linearly from epsilon_start to epsilon_end over this fraction of
+    # train.env_steps (1/12: the first 10,000 of the default's 120,000), then stays.
+    epsilon_decay_fraction: float = 1 / 12
+    huber_delta: float = 1.0  # for agent.loss = "huber"
+    polyak_tau: float = 0.005  # for agent.target_update = "polyak"
+    margin: float = 0.8  # DQfD's large margin (Q-value units)
+    # DQfD's large-margin loss on demonstration samples: the demonstrated action's Q above
+    # every other by the margin. Vanilla d3qn samples no demos, so it is unaffected.
+    margin_weight: float = 3.0
+    l2_weight: float = 0.0  # L2 regularisation of the network (DQfD: 1e-5)
+    # d3qn_dagger only: the margin loss on its own transitions, toward the expert's label.
+    teacher_margin_weight: float = 3.0
 
 
 @dataclasses.dataclass(frozen=True)
 class ReplaySection:
-    capacity: int = 100_000  # agent transitions per member
-    mode: str = "ratio"  # "uniform" | "ratio" | "prioritized"
+    """Every D3QN member's replay buffer (the demonstrations are kept in a store of their own)."""
+
+    capacity: int = 40_000  # agent transitions per member (the demonstrations are kept apart)
+    mode: str = "ratio"  # "uniform" (over demos + agent data) | "ratio" | "prioritized"
     demo_share: float = 0.25  # d3qn_demo's demo fraction of a batch ("ratio", "prioritized")
-    n_step: int = 1
-    alpha: float = 0.6  # prioritized only
-    beta: float = 0.4
-    eps_agent: float = 1e-3
-    eps_demo: float = 1.0
+    n_step: int = 3  # n-step returns
+    alpha: float = 0.6  # prioritized only: priority exponent ...
+    beta: float = 0.4  # ... and importance-weight exponent
+    eps_agent: float = 1e-3  # prioritized only: priority bonus of agent transitions ...
+    eps_demo: float = 1.0  # ... and of demonstrations
 
 
 @dataclasses.dataclass(frozen=True)
 class BCSection:
-    learning_rate: float = 1e-3
-    batch_size: int = 64
-    num_steps: int = 1000
+    """The behaviour-cloning baseline: a classifier of the demonstrated actions."""
+
+    learning_rate: float = 1e-3  # Adam step size
+    batch_size: int = 64  # demonstrated decisions per gradient step
+    # Gradient steps per env step of train.env_steps: 0.0625 at batch 64 draws 4 samples per
+    # env step, what d3qn_demo's one update of 32 per vector step of 8 environments draws.
+    steps_per_env_step: float = 0.0625
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,19 +179,26 @@ class TeacherSection:
 
 @dataclasses.dataclass(frozen=True)
 class EvalSection:
+    """The held-out evaluation after training."""
+
     episodes: int = 1000  # held-out episodes per method, split evenly over its seeds (rounded up)
     seed: int = 9_000_000  # scenario seed of the held-out episodes (the same for every method)
     baselines: tuple[str, ...] = ("maintain", "random", "expert")  # reference policies on the same scenarios
     # Decision-time caution for the Q-network methods (not BC): the greedy policy takes a
     # lane-change action only where its Q-value beats the best decision in lane by this
-    # much, and that decision otherwise; 0 is the paper's argmax. No retraining:
-    # python -m jaxlc.caution sweeps it on a trained run.
+    # much, and that decision otherwise; 0 is the paper's argmax (jaxlc analyse caution sweeps it).
     change_margin: float = 0.0
 
 
-_SCENARIO_FIELDS = tuple(
-    f.name for f in dataclasses.fields(EnvParams) if f.name not in ("traffic_idm", "ego_idm")
-)
+# Keys of earlier versions, and what replaced them (an old config names its fix).
+RENAMED = {
+    "hyper.lr_decay_steps": "hyper.lr_decay_fraction, a fraction of the run's updates (1.0: the whole run)",
+    "hyper.epsilon_decay_steps": "hyper.epsilon_decay_fraction, a fraction of train.env_steps",
+    "bc.num_steps": "bc.steps_per_env_step: BC's gradient steps are round(steps_per_env_step * train.env_steps)",
+}
+
+
+_SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams) if f.name not in ("traffic_idm", "ego_idm"))
 
 SECTIONS = {
     "run": RunSection,
@@ -174,7 +217,7 @@ SECTIONS = {
 @dataclasses.dataclass(frozen=True)
 class Config:
     run: RunSection = RunSection()
-    env: EnvConfig = EnvConfig()
+    env: EnvConfig = EnvConfig()  # noqa: RUF009 (frozen, so one shared default is safe)
     scenario: tuple[tuple[str, float], ...] = ()  # EnvParams overrides, SI units (m, s, m/s)
     demos: DemoSection = DemoSection()
     train: TrainSection = TrainSection()
@@ -200,7 +243,11 @@ class Config:
         return D3QNConfig(**dataclasses.asdict(self.agent)).validate()
 
     def hyper_params(self) -> D3QNHyper:
-        return D3QNHyper.paper(**dataclasses.asdict(self.hyper))
+        """[hyper] with its schedules as counts: lr decay over updates, epsilon over transitions."""
+        values = dataclasses.asdict(self.hyper)
+        values["lr_decay_steps"] = values.pop("lr_decay_fraction") * self.num_updates
+        values["epsilon_decay_steps"] = values.pop("epsilon_decay_fraction") * self.train.env_steps
+        return D3QNHyper.paper(**values)
 
     def demonstrator_params(self):
         """The scripted demonstrator (jaxlc.demos.expert.ExpertParams) of [demos]: its source,
@@ -239,6 +286,16 @@ class Config:
     @property
     def warmup_steps(self) -> int:
         return -(-self.train.learning_starts // self.train.num_envs)
+
+    @property
+    def num_updates(self) -> int:
+        """Gradient updates per D3QN member over the run."""
+        return self.vector_steps * self.train.updates_per_step
+
+    @property
+    def bc_steps(self) -> int:
+        """BC's gradient steps per seed: bc.steps_per_env_step of train.env_steps."""
+        return round(self.bc.steps_per_env_step * self.train.env_steps)
 
     @property
     def eval_episodes_per_seed(self) -> int:
@@ -297,11 +354,13 @@ def _validate(cfg: Config) -> None:
     _need(a.max_grad_norm > 0, "agent.max_grad_norm", "> 0", a.max_grad_norm)
     _need(0 < h.gamma < 1, "hyper.gamma", "in (0, 1)", h.gamma)
     _need(h.learning_rate > 0, "hyper.learning_rate", "> 0", h.learning_rate)
-    _need(h.lr_decay_steps >= 1, "hyper.lr_decay_steps", ">= 1", h.lr_decay_steps)
+    _need(h.lr_decay_fraction > 0, "hyper.lr_decay_fraction", "> 0 (a fraction of the run's updates)",
+          h.lr_decay_fraction)  # fmt: skip
     _need(0 <= h.lr_final_fraction <= 1, "hyper.lr_final_fraction", "in [0, 1]", h.lr_final_fraction)
     for name in ("epsilon_start", "epsilon_end"):
         _need(0 <= getattr(h, name) <= 1, f"hyper.{name}", "in [0, 1]", getattr(h, name))
-    _need(h.epsilon_decay_steps >= 1, "hyper.epsilon_decay_steps", ">= 1", h.epsilon_decay_steps)
+    _need(h.epsilon_decay_fraction > 0, "hyper.epsilon_decay_fraction", "> 0 (a fraction of train.env_steps)",
+          h.epsilon_decay_fraction)  # fmt: skip
     _need(h.huber_delta > 0, "hyper.huber_delta", "> 0", h.huber_delta)
     _need(0 < h.polyak_tau <= 1, "hyper.polyak_tau", "in (0, 1]", h.polyak_tau)
     for name in ("margin", "margin_weight", "l2_weight", "teacher_margin_weight"):
@@ -309,13 +368,17 @@ def _validate(cfg: Config) -> None:
     _need(rp.mode in MODES, "replay.mode", f"one of {MODES}", rp.mode)
     _need(0 <= rp.demo_share <= 1, "replay.demo_share", "in [0, 1]", rp.demo_share)
     _need(rp.n_step >= 1, "replay.n_step", "an integer >= 1", rp.n_step)
-    _need(rp.capacity >= t.num_envs, "replay.capacity", f"at least train.num_envs = {t.num_envs}", rp.capacity)
+    _need(rp.capacity >= max(t.num_envs, t.batch_size), "replay.capacity",
+          f"at least train.num_envs = {t.num_envs} and train.batch_size = {t.batch_size}", rp.capacity)  # fmt: skip
     _need(rp.alpha >= 0, "replay.alpha", ">= 0", rp.alpha)
     _need(0 <= rp.beta <= 1, "replay.beta", "in [0, 1]", rp.beta)
     _need(rp.eps_agent > 0 and rp.eps_demo > 0, "replay.eps_agent / eps_demo", "> 0", (rp.eps_agent, rp.eps_demo))
     _need(b.learning_rate > 0, "bc.learning_rate", "> 0", b.learning_rate)
     _need(b.batch_size >= 1, "bc.batch_size", "an integer >= 1", b.batch_size)
-    _need(b.num_steps >= 1, "bc.num_steps", "an integer >= 1", b.num_steps)
+    _need(b.steps_per_env_step > 0, "bc.steps_per_env_step", "> 0", b.steps_per_env_step)
+    _need(cfg.bc_steps >= 1 or "bc" not in r.methods, "bc.steps_per_env_step",
+          f"at least one BC step: round(steps_per_env_step * train.env_steps = {t.env_steps}) >= 1",
+          b.steps_per_env_step)  # fmt: skip
     for name in ("front_margin", "rear_margin", "headway", "min_ttc"):
         _need(getattr(cfg.teacher, name) >= 0, f"teacher.{name}", ">= 0", getattr(cfg.teacher, name))
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
@@ -354,6 +417,7 @@ def _coerce(key: str, value: Any, default: Any) -> Any:
         return value
     if isinstance(default, float):
         _need(isinstance(value, (int, float)) and not isinstance(value, bool), key, "a number", value)
+        _need(math.isfinite(value), key, "a finite number", value)
         return float(value)
     if isinstance(default, str):
         _need(isinstance(value, str), key, "a string", value)
@@ -374,6 +438,8 @@ def _section(name: str, cls, table: dict) -> Any:
     defaults = cls()
     values = {}
     for key, value in table.items():
+        if f"{name}.{key}" in RENAMED:
+            raise ConfigError(f"{name}.{key} is no longer a key: use {RENAMED[f'{name}.{key}']}")
         if key not in fields:
             raise ConfigError(f"unknown key {name}.{key}; allowed keys of [{name}]: {', '.join(fields)}")
         values[key] = _coerce(f"{name}.{key}", value, getattr(defaults, key))
@@ -394,6 +460,7 @@ def from_dict(data: dict) -> Config:
     for key, value in scenario.items():
         _need(key in _SCENARIO_FIELDS, f"scenario.{key}", f"a field of EnvParams: {', '.join(_SCENARIO_FIELDS)}", key)
         _need(isinstance(value, (int, float)) and not isinstance(value, bool), f"scenario.{key}", "a number", value)
+        _need(math.isfinite(value), f"scenario.{key}", "a finite number", value)
         items.append((key, float(value)))
     return Config(scenario=tuple(sorted(items)), **sections).validate()
 
@@ -421,8 +488,10 @@ def _read_toml(path: str | os.PathLike, chain: tuple[str, ...] = ()) -> dict:
             data = tomllib.load(f)
     except FileNotFoundError:
         raise ConfigError(f"config file {where!r} does not exist") from None
-    except tomllib.TOMLDecodeError as err:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError(f"config file {where!r} is not valid TOML: {err}") from None
+    except OSError as err:  # a directory, no permission
+        raise ConfigError(f"config file {where!r} cannot be read: {err.strerror}") from None
     base = data.pop("base", None)
     if base is None:
         return data
@@ -431,7 +500,10 @@ def _read_toml(path: str | os.PathLike, chain: tuple[str, ...] = ()) -> dict:
     base_path = os.path.normpath(os.path.join(os.path.dirname(where), base))
     if base_path in chain + (os.path.normpath(where),):
         raise ConfigError(f"{where}: base {base!r} leads back to a file already in the chain {list(chain)}")
-    merged = _read_toml(base_path, chain + (os.path.normpath(where),))
+    try:
+        merged = _read_toml(base_path, chain + (os.path.normpath(where),))
+    except ConfigError as err:
+        raise ConfigError(f"{where}: base {base!r}: {err}") from None
     for name, table in data.items():
         if isinstance(table, dict) and isinstance(merged.get(name), dict):
             merged[name] = {**merged[name], **table}
@@ -440,20 +512,57 @@ def _read_toml(path: str | os.PathLike, chain: tuple[str, ...] = ()) -> dict:
     return merged
 
 
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs")  # package data
+
+
+def builtin_configs() -> tuple[str, ...]:
+    """The names of the configs that ship with jaxlc (``--config quick``)."""
+    return tuple(sorted(f[:-5] for f in os.listdir(CONFIG_DIR) if f.endswith(".toml")))
+
+
+def config_path(name_or_path: str | os.PathLike) -> str:
+    """A config file's path: an existing file, or the name of a built-in config."""
+    where = os.fspath(name_or_path)
+    if os.path.isfile(where):
+        return where
+    if os.path.isdir(where):
+        raise ConfigError(f"config {where!r} is a folder: expected a TOML file or a built-in config name")
+    name = where.removesuffix(".toml")
+    if os.sep not in name and name in builtin_configs():
+        return os.path.join(CONFIG_DIR, f"{name}.toml")
+    raise ConfigError(f"config {where!r} is neither a file nor a built-in config ({', '.join(builtin_configs())})")
+
+
+def _set(data: dict, text: str) -> None:
+    section, key, value = parse_override(text)
+    data.setdefault(section, {})
+    if not isinstance(data[section], dict):
+        raise ConfigError(f"override {text!r}: [{section}] is not a table")
+    data[section][key] = value
+
+
 def load_config(path: str | os.PathLike | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
-    """Read a TOML file (None: every default), apply ``section.key=value`` overrides, validate."""
-    data: dict = {} if path is None else _read_toml(path)
+    """Read a TOML file or built-in config (None: the defaults, the same as "default"),
+    apply ``section.key=value`` overrides, validate."""
+    data: dict = {} if path is None else _read_toml(config_path(path))
     for text in overrides:
-        section, key, value = parse_override(text)
-        data.setdefault(section, {})
-        if not isinstance(data[section], dict):
-            raise ConfigError(f"override {text!r}: [{section}] is not a table")
-        data[section][key] = value
+        _set(data, text)
     try:
         return from_dict(data)
     except ConfigError as err:
         where = os.fspath(path) if path is not None else "the defaults"
         raise ConfigError(f"{where}: {err}") from None
+
+
+def apply_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Config:
+    """``cfg`` with ``section.key=value`` overrides applied, validated."""
+    data = {
+        name: {k: list(v) if isinstance(v, tuple) else v for k, v in table.items()}
+        for name, table in to_dict(cfg).items()
+    }  # tuples as TOML's lists, which from_dict reads
+    for text in overrides:
+        _set(data, text)
+    return from_dict(data)
 
 
 def to_dict(cfg: Config) -> dict:
@@ -466,6 +575,8 @@ def to_dict(cfg: Config) -> dict:
 def _toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
+    if isinstance(value, int) and abs(value) >= 10_000:
+        return f"{value:_}"
     if isinstance(value, (int, float)):
         return repr(value)
     if isinstance(value, str):
@@ -475,28 +586,56 @@ def _toml_value(value: Any) -> str:
     raise TypeError(f"cannot write {value!r} as TOML")
 
 
-def dumps_toml(cfg: Config) -> str:
-    lines = ["# resolved jaxlc config: every field, as it ran"]
+@functools.cache
+def field_comments(cls) -> dict[str, tuple[list[str], str]]:
+    """Each field's comment in the class's source: the lines just above it, and the one at
+    the end of its line (``dumps_toml`` writes them around the key); {} without source."""
+    try:
+        source = inspect.getsource(cls)
+    except (OSError, TypeError):  # pragma: no cover - no source (a frozen app)
+        return {}
+    comments = {
+        t.start[0]: t.string.lstrip("#").strip()
+        for t in tokenize.generate_tokens(io.StringIO(source).readline)
+        if t.type == tokenize.COMMENT
+    }
+    comments = {row: c for row, c in comments.items() if not c.startswith(("fmt:", "noqa", "pragma"))}
+    lines = source.splitlines()
+    out = {}
+    for node in ast.parse(inspect.cleandoc(source) if source[:1].isspace() else source).body[0].body:
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            above, row = [], node.lineno - 1
+            while row in comments and lines[row - 1].lstrip().startswith("#"):
+                above.insert(0, comments[row])
+                row -= 1
+            out[node.target.id] = (above, comments.get(node.end_lineno, ""))
+    return out
+
+
+HEADER = """# A resolved jaxlc config: every field, with what it does. `jaxlc config [--config NAME|FILE]
+# [--set section.key=value ...]` prints one, and `--config` this file loads it back. The
+# defaults are the dataclasses of jaxlc/config.py: configs/default.toml is `jaxlc config`
+# of them, and every other config says only how it differs."""
+
+
+def dumps_toml(cfg: Config, header: str = HEADER) -> str:
+    """Every field of ``cfg`` as TOML, each with its comment from the dataclass source."""
+    lines = header.splitlines()
+    classes = {**SECTIONS, "scenario": None}
     for name, table in to_dict(cfg).items():
+        cls = classes[name]
         lines.append(f"\n[{name}]")
-        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+        doc = inspect.getdoc(cls) if cls is not None else None
+        if name == "scenario":
+            doc = "EnvParams overrides (jaxlc.sim.params), SI units: m, s, m/s"
+        lines += [f"# {line}".rstrip() for line in (doc or "").splitlines()]
+        notes = field_comments(cls) if cls is not None else {}
+        for k, v in table.items():
+            above, after = notes.get(k, ([], ""))
+            lines += [f"# {c}".rstrip() for c in above]
+            lines.append(f"{k} = {_toml_value(v)}" + (f"  # {after}" if after else ""))
     return "\n".join(lines) + "\n"
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; results are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def dump_toml(cfg: Config, path: str | os.PathLike) -> None:
-    write_text_atomic(path, dumps_toml(cfg))
+    write_text(path, dumps_toml(cfg))

@@ -1,15 +1,11 @@
-"""Episode viewer: ``python -m jaxlc.viz --policy random --seed 0 --out episode.gif``.
+"""Episode viewer (``jaxlc viz --policy random --scenario-seed 0``): run_episode, write_gif.
 
-Writes a GIF of one episode: the colour scene on top, the agent's newest BEV frame
+A GIF of one episode: the colour scene on top, the agent's newest BEV frame
 (scaled up) and a HUD below. One frame per decision (0.5 s), played in real time.
 """
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
-import tempfile
 from dataclasses import dataclass
 
 import jax
@@ -18,7 +14,8 @@ from PIL import Image, ImageDraw
 
 from jaxlc import actions
 from jaxlc.env import LaneChangeEnv
-from jaxlc.policies import POLICIES, Policy, make_policy
+from jaxlc.files import atomic_write
+from jaxlc.policies import Policy, make_policy
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EGO, EnvState
 
@@ -67,12 +64,12 @@ def run_episode(
             "outcome": outcome,
         }
 
-    frames = EpisodeFrames([np.asarray(render(state, params, False))], [np.asarray(obs)], [hud_of(state, None, None, "")], "")
+    frames = EpisodeFrames([np.asarray(render(state, params, False))], [np.asarray(obs)], [hud_of(state, None, None, "")], "")  # fmt: skip
     outcome = "truncated"
     for _ in range(int(params.max_steps)):
         key, k_act, k_step = jax.random.split(key, 3)
         action = act(k_act, obs, state, params)
-        obs, state, reward, terminated, truncated, info = step(k_step, state, action, params)
+        obs, state, _, terminated, truncated, info = step(k_step, state, action, params)
         done = bool(terminated) or bool(truncated)
         if done:
             outcome = next((name for name in ("success", "collision", "failure") if bool(info[name])), "truncated")
@@ -116,31 +113,6 @@ def write_gif(frames: EpisodeFrames, path: str, fps: float = 2.0) -> None:
     """Write atomically: a temporary file in the target folder, then rename."""
     images = [compose_frame(s, o, h) for s, o, h in zip(frames.scenes, frames.observations, frames.hud)]
     images += [images[-1]] * 3  # hold the last frame
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".gif", dir=folder)
-    os.close(fd)
-    try:
-        images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m jaxlc.viz", description=__doc__.splitlines()[0])
-    parser.add_argument("--policy", default="random", choices=sorted(POLICIES))
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="episode.gif")
-    parser.add_argument("--fps", type=float, default=2.0, help="frames per second (2 = real time)")
-    args = parser.parse_args(argv)
-    env = LaneChangeEnv()
-    frames = run_episode(env, args.policy, args.seed)
-    write_gif(frames, args.out, args.fps)
-    print(f"{args.policy} policy, seed {args.seed}: {frames.outcome} after {len(frames.scenes) - 1} decisions -> {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    save = lambda f: images[0].save(f, format="GIF", save_all=True, append_images=images[1:],
+                                    duration=int(1000 / fps), loop=0)  # fmt: skip
+    atomic_write(path, save, binary=True)

@@ -12,13 +12,11 @@ import pytest
 from conftest import ego_start_lateral, prefer_lane_right
 from PIL import Image
 
-from jaxlc import ablate as ablate_cli
-from jaxlc import caution as caution_cli
-from jaxlc import robustness as robustness_cli
-from jaxlc.config import load_config
+from jaxlc.cli import main as jaxlc
+from jaxlc.config import ConfigError, load_config
 from jaxlc.demos import format as demo_format
 from jaxlc.training import evaluation as ev
-from jaxlc.training.ablation import parse_values, study_arms, study_config
+from jaxlc.training.ablation import parse_arms, parse_values, study_arms, study_config
 from jaxlc.training.caution import caution_curve
 from jaxlc.training.evaluation import cautious_argmax, ensemble_argmax
 from jaxlc.training.metrics import read_csv
@@ -34,16 +32,17 @@ def study_run(tmp_path_factory):
     """demo_episodes 1 vs 3 on the smoke config through the command line (2 arms x 2
     seeds: the smoke run's shapes, so its compiled programs are reused)."""
     run_dir = str(tmp_path_factory.mktemp("ablate") / "episodes")
-    argv = ["demo_episodes", "--values", "1,3", "--config", SMOKE, "--out", run_dir]
-    assert ablate_cli.main(argv) == 0
+    argv = ["ablate", "demo_episodes", "--values", "1,3", "--config", SMOKE, "--out", run_dir]
+    assert jaxlc(argv) == 0
     return run_dir
 
 
 def test_study_values_are_checked():
     assert parse_values("demo_share", None) == (0.0, 0.1, 0.25, 0.5)
     assert parse_values("sampling", "ratio, uniform") == ("ratio", "uniform")
-    expected = ("config", "gamma=0.95,learning_rate=0.001")
-    assert parse_values("hyper", "config; gamma=0.95, learning_rate=1e-3;") == expected
+    expected = ((), ("hyper.gamma=0.95", "hyper.learning_rate=1e-3"))
+    assert parse_arms([["config"], ["hyper.gamma = 0.95", "hyper.learning_rate=1e-3"]]) == expected
+    assert [a.name for a in study_arms("hyper", expected)] == ["config", "hyper.gamma=0.95 hyper.learning_rate=1e-3"]
     for study, text, match in [
         ("nope", None, "unknown study 'nope'"),
         ("demo_share", "0.1,1.5", r"\[1.5\] not in \[0, 1\]"),
@@ -51,13 +50,22 @@ def test_study_values_are_checked():
         ("demo_episodes", "a,b", "cannot read"),
         ("sampling", "ratio,greedy", "'greedy'.*one of uniform, ratio, prioritized"),
         ("demo_share", "0.1,0.1", "repeats"),
-        ("hyper", None, "no default arms"),
-        ("hyper", "gamma=0.9;gama=0.95", "'gama' is not a D3QN hyperparameter"),
-        ("hyper", "gamma=high", "'gamma=high' is not field=number"),
-        ("hyper", "teacher.min_tc=4", "'teacher.min_tc' is not a D3QN hyperparameter"),
+        ("hyper", None, "no default arms: give each with --arm"),
+        ("hyper", "gamma=0.9", "--values is not for the hyper study"),
     ]:
         with pytest.raises(RunError, match=match):
             parse_values(study, text)
+    for arms, match in [
+        (None, "no default arms"),
+        ([["hyper.gamma=0.9"], ["hyper.gamma=0.9"]], "repeats an arm"),
+        ([["hyper.gamma=0.9", "hyper.gamma=0.95"]], "sets a key twice"),
+        ([["config", "hyper.gamma=0.9"]], "'config' is an arm of its own"),
+        ([["train.env_steps=100"]], r"--arm train.env_steps=100: only \[hyper\] and \[teacher\]"),
+    ]:
+        with pytest.raises(RunError, match=match):
+            parse_arms(arms)
+    with pytest.raises(ConfigError, match="section.key=value"):
+        parse_arms([["gamma=0.9"]])
 
 
 def test_arms_change_only_their_field_and_share_their_start():
@@ -85,13 +93,17 @@ def test_arms_change_only_their_field_and_share_their_start():
     hyper = build_sweep(sampling, demos, study_arms("sampling", ("uniform", "ratio", "prioritized"))).hyper
     np.testing.assert_array_equal(np.asarray(hyper.pool_share), np.repeat([True, False, False], 2))
     np.testing.assert_allclose(np.asarray(hyper.alpha), np.repeat([0.0, 0.0, sampling.replay.alpha], 2))
-    tuning = build_sweep(cfg, demos, study_arms("hyper", parse_values("hyper", "config;gamma=0.95,learning_rate=1e-3")))
+    tuning_arms = [["config"], ["hyper.gamma=0.95", "hyper.learning_rate=1e-3", "hyper.lr_decay_fraction=0.5"]]
+    tuning = build_sweep(cfg, demos, study_arms("hyper", parse_arms(tuning_arms)))
     np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.gamma), np.repeat([cfg.hyper.gamma, 0.95], 2), rtol=1e-6)
     lr = np.repeat([cfg.hyper.learning_rate, 1e-3], 2)
     np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.learning_rate), lr, rtol=1e-6)
-    # teacher.* fields change the labelling expert; a teacher weight turns the labels on.
-    spec = "config;teacher_margin_weight=2,teacher.min_ttc=4"
-    taught = build_sweep(cfg, demos, study_arms("hyper", parse_values("hyper", spec)))
+    # A schedule's fraction becomes the arm's count of this run (Config.hyper_params).
+    decay = np.repeat([cfg.hyper.lr_decay_fraction * cfg.num_updates, 0.5 * cfg.num_updates], 2)
+    np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.lr_decay_steps), decay, rtol=1e-6)
+    # [teacher] keys change the labelling expert; a teacher weight turns the labels on.
+    spec = [["config"], ["hyper.teacher_margin_weight=2", "teacher.min_ttc=4"]]
+    taught = build_sweep(cfg, demos, study_arms("hyper", parse_arms(spec)))
     assert taught.program.agent.teacher_margin and not tuning.program.agent.teacher_margin
     np.testing.assert_allclose(np.asarray(taught.hyper.d3qn.teacher_margin_weight), np.repeat([0.0, 2.0], 2))
     np.testing.assert_allclose(np.asarray(taught.hyper.teacher.min_ttc), np.repeat([3.0, 4.0], 2))
@@ -122,22 +134,44 @@ def test_study_outputs(study_run):
         per_seed = [np.mean([r["success"] for r in rows if r["seed"] == s]) for s in (0, 1)]
         assert t["success_all"]["mean"] == pytest.approx(np.mean(per_seed))
     os.remove(os.path.join(study_run, "report.md"))
-    assert ablate_cli.main(["--report", study_run]) == 0  # rewritten from the saved results
+    assert jaxlc(["ablate", "--report", study_run]) == 0  # rewritten from the saved results
     assert json.loads(Path(study_run, "ablation.json").read_text())["arms"] == result["arms"]
     assert os.path.exists(os.path.join(study_run, "report.md"))
-    assert ablate_cli.main(["--resume", study_run, "--seeds", "2"]) == 2  # resume takes no other arguments
-    assert ablate_cli.main(["demo_share", "--values", "2"]) == 2
+    assert jaxlc(["ablate", "--resume", study_run, "--seeds", "2"]) == 2  # resume takes no other arguments
+    assert jaxlc(["ablate", "demo_share", "--values", "2"]) == 2
 
 
 @pytest.mark.slow
-def test_collision_diagnosis_of_a_study_replays_its_evaluation(study_run):
-    """python -m jaxlc.collisions on a study directory: one policy per arm, on the
-    scenarios the study evaluated (so the same collision counts as its ablation.json)."""
+def test_a_hyper_study_records_its_arms(tmp_path):
+    """The hyper study through the command line (the study fixture's shapes: 2 arms x 2
+    seeds): arms named by their overrides, kept in study.json for --report and load_trained."""
+    run_dir = str(tmp_path / "hyper")
+    arms = ["--arm", "config", "--arm", "hyper.gamma=0.9", "hyper.lr_decay_fraction=0.5"]
+    assert jaxlc(["ablate", "hyper", *arms, "--config", SMOKE, "--out", run_dir]) == 0
+    labels = ["config", "hyper.gamma=0.9 hyper.lr_decay_fraction=0.5"]
+    study = json.loads(Path(run_dir, "study.json").read_text())
+    assert study == {"study": "hyper", "values": [[], ["hyper.gamma=0.9", "hyper.lr_decay_fraction=0.5"]]}
+    assert list(json.loads(Path(run_dir, "ablation.json").read_text())["arms"]) == labels
+    os.remove(os.path.join(run_dir, "report.md"))
+    assert jaxlc(["ablate", "--report", run_dir]) == 0
+    assert f"# Ablation `hyper`: {', '.join(labels)}" in Path(run_dir, "report.md").read_text()
+    run = load_trained(run_dir)
+    assert [m for m, _ in run.members] == [labels[0]] * 2 + [labels[1]] * 2
+
+
+@pytest.mark.slow
+def test_collision_diagnosis_of_a_study_replays_its_evaluation(study_run, tmp_path):
+    """jaxlc analyse collisions on a study directory: one policy per arm, on the scenarios
+    the study evaluated (so the same collision counts as its ablation.json); --out DIR
+    gets the outputs and the study directory none."""
     from jaxlc.training.collisions import diagnose_collisions
 
     with open(os.path.join(study_run, "ablation.json")) as f:
         arms = json.load(f)["arms"]
-    result = diagnose_collisions(study_run)
+    out = tmp_path / "collisions"
+    result = diagnose_collisions(study_run, out_dir=str(out))
+    assert sorted(os.listdir(out)) == ["collisions.json", "collisions.md"]
+    assert not os.path.exists(os.path.join(study_run, "collisions.json"))
     assert list(result["policies"]) == [*arms, "expert"]
     for name, arm in arms.items():
         got = result["policies"][name]
@@ -146,20 +180,23 @@ def test_collision_diagnosis_of_a_study_replays_its_evaluation(study_run):
 
 
 @pytest.mark.slow
-def test_robustness_on_unseen_traffic(study_run, capsys):
+def test_robustness_on_unseen_traffic(study_run, tmp_path, capsys):
     conditions = {"as trained": (), "dense (25 vehicles)": ("env.num_vehicles=25",)}
-    result = evaluate_robustness(study_run, episodes=4, conditions=conditions)  # the study's own eval size
+    out = str(tmp_path / "robustness")
+    result = evaluate_robustness(study_run, episodes=4, conditions=conditions, out_dir=out)  # the study's eval size
     assert list(result["conditions"]) == list(conditions)
     for cond in result["conditions"].values():
         assert set(cond) == {"overrides", "1 episodes", "3 episodes", "expert"}
         for name in ("1 episodes", "3 episodes", "expert"):
             assert cond[name]["episodes"] == 4 and 0 <= cond[name]["collision_rate"] <= 1
     assert result["conditions"]["dense (25 vehicles)"]["overrides"] == ["env.num_vehicles=25"]
-    assert os.path.exists(os.path.join(study_run, "robustness.png"))
-    assert "| dense (25 vehicles) |" in Path(study_run, "robustness.md").read_text()
+    assert os.path.exists(os.path.join(out, "robustness.png"))
+    assert not os.path.exists(os.path.join(study_run, "robustness.png"))  # --out: the study directory keeps none
+    assert "| dense (25 vehicles) |" in Path(out, "robustness.md").read_text()
     with pytest.raises(RunError, match="env.num_vehicles"):
         evaluate_robustness(study_run, 2, {"too dense": ("env.num_vehicles=500",)})
-    assert robustness_cli.main([study_run, "--episodes", "0"]) == 2
+    assert jaxlc(["analyse", "robustness", study_run, "--episodes", "0"]) == 2
+    assert jaxlc(["analyse", "robustness", study_run, "--out", out]) == 2  # never overwrites an earlier result
 
 
 def test_cautious_argmax_is_the_argmax_at_margin_zero_and_never_changes_lane_at_a_huge_one():
@@ -203,10 +240,10 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
                                     ((0.1,), ["3 episodes"] * 2, "repeats a name")]:  # fmt: skip
         with pytest.raises(RunError, match=match):
             caution_curve(study_run, margins, methods=methods, out_dir=out)
-    for seeds in ([], [5, 5]):
+    for seeds in ([], [5, 5]):  # --eval-seed
         with pytest.raises(RunError, match="distinct scenario seeds"):
             caution_curve(study_run, (0.1,), eval_seeds=seeds, out_dir=out)
-    assert caution_cli.main([study_run, "--margins", "0,-2", "--out", out]) == 2
+    assert jaxlc(["analyse", "caution", study_run, "--margins", "0,-2", "--eval-seed", "1,2", "--out", out]) == 2
 
 
 @pytest.mark.slow
@@ -301,7 +338,7 @@ def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
     for rules, match in [(("vote",), r"\['vote'\].*mean"), (("mean", "mean"), "repeats a rule")]:
         with pytest.raises(RunError, match=match):
             caution_curve(study_run, (0.0,), out_dir=out, ensemble_rules=rules)
-    assert caution_cli.main([study_run, "--margins", "0", "--ensemble", "vote", "--out", out]) == 2
+    assert jaxlc(["analyse", "caution", study_run, "--margins", "0", "--ensemble", "vote", "--out", out]) == 2
 
 
 @pytest.mark.slow

@@ -6,30 +6,103 @@ import os
 import numpy as np
 import pytest
 
-from jaxlc.config import Config, ConfigError, dump_toml, load_config, parse_override
+from jaxlc.config import (
+    CONFIG_DIR,
+    SECTIONS,
+    Config,
+    ConfigError,
+    apply_overrides,
+    builtin_configs,
+    dump_toml,
+    dumps_toml,
+    field_comments,
+    load_config,
+    parse_override,
+)
 
-CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BUILTIN = ["default", "quick", "paper", "smoke"]
 
 
-@pytest.mark.parametrize("name", ["default", "quick", "paper", "smoke"])
+def test_the_builtin_configs_are_package_data_and_configs_links_to_them():
+    assert sorted(builtin_configs()) == sorted(BUILTIN)
+    assert os.path.samefile(os.path.join(ROOT, "configs"), CONFIG_DIR)
+
+
+@pytest.mark.parametrize("name", BUILTIN)
 def test_shipped_configs_load_and_validate(name):
-    cfg = load_config(os.path.join(CONFIGS, f"{name}.toml"))
+    cfg = load_config(name)
+    assert cfg == load_config(f"{name}.toml") == load_config(os.path.join(CONFIG_DIR, f"{name}.toml"))
     assert cfg.run.name == name
     assert cfg.num_chunks >= 1
     cfg.agent_config()  # builds a valid D3QNConfig
     assert cfg.replay.capacity >= cfg.train.num_envs
 
 
-@pytest.mark.parametrize("name", ["default", "quick"])
-def test_step_size_decays_over_exactly_the_run(name):
-    """lr_decay_steps is a count of updates, not env steps: when env_steps changes it must
-    follow, or the step size stops decaying early or never reaches its final value."""
-    cfg = load_config(os.path.join(CONFIGS, f"{name}.toml"))
-    assert cfg.hyper.lr_decay_steps == cfg.num_chunks * cfg.train.chunk_steps * cfg.train.updates_per_step
+def test_default_toml_is_generated_from_the_defaults():
+    """One source of defaults: the dataclasses. configs/default.toml is their printout."""
+    with open(os.path.join(CONFIG_DIR, "default.toml")) as f:
+        text = f.read()
+    assert text == dumps_toml(Config()), "configs/default.toml is stale: jaxlc config > jaxlc/configs/default.toml"
+    assert load_config("default") == load_config(None) == Config()
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_a_printed_config_loads_back_to_the_same_config(tmp_path, name):
+    cfg = load_config(name, ["train.env_steps=5000", "scenario.traffic_speed_max=12.5"])
+    (tmp_path / "printed.toml").write_text(dumps_toml(cfg))
+    assert load_config(tmp_path / "printed.toml") == cfg
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_overrides_apply_to_a_loaded_config(name):
+    cfg = load_config(name)
+    assert apply_overrides(cfg, []) == cfg
+    changed = apply_overrides(cfg, ["hyper.gamma=0.5", "agent.hidden=[8]", "scenario.goal_distance=200"])
+    assert changed == load_config(name, ["hyper.gamma=0.5", "agent.hidden=[8]", "scenario.goal_distance=200"])
+    with pytest.raises(ConfigError, match="hyper.gamma"):
+        apply_overrides(cfg, ["hyper.gamma=2"])
+
+
+def test_every_config_field_says_what_it_does():
+    for name, cls in SECTIONS.items():
+        comments = field_comments(cls)
+        for field in dataclasses.fields(cls):
+            above, after = comments[field.name]
+            assert above or after, f"{name}.{field.name} has no comment in its dataclass"
+
+
+def test_an_unknown_config_name_lists_the_builtin_ones():
+    with pytest.raises(ConfigError) as err:
+        load_config("quik")
+    assert "quik" in str(err.value) and "quick" in str(err.value)
+
+
+@pytest.mark.parametrize("env_steps", [120_000, 60_000, 10_000])
+def test_schedules_are_fractions_of_the_run(env_steps):
+    """--set train.env_steps=N keeps every schedule consistent: the step size decays over
+    exactly the run's updates, epsilon over the same share of its env steps, and BC's steps
+    grow with the run."""
+    cfg = load_config(None, [f"train.env_steps={env_steps}"])
+    hyper = cfg.hyper_params()
+    assert cfg.num_updates == cfg.num_chunks * cfg.train.chunk_steps * cfg.train.updates_per_step
+    assert float(hyper.lr_decay_steps) == cfg.num_updates
+    np.testing.assert_allclose(float(hyper.epsilon_decay_steps), env_steps / 12, rtol=1e-6)
+    assert cfg.bc_steps == round(env_steps / 16)
+
+
+def test_schedule_counts_of_earlier_versions_name_their_replacement():
+    for key, new in [("hyper.lr_decay_steps=14950", "hyper.lr_decay_fraction"),
+                     ("hyper.epsilon_decay_steps=10000", "hyper.epsilon_decay_fraction"),
+                     ("bc.num_steps=100", "bc.steps_per_env_step")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=new):
+            load_config(None, [key])
+    with pytest.raises(ConfigError, match="at least one BC step"):
+        load_config(None, ["train.env_steps=600", "bc.steps_per_env_step=1e-4"])
 
 
 def test_paper_config_has_table_2_values():
-    cfg = load_config(os.path.join(CONFIGS, "paper.toml"))
+    cfg = load_config("paper")
     assert (cfg.train.batch_size, cfg.hyper.learning_rate, cfg.hyper.gamma) == (64, 0.005, 0.9)
     assert (cfg.hyper.epsilon_start, cfg.hyper.epsilon_end) == (1.0, 0.1)
     assert cfg.run.seeds == 5 and cfg.agent.conv_features == (16, 32, 64) and cfg.agent.hidden == (256, 128)
@@ -57,9 +130,14 @@ def write(tmp_path, text):
         ("[env]\nnum_vehicles = 200\n", ["[env]", "num_vehicles"]),
         ("[eval]\nbaselines = ['nobody']\n", ["eval.baselines", "expert"]),
         ("[eval]\nchange_margin = -0.1\n", ["eval.change_margin", "finite number >= 0"]),
-        ("[eval]\nchange_margin = inf\n", ["eval.change_margin", "finite number >= 0"]),
+        ("[eval]\nchange_margin = inf\n", ["eval.change_margin", "finite number"]),
         ("[train]\nnum_envs = 8\n[replay]\ncapacity = 4\n", ["replay.capacity", "num_envs"]),
         ("[train\n", ["not valid TOML"]),
+        ("[hyper]\nlearning_rate = inf\n", ["hyper.learning_rate", "a finite number"]),
+        ("[replay]\nalpha = nan\n", ["replay.alpha", "a finite number"]),
+        ("[hyper]\nepsilon_decay_fraction = inf\n", ["hyper.epsilon_decay_fraction", "a finite number"]),
+        ("[scenario]\ngoal_distance = inf\n", ["scenario.goal_distance", "a finite number"]),
+        ("[train]\nbatch_size = 64\n[replay]\ncapacity = 32\n", ["replay.capacity", "train.batch_size = 64"]),
     ],
 )
 def test_bad_values_name_the_key(tmp_path, text, words):
@@ -68,6 +146,16 @@ def test_bad_values_name_the_key(tmp_path, text, words):
     for w in words:
         assert w in str(err.value), str(err.value)
     assert "c.toml" in str(err.value)  # the file is named too
+
+
+def test_a_folder_or_a_binary_file_as_config_is_named(tmp_path):
+    (tmp_path / "binary.toml").write_bytes(bytes(range(256)))
+    (tmp_path / "child.toml").write_text('base = "."\n')
+    for path, words in [(tmp_path, "is a folder"), (tmp_path / "binary.toml", "not valid TOML"),
+                        (tmp_path / "child.toml", "cannot be read")]:  # fmt: skip
+        with pytest.raises(ConfigError, match=words) as err:
+            load_config(path)
+        assert str(path) in str(err.value)
 
 
 def test_missing_file_is_named():
@@ -79,7 +167,9 @@ def test_overrides_are_typed_and_checked():
     assert parse_override("demos.source=human_like") == ("demos", "source", "human_like")
     assert parse_override("train.env_steps=100") == ("train", "env_steps", 100)
     assert parse_override('run.methods=["bc"]') == ("run", "methods", ["bc"])
-    cfg = load_config(None, ["train.env_steps=2000", "demos.source=human_like", "scenario.goal_distance=300"])
+    cfg = load_config(
+        None, ["train.env_steps=2000", "demos.source=human_like", "demos.speed_noise=0", "scenario.goal_distance=300"]
+    )
     assert cfg.train.env_steps == 2000 and cfg.demos.source == "human_like"
     assert float(cfg.env_params().goal_distance) == 300.0
     with pytest.raises(ConfigError, match="section.key=value"):
@@ -93,30 +183,31 @@ def test_overrides_are_typed_and_checked():
 
 
 def test_demonstrator_noise_reaches_the_demonstrator_and_not_the_teacher():
-    assert float(load_config(None).demonstrator_params().speed_noise) == 0.0
+    assert float(load_config(None).demonstrator_params().speed_noise) == 0.5
+    assert float(load_config(None, ["demos.speed_noise=0"]).demonstrator_params().speed_noise) == 0.0
     cfg = load_config(None, ["demos.speed_noise=0.3", "demos.hesitation=0.1", "demos.observe_steps=1"])
     demonstrator, teacher = cfg.demonstrator_params(), cfg.teacher_params()
     assert float(demonstrator.speed_noise) == pytest.approx(0.3)
     assert float(demonstrator.hesitation) == pytest.approx(0.1)
     assert int(demonstrator.observe_steps) == 1
     assert float(teacher.speed_noise) == 0.0 and float(teacher.hesitation) == 0.0
-    human = load_config(None, ["demos.source=human_like"]).demonstrator_params()
+    human = load_config(None, ["demos.source=human_like", "demos.speed_noise=0"]).demonstrator_params()
     assert float(human.hesitation) == 0.5 and float(human.speed_noise) == pytest.approx(0.1)
     with pytest.raises(ConfigError, match=r"demos.speed_noise.*\[0, 1\]"):
         load_config(None, ["demos.speed_noise=1.5"])
     with pytest.raises(ConfigError, match="demos.hesitation.*human_like"):
-        load_config(None, ["demos.source=human_like", "demos.hesitation=0.2"])
+        load_config(None, ["demos.source=human_like", "demos.speed_noise=0", "demos.hesitation=0.2"])
 
 
 def test_the_teacher_watches_the_far_lane_when_the_demonstrator_does():
-    assert float(load_config(None).teacher_params().watch_far_lane) == 0.0
-    cfg = load_config(None, ["demos.watch_far_lane=true", "demos.observe_steps=1"])
+    assert float(load_config(None, ["demos.watch_far_lane=false"]).teacher_params().watch_far_lane) == 0.0
+    cfg = load_config(None, ["demos.watch_far_lane=true", "demos.observe_steps=2"])
     teacher = cfg.teacher_params()
-    assert float(teacher.watch_far_lane) == 1.0 and int(teacher.observe_steps) == 1
+    assert float(teacher.watch_far_lane) == 1.0 and int(teacher.observe_steps) == 2
 
 
 def test_round_trip_through_toml(tmp_path):
-    cfg = load_config(os.path.join(CONFIGS, "smoke.toml"), ["scenario.traffic_speed_max=12.5", "hyper.l2_weight=1e-5"])
+    cfg = load_config("smoke", ["scenario.traffic_speed_max=12.5", "hyper.l2_weight=1e-5"])
     dump_toml(cfg, tmp_path / "out.toml")
     again = load_config(tmp_path / "out.toml")
     assert again == cfg
@@ -130,7 +221,9 @@ def test_defaults_are_frozen():
 
 
 def test_base_config_is_inherited_key_by_key(tmp_path):
-    (tmp_path / "parent.toml").write_text('[run]\nname = "parent"\nseeds = 4\n[train]\nenv_steps = 5000\nbatch_size = 16\n')
+    (tmp_path / "parent.toml").write_text(
+        '[run]\nname = "parent"\nseeds = 4\n[train]\nenv_steps = 5000\nbatch_size = 16\n'
+    )
     (tmp_path / "sub").mkdir()
     child = tmp_path / "sub" / "child.toml"
     child.write_text('base = "../parent.toml"\n[train]\nenv_steps = 3000\n')
@@ -147,11 +240,13 @@ def test_base_config_is_inherited_key_by_key(tmp_path):
 
 
 def test_quick_config_is_the_default_with_a_third_of_the_steps():
-    """Only the run's name and length (and what scales with it) differ."""
-    quick, default = (load_config(os.path.join(CONFIGS, f"{n}.toml")) for n in ("quick", "default"))
+    """Only the run's name and length differ; epsilon decays over the same transitions."""
+    quick, default = load_config("quick"), load_config("default")
     assert quick.train.env_steps * 3 == default.train.env_steps and quick.run.name == "quick"
-    unscaled = lambda c: dataclasses.replace(
-        c, run=default.run, train=dataclasses.replace(c.train, env_steps=0),
-        hyper=dataclasses.replace(c.hyper, lr_decay_steps=0), bc=dataclasses.replace(c.bc, num_steps=0),
-    )  # fmt: skip
-    assert unscaled(quick) == unscaled(default)
+    assert float(quick.hyper_params().epsilon_decay_steps) == float(default.hyper_params().epsilon_decay_steps)
+    assert quick.bc_steps * 3 == default.bc_steps
+    same = lambda c: dataclasses.replace(c, run=default.run, train=default.train, hyper=default.hyper)
+    assert same(quick) == same(default)
+    assert dataclasses.replace(quick.hyper, epsilon_decay_fraction=0) == dataclasses.replace(
+        default.hyper, epsilon_decay_fraction=0
+    )

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from jaxlc import EnvConfig, actions
+from jaxlc.cli import main as jaxlc
+from jaxlc.config import dump_toml, load_config
 from jaxlc.demos import format as demo_format
-from jaxlc.demos.__main__ import main as demos_main
 from jaxlc.demos.generate import generate_demos
 from jaxlc.demos.recorder import Session
 
@@ -73,10 +74,11 @@ def _write(path, demos, **changes):
         ({"lengths": "short"}, "'lengths'"),
         ({"actions": "bad"}, "'actions' must be in"),
         ({"metadata": "version"}, "unknown format_version 99"),
+        ({"rewards": "nan"}, "'rewards' must be finite, got nan at transition 2"),
     ],
 )
 def test_validation_errors_name_the_field(demos, tmp_path, change, message):
-    (name, how), = change.items()
+    ((name, how),) = change.items()
     value = getattr(demos, name, None)
     if how is None:
         value = None
@@ -90,6 +92,9 @@ def test_validation_errors_name_the_field(demos, tmp_path, change, message):
     elif how == "bad":
         value = value.copy()
         value[0] = 7
+    elif how == "nan":
+        value = value.copy()
+        value[2] = np.nan
     elif how == "version":
         value = np.asarray(json.dumps(dict(demos.metadata, format_version=99)))
     path = tmp_path / "bad.npz"
@@ -142,6 +147,19 @@ def test_a_crash_while_writing_leaves_the_old_file(demos, tmp_path, monkeypatch)
     assert path.read_bytes() == before and os.listdir(tmp_path) == ["d.npz"]
 
 
+def test_written_files_are_readable_by_others_as_the_umask_allows(demos, tmp_path):
+    old = os.umask(0o022)
+    try:
+        demo_format.save(demos, tmp_path / "d.npz")
+        dump_toml(load_config("smoke"), tmp_path / "config.toml")
+        os.umask(0o077)
+        demo_format.save(demos, tmp_path / "private.npz")
+    finally:
+        os.umask(old)
+    assert [oct(os.stat(tmp_path / n).st_mode & 0o777) for n in ("d.npz", "config.toml", "private.npz")] == [
+        "0o644", "0o644", "0o600"]  # fmt: skip
+
+
 def test_merge_and_filter(demos):
     merged = demo_format.merge([demos, demos])
     assert merged.num_episodes == 12 and merged.num_transitions == 2 * demos.num_transitions
@@ -152,34 +170,43 @@ def test_merge_and_filter(demos):
     np.testing.assert_array_equal(safe.observations(), demos.observations()[demos.lengths[0] :])
 
 
+GENERATE = ["demos", "generate", "--episodes", "3", "--set", "demos.seed=1"]
+PLAIN = ["--set", "demos.observe_steps=0", "--set", "demos.watch_far_lane=false", "--set", "demos.speed_noise=0.0"]
+
+
 def test_cli_generate_and_info(tmp_path, capsys):
-    out = tmp_path / "e.npz"
-    assert demos_main(["generate", "--episodes", "3", "--seed", "1", "--out", str(out)]) == 0
-    capsys.readouterr()
-    assert demos_main(["info", str(out), str(out)]) == 0
+    out = tmp_path / "demos"
+    assert jaxlc([*GENERATE, "--out", str(out)]) == 0
+    path = out / "expert.npz"  # DIR/<demos.source>.npz
+    assert str(path) in capsys.readouterr().out
+    # The default config's [demos]: what a training run of it would generate.
+    notes = demo_format.load(path).metadata["notes"]
+    assert "speed noise 0.5" in notes and "first 1 decisions" in notes and "lane beyond the target lane" in notes
+    assert jaxlc(["demos", "info", str(path), str(path)]) == 0
     text = capsys.readouterr().out
     assert "episodes 3" in text and "collisions 0" in text and "lane_right" in text
     assert "all 2 files merged" in text and "episodes 6" in text
-    assert demos_main(["info", str(tmp_path / "missing.npz")]) == 2
-    assert demos_main(["generate", "--observe-steps", "-1", "--out", str(tmp_path / "w.npz")]) == 2
-    assert demos_main(["generate", "--speed-noise", "1.5", "--out", str(tmp_path / "n.npz")]) == 2
-    assert demos_main(["generate", "--human-like", "--hesitation", "0.1", "--out", str(tmp_path / "n.npz")]) == 2
-    assert "[0, 1]" in capsys.readouterr().err
+    assert jaxlc(["demos", "info", str(tmp_path / "missing.npz")]) == 2
+    bad = tmp_path / "bad"
+    assert jaxlc(["demos", "generate", "--set", "demos.observe_steps=-1", "--out", str(bad)]) == 2
+    assert jaxlc(["demos", "generate", "--set", "demos.speed_noise=1.5", "--out", str(bad)]) == 2
+    assert "demos.speed_noise" in capsys.readouterr().err
+    human = ["--set", "demos.source=human_like", "--set", "demos.speed_noise=0", "--set", "demos.hesitation=0.1"]
+    assert jaxlc(["demos", "generate", *human, "--out", str(bad)]) == 2
+    assert "demos.hesitation" in capsys.readouterr().err and not bad.exists()
 
 
 @pytest.mark.slow
 def test_cli_generate_options_reach_the_demonstrator(tmp_path):
-    out = tmp_path / "e.npz"
-    assert demos_main(["generate", "--episodes", "3", "--seed", "1", "--out", str(out)]) == 0
-    watched = tmp_path / "w.npz"
-    args = ["--episodes", "3", "--seed", "1", "--observe-steps", "2", "--watch-far-lane"]
-    assert demos_main(["generate", *args, "--out", str(watched)]) == 0
-    w = demo_format.load(watched)
+    plain_dir, watched_dir, noisy_dir = tmp_path / "plain", tmp_path / "watched", tmp_path / "noisy"
+    assert jaxlc([*GENERATE, *PLAIN, "--out", str(plain_dir)]) == 0
+    watched = ["--set", "demos.observe_steps=2", "--set", "demos.watch_far_lane=true"]
+    assert jaxlc([*GENERATE, *PLAIN, *watched, "--out", str(watched_dir)]) == 0
+    w = demo_format.load(watched_dir / "expert.npz")
     first_two = np.concatenate([w.actions[start : start + 2] for start in np.cumsum(np.r_[0, w.lengths[:-1]])])
     assert actions.LANE_RIGHT not in first_two and "first 2 decisions" in w.metadata["notes"]
     assert "lane beyond the target lane" in w.metadata["notes"]
-    noisy = tmp_path / "n.npz"
-    assert demos_main(["generate", "--episodes", "3", "--seed", "1", "--speed-noise", "0.5", "--out", str(noisy)]) == 0
-    n, plain = demo_format.load(noisy), demo_format.load(out)
+    assert jaxlc([*GENERATE, *PLAIN, "--set", "demos.speed_noise=0.5", "--out", str(noisy_dir)]) == 0
+    n, plain = demo_format.load(noisy_dir / "expert.npz"), demo_format.load(plain_dir / "expert.npz")
     assert "speed noise 0.5" in n.metadata["notes"] and "speed noise" not in plain.metadata["notes"]
     assert np.mean(n.actions == actions.MAINTAIN) < np.mean(plain.actions == actions.MAINTAIN) - 0.1

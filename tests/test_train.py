@@ -13,9 +13,8 @@ import pytest
 from conftest import ego_start_lateral, prefer_lane_right
 from PIL import Image
 
-from jaxlc import collisions as collisions_cli
-from jaxlc import evaluate as evaluate_cli
-from jaxlc import train as train_cli
+from jaxlc.cli import main as jaxlc
+from jaxlc.cli.common import fresh_run_dir
 from jaxlc.config import load_config
 from jaxlc.training.checkpoint import Checkpoints
 from jaxlc.training.metrics import COLUMNS, read_csv
@@ -29,7 +28,7 @@ SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def smoke_run(tmp_path_factory):
     """One uninterrupted smoke run through the command line."""
     run_dir = str(tmp_path_factory.mktemp("runs") / "smoke")
-    assert train_cli.main(["--config", SMOKE, "--out", run_dir]) == 0
+    assert jaxlc(["train", "--config", SMOKE, "--out", run_dir]) == 0
     return run_dir
 
 
@@ -82,7 +81,8 @@ def test_outputs_are_present_and_well_formed(smoke_run):
 
 def test_seeds_differ_and_methods_share_a_start(smoke_run):
     cfg, sweep, step, state, meta = final_state(smoke_run)
-    assert step == cfg.num_chunks and meta["env_steps"] == cfg.vector_steps * cfg.train.num_envs + cfg.warmup_steps * cfg.train.num_envs
+    assert step == cfg.num_chunks
+    assert meta["env_steps"] == (cfg.vector_steps + cfg.warmup_steps) * cfg.train.num_envs
     init = sweep.init()
     leaves = jax.tree.leaves(init.agent.params)
     i0, i1 = sweep.members.index(("d3qn_demo", 0)), sweep.members.index(("d3qn_demo", 1))
@@ -95,10 +95,14 @@ def test_seeds_differ_and_methods_share_a_start(smoke_run):
 
 
 def test_run_directory_is_never_overwritten_or_mixed(smoke_run, capsys):
-    assert train_cli.main(["--config", SMOKE, "--out", smoke_run]) == 2
+    assert jaxlc(["train", "--config", SMOKE, "--out", smoke_run]) == 2
     assert "already holds a run" in capsys.readouterr().err
-    assert train_cli.main(["--resume", smoke_run, "--config", SMOKE, "--set", "train.batch_size=8"]) == 2
-    assert "another config" in capsys.readouterr().err
+    assert jaxlc(["train", "--resume", smoke_run, "--config", SMOKE]) == 2
+    assert "continues the run with its own config" in capsys.readouterr().err
+    before = Path(smoke_run, "config.toml").read_text()
+    assert jaxlc(["train", "--resume", smoke_run, "--set", "train.batch_size=8"]) == 2  # on the run's config
+    assert "train.batch_size would change what it trains" in capsys.readouterr().err
+    assert Path(smoke_run, "config.toml").read_text() == before
     with pytest.raises(RunError, match="not a jaxlc run directory"):
         run_experiment(None, os.path.dirname(smoke_run), resume=True)
 
@@ -115,8 +119,9 @@ def test_resume_after_the_last_checkpoint_ends_like_the_uninterrupted_run(smoke_
     shutil.rmtree(os.path.join(run_dir, "checkpoints", str(newest)))
     for name in ("eval.json", "report.md"):  # the CSV holds rows past the older checkpoint: resume drops them
         os.remove(os.path.join(run_dir, name))
-    assert train_cli.main(["--resume", run_dir]) == 0
-    assert read_csv(os.path.join(run_dir, "train_metrics.csv")) == read_csv(os.path.join(smoke_run, "train_metrics.csv"))
+    assert jaxlc(["train", "--resume", run_dir]) == 0
+    csv_name = "train_metrics.csv"
+    assert read_csv(os.path.join(run_dir, csv_name)) == read_csv(os.path.join(smoke_run, csv_name))
     for x, y in zip(jax.tree.leaves(final_state(run_dir)[3]), jax.tree.leaves(final_state(smoke_run)[3])):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     ea, eb = (json.loads(Path(d, "eval.json").read_text()) for d in (run_dir, smoke_run))
@@ -126,24 +131,26 @@ def test_resume_after_the_last_checkpoint_ends_like_the_uninterrupted_run(smoke_
 
 @pytest.mark.slow
 def test_evaluate_cli_reevaluates_a_saved_run(smoke_run):
-    assert evaluate_cli.main([smoke_run, "--episodes", "3"]) == 0
+    assert jaxlc(["evaluate", smoke_run, "--episodes", "3"]) == 0
     evaluation = json.loads(Path(smoke_run, "eval.json").read_text())
     assert evaluation["episodes_per_seed"] == 2  # 3 per method over 2 seeds, rounded up
     assert all(r["episodes"] == 4 for r in evaluation["methods"].values())
-    assert evaluate_cli.main([os.path.dirname(smoke_run)]) == 2
+    assert jaxlc(["evaluate", os.path.dirname(smoke_run)]) == 2
 
 
 def test_evaluate_out_leaves_the_run_directory_untouched(smoke_run, tmp_path, capsys):
     before = {f: Path(smoke_run, f).read_bytes() for f in ("eval.json", "report.md")}
     out = tmp_path / "validation"
-    assert evaluate_cli.main([smoke_run, "--episodes", "3", "--seed", "123", "--out", str(out)]) == 0  # shapes of the test above
+    argv = ["evaluate", smoke_run, "--episodes", "3", "--eval-seed", "123", "--set", 'eval.baselines=["expert"]']
+    assert jaxlc([*argv, "--out", str(out)]) == 0  # shapes of the test above
     assert {f: Path(smoke_run, f).read_bytes() for f in before} == before
     evaluation = json.loads((out / "eval.json").read_text())
     assert evaluation["eval_seed"] == 123 and evaluation["episodes_per_seed"] == 2
+    assert list(evaluation["baselines"]) == ["expert"]  # --set eval.baselines
     assert evaluation["evaluated_run"] == os.path.abspath(smoke_run)
     assert (out / "report.md").exists()
     capsys.readouterr()
-    assert evaluate_cli.main([smoke_run, "--out", str(out)]) == 2  # never overwrites an earlier result
+    assert jaxlc(["evaluate", smoke_run, "--out", str(out)]) == 2  # never overwrites an earlier result
     assert "--out" in capsys.readouterr().err
     assert json.loads((out / "eval.json").read_text()) == evaluation
 
@@ -152,7 +159,7 @@ def test_evaluate_out_leaves_the_run_directory_untouched(smoke_run, tmp_path, ca
 def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
     run_dir = str(tmp_path / "copy")  # a copy: the 2-process test compares the smoke run's file list
     shutil.copytree(smoke_run, run_dir)
-    assert collisions_cli.main([run_dir]) == 0
+    assert jaxlc(["analyse", "collisions", run_dir]) == 0
     evaluation = json.loads(Path(run_dir, "eval.json").read_text())
     result = json.loads(Path(run_dir, "collisions.json").read_text())
     assert set(result["policies"]) == set(evaluation["methods"]) | {"expert"}
@@ -164,7 +171,7 @@ def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
     assert expert["changes_the_expert_would_refuse"]["changes"] == 0
     assert expert["changes_the_expert_would_begin"]["changes"] > 0
     assert "| expert |" in Path(run_dir, "collisions.md").read_text()
-    assert collisions_cli.main([run_dir, "--episodes", "0"]) == 2
+    assert jaxlc(["analyse", "collisions", run_dir, "--episodes", "0"]) == 2
 
 
 @pytest.mark.slow
@@ -191,15 +198,15 @@ def test_a_change_margin_is_recorded_and_leaves_bc_alone(smoke_run, tmp_path):
 
 
 def test_bad_command_line_values_are_reported(tmp_path, capsys):
-    assert train_cli.main(["--config", SMOKE, "--methods", "d3qn,ppo", "--out", str(tmp_path / "x")]) == 2
+    assert jaxlc(["train", "--config", SMOKE, "--methods", "d3qn,ppo", "--out", str(tmp_path / "x")]) == 2
     assert "run.methods" in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "x")
-    assert train_cli.main(["--config", SMOKE, "--coordinator", "localhost:1", "--out", str(tmp_path / "x")]) == 2
+    assert jaxlc(["train", "--config", SMOKE, "--coordinator", "localhost:1", "--out", str(tmp_path / "x")]) == 2
     assert "need all of --coordinator, --num-processes and --process-id" in capsys.readouterr().err
     multi = ["--coordinator", "localhost:1", "--num-processes", "2", "--process-id"]
-    assert train_cli.main(["--config", SMOKE, *multi, "0"]) == 2
+    assert jaxlc(["train", "--config", SMOKE, *multi, "0"]) == 2
     assert "need --out" in capsys.readouterr().err
-    assert train_cli.main(["--config", SMOKE, *multi, "2", "--out", str(tmp_path / "x")]) == 2
+    assert jaxlc(["train", "--config", SMOKE, *multi, "2", "--out", str(tmp_path / "x")]) == 2
     assert "--process-id must be in [0, 2)" in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "x")
 
@@ -221,7 +228,7 @@ def test_chunks_compile_once_and_vanilla_takes_no_demos(smoke_run):
 
 def test_a_sweep_that_cannot_fit_is_refused_before_anything_runs(tmp_path, capsys):
     out = tmp_path / "huge"
-    assert train_cli.main(["--config", SMOKE, "--set", "replay.capacity=100000000", "--out", str(out)]) == 2
+    assert jaxlc(["train", "--config", SMOKE, "--set", "replay.capacity=100000000", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "replay.capacity" in err and "GiB" in err and "lower" in err
     assert not out.exists()  # refused before the run directory was made
@@ -230,7 +237,7 @@ def test_a_sweep_that_cannot_fit_is_refused_before_anything_runs(tmp_path, capsy
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
     run_dir = str(tmp_path / "nan")
     # Adam steps of size 1e30 overflow the network at once: the loss becomes inf / nan.
-    assert train_cli.main(["--config", SMOKE, "--set", "hyper.learning_rate=1e30", "--out", run_dir]) == 3
+    assert jaxlc(["train", "--config", SMOKE, "--set", "hyper.learning_rate=1e30", "--out", run_dir]) == 3
     err = capsys.readouterr().err
     assert "non-finite loss" in err and "seed" in err and "env step" in err
     assert Checkpoints(os.path.join(run_dir, "checkpoints")).steps() == [0]  # the warm-up checkpoint, intact
@@ -239,15 +246,51 @@ def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_pa
 
 def test_default_run_directory_never_collides(tmp_path):
     base = tmp_path / "runs" / "smoke"
-    assert train_cli.fresh_run_dir(str(base)) == str(base)
+    assert fresh_run_dir(str(base)) == str(base)
     (base).mkdir(parents=True)
+    assert fresh_run_dir(str(base)) == str(base)  # new or empty
     (base / "config.toml").write_text("")
-    assert train_cli.fresh_run_dir(str(base)) == str(base) + "-2"
+    assert fresh_run_dir(str(base)) == str(base) + "-2"
+    (tmp_path / "runs" / "smoke-2").mkdir()
+    (tmp_path / "runs" / "smoke-2" / "notes.txt").write_text("mine")
+    assert fresh_run_dir(str(base)) == str(base) + "-3"
+
+
+def _tree(folder):
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+
+
+def test_out_on_foreign_files_or_a_file_is_refused_and_changes_nothing(tmp_path, capsys):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "report.md").write_text("my notes")
+    (mine / "train_metrics.csv").write_text("a,b\n1,2\n")
+    before = _tree(tmp_path)
+    assert jaxlc(["train", "--config", SMOKE, "--out", str(mine)]) == 2
+    err = capsys.readouterr().err
+    assert "holds files but no jaxlc run" in err and "report.md" in err and len(err.strip().splitlines()) == 1
+    for out in (mine / "report.md", mine / "report.md" / "run"):  # a file; a path under a file
+        assert jaxlc(["train", "--config", SMOKE, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "--out" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert _tree(tmp_path) == before
+
+
+def test_a_bad_demo_file_is_refused_before_the_run_folder_exists(tmp_path, capsys):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    for demos, words in [(bad, "not a readable demo file"), (tmp_path / "missing.npz", "does not exist")]:
+        out = tmp_path / "run"
+        assert jaxlc(["train", "--config", SMOKE, "--demos", str(demos), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert words in err and str(demos) in err and len(err.strip().splitlines()) == 1
+        assert not out.exists()  # the same command, corrected, can run
 
 
 @pytest.mark.slow
-def test_sigkill_then_resume_ends_like_an_uninterrupted_run(smoke_run, tmp_path):
-    """A real kill -9 of `python -m jaxlc.train` after its first checkpoints, then --resume."""
+@pytest.mark.parametrize("signal_name", ["SIGKILL", "SIGINT"])
+def test_a_killed_or_interrupted_run_resumes_like_an_uninterrupted_one(smoke_run, tmp_path, signal_name):
+    """A real kill -9 (or Ctrl-C) of `python -m jaxlc train` after its first checkpoints, then --resume."""
     import signal
     import subprocess
     import sys
@@ -259,9 +302,9 @@ def test_sigkill_then_resume_ends_like_an_uninterrupted_run(smoke_run, tmp_path)
     # Both processes inherit the session's persistent compilation cache (conftest.py): they
     # load the smoke run's compiled programs instead of compiling them again.
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    cmd = [sys.executable, "-m", "jaxlc.train", "--config", SMOKE, *overrides]
+    cmd = [sys.executable, "-m", "jaxlc", "train", "--config", SMOKE, *overrides]
     proc = subprocess.Popen([*cmd, "--out", killed], cwd=root, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)  # fmt: skip
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
     ckpt_dir = os.path.join(killed, "checkpoints")
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
@@ -270,16 +313,19 @@ def test_sigkill_then_resume_ends_like_an_uninterrupted_run(smoke_run, tmp_path)
             break
         time.sleep(0.01)
     assert proc.poll() is None, "the run ended before it could be killed"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    os.kill(proc.pid, getattr(signal, signal_name))
+    err = proc.communicate()[1]
+    if signal_name == "SIGINT":  # one line saying how to continue, no traceback
+        assert proc.returncode == 130 and "Traceback" not in err, err[-3000:]
+        assert f"continue from the last checkpoint with: jaxlc train --resume {killed}" in err
     assert not os.path.exists(os.path.join(killed, "eval.json"))
-    resumed = subprocess.run([sys.executable, "-m", "jaxlc.train", "--resume", killed], cwd=root, env=env,
+    resumed = subprocess.run([sys.executable, "-m", "jaxlc", "train", "--resume", killed], cwd=root, env=env,
                              capture_output=True, text=True, check=False)  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "resumed from checkpoint" in resumed.stdout
 
     whole = str(tmp_path / "whole")  # the same config, uninterrupted (compiled programs shared in-process)
-    assert train_cli.main([*cmd[3:], "--out", whole]) == 0
+    assert jaxlc([*cmd[3:], "--out", whole]) == 0
     assert read_csv(os.path.join(killed, "train_metrics.csv")) == read_csv(os.path.join(whole, "train_metrics.csv"))
     for x, y in zip(jax.tree.leaves(final_state(killed)[3]), jax.tree.leaves(final_state(whole)[3])):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
@@ -306,6 +352,31 @@ def test_a_damaged_checkpoint_is_reported_and_skipped(smoke_run, tmp_path, capsy
     assert step == steps[0] < newest  # the older, intact one
     assert "cannot be read" in capsys.readouterr().err
     assert int(np.asarray(state.env_steps)[0]) < cfg.train.env_steps
+    # --resume continues from the older one, sets the damaged one aside, and ends like the
+    # uninterrupted run (a second save of the damaged step used to fail: it already existed)
+    os.remove(os.path.join(run_dir, "eval.json"))
+    assert jaxlc(["train", "--resume", run_dir]) == 0
+    assert os.path.isdir(os.path.join(ckpts.directory, f"{newest}.damaged"))
+    assert Checkpoints(ckpts.directory).steps()[-1] == newest
+    csv_of = lambda d: read_csv(os.path.join(d, "train_metrics.csv"))
+    assert csv_of(run_dir) == csv_of(smoke_run)
+    ea, eb = (json.loads(Path(d, "eval.json").read_text()) for d in (run_dir, smoke_run))
+    assert ea["methods"] == eb["methods"]
+
+
+@pytest.mark.parametrize("edit", [(("hidden = [16]", "hidden = [32]"), "config.toml edited"),
+                                         (("gamma = 0.9", "gamma = 0.5"), "hyper.gamma")])  # fmt: skip
+def test_resume_refuses_a_changed_config_and_changes_nothing(smoke_run, tmp_path, capsys, edit):
+    run_dir = tmp_path / "copy"
+    shutil.copytree(smoke_run, run_dir)
+    config = run_dir / "config.toml"
+    assert edit[0][0] in config.read_text()
+    config.write_text(config.read_text().replace(*edit[0], 1))
+    before = _tree(run_dir)
+    assert jaxlc(["train", "--resume", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert edit[1] in err and "Traceback" not in err, err
+    assert _tree(run_dir) == before
 
 
 def _free_port() -> int:
@@ -318,7 +389,7 @@ def _free_port() -> int:
 
 @pytest.mark.slow
 def test_two_processes_train_like_one(smoke_run, tmp_path):
-    """`python -m jaxlc.train` as two jax.distributed processes (one CPU device each, the
+    """`python -m jaxlc train` as two jax.distributed processes (one CPU device each, the
     members split between them) ends like the same run in one process (the smoke run)."""
     import subprocess
     import sys
@@ -329,12 +400,12 @@ def test_two_processes_train_like_one(smoke_run, tmp_path):
     port = _free_port()
     procs = [
         subprocess.Popen(
-            [sys.executable, "-m", "jaxlc.train", "--config", SMOKE, "--out", multi,
+            [sys.executable, "-m", "jaxlc", "train", "--config", SMOKE, "--out", multi,
              "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
             cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )
         for i in range(2)
-    ]
+    ]  # fmt: skip
     outs = [p.communicate(timeout=600)[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], "\n".join(o[-3000:] for o in outs)
     assert "process 1 of 2" in outs[1] and "process 0 evaluates" in outs[1]

@@ -36,13 +36,13 @@ import dataclasses
 import io
 import json
 import os
-import tempfile
 from datetime import datetime, timezone
 
 import jax
 import numpy as np
 
 from jaxlc import __version__
+from jaxlc.files import atomic_write
 from jaxlc.sim.params import EnvConfig, EnvParams
 
 FORMAT_VERSION = 1
@@ -121,7 +121,7 @@ class DemoSet:
         """(N, H, W, K) uint8 observation stacks, oldest frame first."""
         return np.moveaxis(self.frames[self.frame_index(next_obs)], 1, -1)
 
-    def select_episodes(self, keep: np.ndarray) -> "DemoSet":
+    def select_episodes(self, keep: np.ndarray) -> DemoSet:
         """The episodes where ``keep`` (E,) is true, renumbered."""
         keep = np.asarray(keep, bool)
         frame_keep = np.repeat(keep, self.lengths + 1)
@@ -140,12 +140,12 @@ class DemoSet:
             collision=self.collision[keep],
         )
 
-    def without_collisions(self) -> "DemoSet":
+    def without_collisions(self) -> DemoSet:
         """Only the safe episodes (the paper treats human decisions as safe)."""
         return self.select_episodes(~self.collision)
 
     @classmethod
-    def from_episodes(cls, episodes: list[Episode], metadata: dict) -> "DemoSet":
+    def from_episodes(cls, episodes: list[Episode], metadata: dict) -> DemoSet:
         """Concatenate episodes in order (validated)."""
         if not episodes:
             raise ValueError("from_episodes needs at least one episode")
@@ -188,24 +188,11 @@ def make_metadata(config: EnvConfig, params: EnvParams, source: str, notes: str 
 
 
 def save(demos: DemoSet, path: str | os.PathLike) -> None:
-    """Write atomically (temporary file in the same folder, then rename)."""
+    """Write atomically (a temporary file in the same folder, then a rename)."""
     validate(demos, str(path))
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
     arrays = {name: getattr(demos, name) for name in _ARRAYS}
     arrays["metadata"] = np.asarray(json.dumps(demos.metadata))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, lambda f: np.savez_compressed(f, **arrays), binary=True)
 
 
 def load(path: str | os.PathLike, config: EnvConfig | None = None, params: EnvParams | None = None) -> DemoSet:
@@ -271,11 +258,16 @@ def validate(demos: DemoSet, where: str = "demos") -> None:
     cfg = demos.metadata["env_config"]
     expected_hw = (cfg.get("obs_height"), cfg.get("obs_width"))
     if demos.frames.shape[1:] != expected_hw:
-        fail(f"array 'frames' must be (F, {expected_hw[0]}, {expected_hw[1]}) per metadata.env_config, got {demos.frames.shape}")
+        fail(
+            f"array 'frames' must be (F, {expected_hw[0]}, {expected_hw[1]}) per metadata.env_config, got {demos.frames.shape}"
+        )
     if not np.array_equal(demos.episode_ids, np.repeat(np.arange(e, dtype=np.int32), demos.lengths)):
         fail("'episode_ids' must number the episodes 0..E-1, contiguous and in order, matching 'lengths'")
     if n and (demos.actions.min() < 0 or demos.actions.max() > 4):
         fail(f"'actions' must be in [0, 4], got range [{demos.actions.min()}, {demos.actions.max()}]")
+    bad = np.flatnonzero(~np.isfinite(demos.rewards))
+    if bad.size:
+        fail(f"'rewards' must be finite, got {demos.rewards[bad[0]]} at transition {bad[0]} ({bad.size} in all)")
     ends = np.cumsum(demos.lengths) - 1
     done = demos.terminated | demos.truncated
     if not np.all(done[ends]) or int(done.sum()) != e:
@@ -311,7 +303,11 @@ def merge(sets: list[DemoSet]) -> DemoSet:
     first = sets[0]
     for i, other in enumerate(sets[1:], start=1):
         if other.metadata["env_config"] != first.metadata["env_config"]:
-            diff = [k for k in first.metadata["env_config"] if first.metadata["env_config"][k] != other.metadata["env_config"].get(k)]
+            diff = [
+                k
+                for k in first.metadata["env_config"]
+                if first.metadata["env_config"][k] != other.metadata["env_config"].get(k)
+            ]
             raise DemoFormatError(f"demo set {i} was recorded for another scenario (env_config differs in {diff})")
     cat = lambda name: np.concatenate([getattr(s, name) for s in sets])
     offsets = np.cumsum([0] + [s.num_episodes for s in sets[:-1]])

@@ -1,6 +1,6 @@
 """Keyboard recorder for human demonstrations (the paper's data collection).
 
-    python -m jaxlc.demos record --out demos/me.npz [--turn-based] [--append]
+    jaxlc demos record [--out demos] [--turn-based] [--append]     # demos/human.npz
 
 A pygame window shows the scene, the agent's BEV observation (scaled up) and a HUD.
 Keys as in the paper: W accelerate, S brake, A lane change left, D lane change right,
@@ -80,7 +80,7 @@ class Session:
 
     def act(self, action: int) -> bool:
         """Take one decision; returns True when it ended the episode (a new one starts)."""
-        self.obs, self.state, reward, terminated, truncated, info = self._step(self.key, self.state, action, self.params)
+        self.obs, self.state, reward, terminated, truncated, info = self._step(self.key, self.state, action, self.params)  # fmt: skip
         self.last_final_obs = self.obs  # the observation this decision led to (before any reset)
         ep = self.current
         ep.frames.append(np.asarray(self.obs[..., -1]))
@@ -202,7 +202,7 @@ def record(
                     continue
                 next_decision += period
                 held = pygame.key.get_pressed()
-                action = pressed if pressed is not None else next((a for k, a in mapping.items() if held[k]), actions.MAINTAIN)
+                action = pressed if pressed is not None else next((a for k, a in mapping.items() if held[k]), actions.MAINTAIN)  # fmt: skip
             session.act(action)
             _draw(pygame, screen, font, session, scale)
             pressed = None

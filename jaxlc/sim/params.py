@@ -30,7 +30,7 @@ KMH = 1.0 / 3.6  # m/s per km/h
 class EnvConfig:
     """Static sizes of the scenario. Changing any field recompiles."""
 
-    num_lanes: int = 4
+    num_lanes: int = 4  # lane 0 is the leftmost, num_lanes - 1 the shoulder lane (the goal)
     lane_width: float = 3.5  # m
     num_vehicles: int = 15  # surrounding vehicles (the ego is extra)
     vehicle_length: float = 4.5  # m, every vehicle
@@ -46,9 +46,9 @@ class EnvConfig:
     spawn_slots_per_lane: int = 16  # spawn positions are slots of the spawn window
     min_vehicles_per_lane: int = 2  # every lane gets at least this many vehicles
     render_width: int = 720  # pixels of the colour scene render
-    render_height: int = 160
+    render_height: int = 160  # pixels across it
     render_ahead: float = 80.0  # m of road shown ahead of the ego in the colour render
-    render_behind: float = 40.0
+    render_behind: float = 40.0  # m behind the ego
 
     @property
     def decision_period(self) -> float:
@@ -62,7 +62,7 @@ class EnvConfig:
     def shoulder_lane(self) -> int:
         return self.num_lanes - 1
 
-    def validate(self) -> "EnvConfig":
+    def validate(self) -> EnvConfig:
         """Raise ValueError naming the first inconsistent field."""
         positive_ints = (
             "num_lanes",
@@ -159,7 +159,7 @@ class EnvParams:
     # target lane in the BEV (its turn signal); 0 = the paper's BEV, which shows no intentions
 
     @classmethod
-    def default(cls) -> "EnvParams":
+    def default(cls) -> EnvParams:
         f = lambda v: jnp.asarray(v, jnp.float32)
         return cls(
             traffic_idm=IDMParams.create(),
@@ -195,7 +195,7 @@ class EnvParams:
             bev_signal_width=f(0.0),
         )
 
-    def validate(self, config: EnvConfig) -> "EnvParams":
+    def validate(self, config: EnvConfig) -> EnvParams:
         """Check concrete (not traced) values; raise ValueError naming the field."""
         leaves = jax.tree_util.tree_flatten_with_path(self)[0]
         for path, leaf in leaves:
@@ -223,7 +223,11 @@ class EnvParams:
 
         check("traffic_speed_min", self.traffic_speed_min > 0, "> 0")
         check("traffic_speed_max", self.traffic_speed_max >= self.traffic_speed_min, ">= traffic_speed_min")
-        check("traffic_initial_speed_jitter", (self.traffic_initial_speed_jitter >= 0) & (self.traffic_initial_speed_jitter < 1), "in [0, 1)")
+        check(
+            "traffic_initial_speed_jitter",
+            (self.traffic_initial_speed_jitter >= 0) & (self.traffic_initial_speed_jitter < 1),
+            "in [0, 1)",
+        )
         check("spawn_behind", self.spawn_behind >= 0, ">= 0")
         window = np.asarray(self.spawn_behind + self.spawn_ahead)
         slot = window / config.spawn_slots_per_lane
@@ -254,8 +258,21 @@ class EnvParams:
         )
         check("speed_step", self.speed_step > 0, "> 0")
         for name in ("ego_lane_change_duration", "traffic_lane_change_duration"):
-            check(name, getattr(self, name) >= config.decision_period, f">= one decision period ({config.decision_period} s)")
-        for name in ("pid_kp", "pid_kd", "max_lateral_accel", "mobil_safe_decel", "goal_distance", "success_lateral_tolerance", "success_heading_tolerance", "ttc_inverse_cap"):
+            check(
+                name,
+                getattr(self, name) >= config.decision_period,
+                f">= one decision period ({config.decision_period} s)",
+            )
+        for name in (
+            "pid_kp",
+            "pid_kd",
+            "max_lateral_accel",
+            "mobil_safe_decel",
+            "goal_distance",
+            "success_lateral_tolerance",
+            "success_heading_tolerance",
+            "ttc_inverse_cap",
+        ):
             check(name, getattr(self, name) > 0, "> 0")
         check("pid_ki", self.pid_ki >= 0, ">= 0")
         check("max_steps", self.max_steps >= 1, ">= 1")

@@ -9,12 +9,13 @@ demo_episodes   demonstration episodes the member may sample: 5, 20, 50 (the fir
                 episodes of one generated pool, so the smaller sets are subsets)
 sampling        uniform over demos + agent data (the paper's Algorithm 1), a fixed
                 demo share per batch (``ratio``), prioritized replay (DQfD)
-hyper           any traced D3QN hyperparameters (no defaults): arms separated by ";",
-                each a comma-separated list of field=value, e.g.
-                "config;gamma=0.95,lr_final_fraction=0.1" (a tuning sweep; the arm
-                "config" keeps the config's values); teacher.FIELD=value sets a field
-                of the expert that labels agent transitions (with teacher_margin_weight
-                > 0), e.g. "teacher_margin_weight=1,teacher.min_ttc=4"
+hyper           [hyper] and [teacher] overrides (no defaults): each arm a tuple of
+                ``section.key=value`` overrides in the --set syntax, e.g.
+                ("hyper.gamma=0.95", "hyper.lr_final_fraction=0.1") (a tuning sweep; the
+                empty arm, shown as "config", keeps the config's values). Each arm's
+                D3QN hyperparameters and labelling expert are those of the config with its
+                overrides (``Config.hyper_params``, ``Config.teacher_params``); the expert's
+                labels count only where an arm sets hyper.teacher_margin_weight itself.
 
 Every arm of a seed starts from the same network weights and plays the same first
 scenarios (member key = PRNGKey(seed)), so differences between arms are paired. The
@@ -37,16 +38,18 @@ import time
 
 import numpy as np
 
-from jaxlc.config import Config, write_text_atomic
+from jaxlc.config import Config, ConfigError, apply_overrides, parse_override
+from jaxlc.files import write_text
 from jaxlc.training.memory import check_fits
 from jaxlc.training.run import (
     RunError,
     evaluate_run,
+    load_demo_files,
     open_run_dir,
     prepare_demos,
     train_sweep,
 )
-from jaxlc.training.sweep import Variant
+from jaxlc.training.sweep import TRACED_SECTIONS, Variant
 
 STUDIES = ("demo_share", "demo_episodes", "sampling", "hyper")
 DEFAULT_VALUES = {
@@ -56,23 +59,28 @@ DEFAULT_VALUES = {
     "hyper": None,
 }
 SAMPLING = {
-    "uniform": dict(pool_share=True, alpha=0.0, beta=0.0),
-    "ratio": dict(pool_share=False, alpha=0.0, beta=0.0),
-    "prioritized": dict(pool_share=False),
+    "uniform": {"pool_share": True, "alpha": 0.0, "beta": 0.0},
+    "ratio": {"pool_share": False, "alpha": 0.0, "beta": 0.0},
+    "prioritized": {"pool_share": False},
 }
 STUDY_FILE = "study.json"
 
 
-def parse_values(study: str, text: str | None) -> tuple:
-    """``--values`` of a study ("0,0.1,0.5"), checked; None gives the defaults."""
+def check_study(study: str) -> str:
     if study not in STUDIES:
         raise RunError(f"unknown study {study!r}; choose one of {', '.join(STUDIES)}")
-    if text is None:
-        if DEFAULT_VALUES[study] is None:
-            raise RunError(f"the {study} study has no default arms: give --values")
-        return DEFAULT_VALUES[study]
+    return study
+
+
+def parse_values(study: str, text: str | None) -> tuple:
+    """``--values`` of a study other than hyper ("0,0.1,0.5"), checked; None gives the defaults."""
+    check_study(study)
     if study == "hyper":
-        return _parse_hyper_arms(text)
+        if text is not None:
+            raise RunError("--values is not for the hyper study: give each arm with --arm SECTION.KEY=VALUE [...]")
+        raise RunError("the hyper study has no default arms: give each with --arm SECTION.KEY=VALUE [...]")
+    if text is None:
+        return DEFAULT_VALUES[study]
     items = [v.strip() for v in text.split(",") if v.strip()]
     if not items:
         raise RunError(f"--values for {study}: give at least one value")
@@ -95,32 +103,57 @@ def parse_values(study: str, text: str | None) -> tuple:
     return values
 
 
-def _parse_hyper_arms(text: str) -> tuple[str, ...]:
-    """'gamma=0.9;gamma=0.95,learning_rate=1e-3' -> one normalised spec per arm."""
-    from jaxlc.agent.d3qn import D3QNHyper
-    from jaxlc.demos.expert import ExpertParams
-
-    fields = [f.name for f in dataclasses.fields(D3QNHyper)]
-    fields += [f"teacher.{f.name}" for f in dataclasses.fields(ExpertParams)]
-    arms = []
-    for arm in (a.strip() for a in text.split(";") if a.strip()):
-        if arm == "config":
-            arms.append(arm)
+def parse_arms(arms) -> tuple[tuple[str, ...], ...]:
+    """The hyper study's ``--arm`` token lists, checked and normalised: each arm a tuple of
+    ``section.key=value`` overrides of [hyper] or [teacher]; ``["config"]`` is the empty arm
+    (the config's own values)."""
+    if not arms:
+        raise RunError("the hyper study has no default arms: give each with --arm SECTION.KEY=VALUE [...] "
+                       "(--arm config: the config's own values)")  # fmt: skip
+    out = []
+    for tokens in arms:
+        if list(tokens) == ["config"]:
+            out.append(())
             continue
-        pairs = []
-        for item in (i.strip() for i in arm.split(",") if i.strip()):
-            name, _, value = item.partition("=")
-            if name.strip() not in fields:
-                raise RunError(f"--values for hyper: {name.strip()!r} is not a D3QN hyperparameter; "
-                               f"one of {', '.join(fields)}")  # fmt: skip
-            try:
-                pairs.append(f"{name.strip()}={float(value):g}")
-            except ValueError:
-                raise RunError(f"--values for hyper: {item!r} is not field=number") from None
-        arms.append(",".join(pairs))
-    if len(set(arms)) != len(arms):
-        raise RunError(f"--values for hyper: {arms} repeats an arm")
-    return tuple(arms)
+        if "config" in tokens:
+            raise RunError(f"--arm {' '.join(tokens)}: 'config' is an arm of its own (the config's values)")
+        arm = [_arm_token(token) for token in tokens]
+        keys = [t.split("=", 1)[0] for t in arm]
+        if len(set(keys)) != len(keys):
+            raise RunError(f"--arm {' '.join(arm)}: sets a key twice")
+        out.append(tuple(arm))
+    labels = [arm_label(a) for a in out]
+    if len(set(labels)) != len(labels):
+        raise RunError(f"--arm: {labels} repeats an arm")
+    return tuple(out)
+
+
+def _arm_token(token: str) -> str:
+    """One ``--arm`` override, checked (a key of a traced section) and without spaces around "=" and the key."""
+    section, key, _ = parse_override(token)  # a ConfigError unless section.key=value
+    if section not in TRACED_SECTIONS:
+        raise RunError(f"--arm {token}: only [hyper] and [teacher] keys can differ from arm to arm (they are "
+                       f"traced, and every arm runs in one program); set {section}.{key} for all arms with --set")  # fmt: skip
+    return f"{section}.{key}={token.split('=', 1)[1].strip()}"
+
+
+def arm_label(arm) -> str:
+    """A hyper arm's name in reports: its overrides joined, or "config" for none."""
+    return " ".join(arm) or "config"
+
+
+def check_arms(cfg: Config, arms) -> None:
+    """Every hyper arm applies to cfg (known keys, allowed values), before anything runs."""
+    for arm in arms:
+        try:
+            apply_overrides(cfg, arm)
+        except ConfigError as err:
+            raise RunError(f"--arm {arm_label(arm)}: {err}") from None
+
+
+def saved_values(study: str, values: list) -> tuple:
+    """A study's values as study.json holds them (lists) back as parse_values / parse_arms give them."""
+    return tuple(tuple(v) for v in values) if study == "hyper" else tuple(values)
 
 
 def study_arms(study: str, values: tuple) -> list[Variant]:
@@ -129,11 +162,7 @@ def study_arms(study: str, values: tuple) -> list[Variant]:
     if study == "demo_episodes":
         return [Variant(f"{n} episodes", demo_episodes=int(n)) for n in values]
     if study == "hyper":
-        pairs = lambda spec: [(k, float(x)) for k, x in (p.split("=") for p in spec.split(",") if "=" in p)]
-        split = lambda spec, teacher: tuple(
-            (k.removeprefix("teacher."), x) for k, x in pairs(spec) if k.startswith("teacher.") == teacher
-        )
-        return [Variant(v, d3qn=split(v, False), teacher=split(v, True)) for v in values]
+        return [Variant(arm_label(arm), overrides=tuple(arm)) for arm in values]
     return [Variant(v, **SAMPLING[v]) for v in values]
 
 
@@ -160,10 +189,10 @@ def _check_study(run_dir: str, study: dict, resume: bool) -> None:
     if resume:
         with open(path) as f:
             saved = json.load(f)
-        if saved != study:
+        if saved != json.loads(json.dumps(study)):  # tuples as the JSON lists they were saved as
             raise RunError(f"--resume {run_dir}: that directory holds the study {saved}, not {study}")
     else:
-        write_text_atomic(path, json.dumps(study, indent=2) + "\n")
+        write_text(path, json.dumps(study, indent=2) + "\n")
 
 
 def run_ablation(cfg: Config | None, study: str, run_dir: str, values: tuple | None = None,
@@ -172,19 +201,22 @@ def run_ablation(cfg: Config | None, study: str, run_dir: str, values: tuple | N
     if resume and cfg is None:
         with open(os.path.join(run_dir, STUDY_FILE)) as f:
             saved = json.load(f)
-        study, values = saved["study"], tuple(saved["values"])
+        study, values = saved["study"], saved_values(saved["study"], saved["values"])
     values = parse_values(study, None) if values is None else values
     arms = study_arms(study, values)
     if cfg is not None:
         cfg = study_config(cfg, study, values)
+        if study == "hyper":
+            check_arms(cfg, values)
         try:
             check_fits(cfg, num_arms=len(arms))
         except MemoryError as err:
             raise RunError(str(err)) from None
+    files = load_demo_files(cfg) if cfg is not None and not resume else None  # checked before the folder exists
     cfg = open_run_dir(cfg, run_dir, resume)
     _check_study(run_dir, {"study": study, "values": list(values)}, resume)
     t0 = time.time()
-    demos = prepare_demos(cfg, run_dir)
+    demos = prepare_demos(cfg, run_dir, files)
     demo_seconds = time.time() - t0
     sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume, arms)
     t1 = time.time()
@@ -251,13 +283,17 @@ def write_study_outputs(run_dir: str, cfg: Config, study: str, values, arm_resul
         "training": learning_summary(rows, names, list(cfg.seeds)),
         "timings_s": timings,
     }
-    write_text_atomic(os.path.join(run_dir, "ablation.json"), json.dumps(result, indent=2) + "\n")
+    write_text(os.path.join(run_dir, "ablation.json"), json.dumps(result, indent=2) + "\n")
     plot_curves(rows, names, list(cfg.seeds), os.path.join(run_dir, "curves.png"))
     plot_rates(arm_results, os.path.join(run_dir, "ablation.png"),
                f"ablation of {study}: d3qn_demo, {len(cfg.seeds)} seeds, {cfg.train.env_steps} env steps, "
                f"{cfg.eval.episodes} held-out episodes per arm")  # fmt: skip
     _write_report(run_dir, cfg, result)
     return result
+
+
+def _value_labels(study: str, values) -> list[str]:
+    return [arm_label(v) if study == "hyper" else str(v) for v in values]
 
 
 def _spread(arms: dict, key: str) -> float:
@@ -270,7 +306,7 @@ def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
     from jaxlc.training.report import margin_note, table
 
     lines = [
-        f"# Ablation `{result['study']}`: {', '.join(str(v) for v in result['values'])}",
+        f"# Ablation `{result['study']}`: {', '.join(_value_labels(result['study'], result['values']))}",
         "",
         (f"d3qn_demo, seeds {list(cfg.seeds)}, {cfg.train.env_steps} env steps per member, replay mode "
          f"`{cfg.replay.mode}`, all arms in one vmapped sweep (arms of one seed share their initial weights and "
@@ -284,7 +320,7 @@ def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
         "",
         "Per seed, held-out success % (collision %):",
         "",
-    ]
+    ]  # fmt: skip
     for arm, r in result["arms"].items():
         lines.append(f"- {arm}: " + ", ".join(f"seed {s}: {100 * v['success_rate']:.1f} ({100 * v['collision_rate']:.1f})"
                                               for s, v in r["per_seed"].items()))  # fmt: skip
@@ -295,7 +331,7 @@ def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
         "",
         "| arm | success, first quarter | collisions, first quarter | success, all | collisions, all |",
         "| --- | --- | --- | --- | --- |",
-    ]
+    ]  # fmt: skip
     pm = lambda d: f"{100 * d['mean']:.1f} +- {100 * d['std']:.1f}"
     for arm, t in result["training"].items():
         lines.append(f"| {arm} | {pm(t['success_first_quarter'])} | {pm(t['collision_first_quarter'])} "
@@ -310,4 +346,4 @@ def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
         "| --- | ---: |",
     ]
     lines += [f"| {k} | {v:.1f} |" for k, v in result["timings_s"].items()]
-    write_text_atomic(os.path.join(run_dir, "report.md"), "\n".join(lines) + "\n")
+    write_text(os.path.join(run_dir, "report.md"), "\n".join(lines) + "\n")

@@ -25,7 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlc.config import is_change_margin, write_text_atomic
+from jaxlc.config import is_change_margin
+from jaxlc.files import write_text
 from jaxlc.training import evaluation as ev
 from jaxlc.training.run import RunError, arms, load_trained
 
@@ -81,7 +82,7 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
         print(f"scenario seed: the run's held-out eval.seed {cfg.eval.seed} (choose a margin on other seeds)")
     eval_seeds = tuple(int(s) for s in eval_seeds)
     if not eval_seeds or len(set(eval_seeds)) != len(eval_seeds):
-        raise RunError(f"--seeds: {list(eval_seeds)}: expected one or more distinct scenario seeds")
+        raise RunError(f"--eval-seed: {list(eval_seeds)}: expected one or more distinct scenario seeds")
     per_seed = cfg.eval_episodes_per_seed if episodes is None else -(-episodes // len(cfg.seeds))
     idx = [i for i, (m, _) in enumerate(run.members) if m in methods]
     members = [run.members[i] for i in idx]
@@ -120,8 +121,8 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
         print(f"replacing the earlier caution.json, .md and .png in {out_dir}")
     text = report(result)
     plot_caution(result, os.path.join(out_dir, "caution.png"))  # first: the likeliest to fail
-    write_text_atomic(os.path.join(out_dir, "caution.json"), json.dumps(result, indent=2) + "\n")
-    write_text_atomic(os.path.join(out_dir, "caution.md"), text + "\n")
+    write_text(os.path.join(out_dir, "caution.json"), json.dumps(result, indent=2) + "\n")
+    write_text(os.path.join(out_dir, "caution.md"), text + "\n")
     return result
 
 

@@ -3,7 +3,9 @@
 A checkpoint holds every member's networks, optimiser, replay buffer, environment
 states, keys and counters, plus a small JSON of host-side counters, so a resumed run
 continues exactly where the saved one stood. orbax lists only finished checkpoints;
-``restore_latest`` additionally reports and skips one that cannot be read. A checkpoint
+``restore_latest`` additionally reports and skips one that cannot be read (and, resuming,
+moves it aside to ``<step>.damaged``, so that step can be saved again), and refuses when
+none can (rather than letting a resumed run start over on top of them). A checkpoint
 written before a replay-buffer field existed (``ADDED_BUFFER_FIELDS``) is restored with
 that field left out and then taken from the fresh state passed as ``like``.
 """
@@ -24,6 +26,10 @@ from jaxlc.replay import ReplayState
 # ReplayState fields newer than some checkpoints, and what an older checkpoint gets instead
 # (the value in ``like``, a fresh state): teacher_action -1, no teacher labels.
 ADDED_BUFFER_FIELDS = ("teacher_action",)
+
+
+class CheckpointError(RuntimeError):
+    """Checkpoints exist but none of them reads back into the state asked for."""
 
 
 def _abstract(tree):
@@ -59,22 +65,45 @@ class Checkpoints:
                 raise
             try:
                 state, meta = self._restore(step, older)
-            except Exception:
+            except Exception:  # noqa: BLE001 (orbax raises many kinds; report the first)
                 raise err from None
             print(f"note: checkpoint {step} in {self.directory} predates the replay fields "
                   f"{', '.join(ADDED_BUFFER_FIELDS)}; they start fresh", file=sys.stderr)  # fmt: skip
             return state.replace(buffer=like.buffer.replace(**state.buffer)), meta
 
-    def restore_latest(self, like: Any) -> tuple[int, Any, dict] | None:
-        """The newest checkpoint that reads back; None if there is none."""
-        for step in reversed(self.steps()):
+    def restore_latest(self, like: Any, set_aside: bool = False) -> tuple[int, Any, dict] | None:
+        """The newest checkpoint that reads back; None if there is none. With ``set_aside``,
+        newer ones that cannot be read are renamed ``<step>.damaged`` (kept, not deleted).
+        A CheckpointError when there are checkpoints but none reads back."""
+        steps, failed = self.steps(), []
+        for step in reversed(steps):
             try:
                 state, meta = self.restore(step, like)
-                return step, state, meta
-            except Exception as err:  # a damaged checkpoint: say so, try the one before
+            except Exception as err:  # noqa: BLE001 - a damaged checkpoint (of many kinds): say so, try the one before
                 print(f"warning: checkpoint {step} in {self.directory} cannot be read ({type(err).__name__}: "
                       f"{str(err)[:200]}); trying an older one", file=sys.stderr)  # fmt: skip
+                failed.append((step, err))
+                continue
+            if set_aside:
+                for bad, _ in failed:
+                    self._set_aside(bad)
+            return step, state, meta
+        if failed:
+            step, err = failed[0]
+            raise CheckpointError(f"none of the checkpoints {steps} in {self.directory} reads back into this run's "
+                                  f"state (newest, {step}: {type(err).__name__}: {str(err)[:160]}); was the run's "
+                                  "config.toml edited?")  # fmt: skip
         return None
+
+    def _set_aside(self, step: int) -> None:
+        source = os.path.join(self.directory, str(step))
+        target, n = f"{source}.damaged", 1
+        while os.path.exists(target):
+            n += 1
+            target = f"{source}.damaged-{n}"
+        os.rename(source, target)
+        print(f"note: moved the unreadable checkpoint {step} aside to {target}", file=sys.stderr)
+        self.manager.reload()
 
     def close(self) -> None:
         self.manager.close()

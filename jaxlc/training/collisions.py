@@ -1,4 +1,4 @@
-"""Where a trained run's collisions come from: ``python -m jaxlc.collisions RUN_DIR``.
+"""Where a trained run's collisions come from (``jaxlc analyse collisions RUN_DIR``).
 
     result = diagnose_collisions("runs/default")
 
@@ -19,7 +19,8 @@ learner got wrong, not a situation no driver could have handled.
 The first decision of an episode matters on its own: the observation then is one frame
 repeated (nothing in it moves), so the speeds of the vehicles in the target lane cannot
 be seen. Lane changes begun there are counted apart from later ones, with their
-collision rates. Writes collisions.json and collisions.md into the run directory.
+collision rates. Writes collisions.json and collisions.md into the run directory, or into
+``out_dir`` (a new or empty directory).
 """
 
 from __future__ import annotations
@@ -34,9 +35,9 @@ import numpy as np
 from flax import struct
 
 from jaxlc import actions
-from jaxlc.config import write_text_atomic
 from jaxlc.demos.expert import GAP_CHECKS, ExpertParams, expert_action, gap_checks
 from jaxlc.env import LaneChangeEnv
+from jaxlc.files import write_text
 from jaxlc.policies import Policy, make_policy
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EGO
@@ -140,7 +141,7 @@ def classify(trace: Trace) -> dict:
             # The state the ego's change was decided on is the record before its start (a
             # fresh scene at decision 1, where nobody is changing lanes).
             kinds["other vehicle already changing lanes when the ego began"] += bool(
-                start >= 1 and t.traffic_changing[s, start - 1, e, j])
+                start >= 1 and t.traffic_changing[s, start - 1, e, j])  # fmt: skip
             fatal_start.append(start)
             refused = start >= 0 and not expert_go[s, start, e]
             fatal_refused += int(refused)
@@ -169,13 +170,15 @@ def classify(trace: Trace) -> dict:
     }
 
 
-def diagnose_collisions(run_dir: str, episodes: int | None = None) -> dict:
+def diagnose_collisions(run_dir: str, episodes: int | None = None, out_dir: str | None = None) -> dict:
     """Classify every policy's held-out collisions: the scenarios of the run's eval.json,
-    or ``episodes`` per policy (split over the seeds) when given."""
-    from jaxlc.training.run import RunError, arms, bc_agent, load_trained
+    or ``episodes`` per policy (split over the seeds) when given. The outputs go to
+    ``out_dir`` (a new or empty directory) when given, else into the run directory."""
+    from jaxlc.training.run import RunError, arms, bc_agent, check_out_dir, load_trained
 
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
+    check_out_dir(out_dir)
     run = load_trained(run_dir)
     cfg = run.cfg
     env, params = cfg.make_env(), cfg.env_params()
@@ -203,8 +206,9 @@ def diagnose_collisions(run_dir: str, episodes: int | None = None) -> dict:
         trace = trace_networks(env, params, bc_agent(cfg), run.bc_params, seed_keys, per_seed, num_steps, expert)
         out["policies"]["bc"] = classify(trace)
     out["policies"]["expert"] = classify(trace_baseline(env, params, "expert", seed_keys, per_seed, num_steps, expert))
-    write_text_atomic(os.path.join(run_dir, "collisions.json"), json.dumps(out, indent=2) + "\n")
-    write_text_atomic(os.path.join(run_dir, "collisions.md"), collision_report(out) + "\n")
+    out_dir = out_dir or run_dir
+    write_text(os.path.join(out_dir, "collisions.json"), json.dumps(out, indent=2) + "\n")
+    write_text(os.path.join(out_dir, "collisions.md"), collision_report(out) + "\n")
     return out
 
 
@@ -214,7 +218,7 @@ def collision_table(result: dict) -> str:
         ("| policy | collisions / episodes | during own lane change | of those, change begun at decision 1 "
          "| changes begun at decision 1: collided | changes begun later: collided |"),
         "| --- | --- | --- | --- | --- | --- |",
-    ]
+    ]  # fmt: skip
     for name, r in result["policies"].items():
         first, later = r["changes_begun_at_first_decision"], r["changes_begun_later"]
         own = r["kinds"]["during own lane change"]
@@ -265,7 +269,7 @@ def collision_report(result: dict) -> str:
         ("| policy | hit a vehicle ahead | into / by a vehicle behind | that vehicle was changing lanes at the "
          "collision | that vehicle was changing lanes when the ego's change began |"),
         "| --- | --- | --- | --- | --- |",
-    ]
+    ]  # fmt: skip
     for name, r in result["policies"].items():
         k = r["kinds"]
         lines.append(f"| {name} | {k['hit a vehicle ahead']} | {k['hit by / into a vehicle behind']} "
@@ -283,5 +287,5 @@ def collision_report(result: dict) -> str:
          "the TTCs):"),
         "",
         failed_check_table(result),
-    ]
+    ]  # fmt: skip
     return "\n".join(lines)

@@ -1,7 +1,7 @@
 """Training across several processes (hosts) with ``jax.distributed``: one program.
 
-    python -m jaxlc.train --out /shared/runs/big --coordinator host0:1234 --num-processes 2 --process-id 0
-    python -m jaxlc.train --out /shared/runs/big --coordinator host0:1234 --num-processes 2 --process-id 1
+    jaxlc train --out /shared/runs/big --coordinator host0:1234 --num-processes 2 --process-id 0
+    jaxlc train --out /shared/runs/big --coordinator host0:1234 --num-processes 2 --process-id 1
 
 Every process runs the same host loop. The member axis is sharded over the devices of
 all processes (``jax.devices()`` is global after ``initialize``), so each process
@@ -57,4 +57,3 @@ def agree(ok: bool) -> bool:
     from jax.experimental import multihost_utils
 
     return bool(multihost_utils.broadcast_one_to_all(np.int32(ok)))
-

@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 
-from jaxlc.config import write_text_atomic
+from jaxlc.files import write_text
 
 COLUMNS = ("method", "seed", "episode", "return", "lateral_position", "collision", "success", "length", "env_steps")
 
@@ -37,7 +37,7 @@ def write_csv(path: str | os.PathLike, rows: list[dict]) -> None:
     writer.writeheader()
     for row in rows:
         writer.writerow({k: (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k]) for k in COLUMNS})
-    write_text_atomic(path, buf.getvalue())
+    write_text(path, buf.getvalue())
 
 
 def read_csv(path: str | os.PathLike) -> list[dict]:

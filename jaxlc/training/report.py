@@ -6,7 +6,8 @@ import os
 
 import numpy as np
 
-from jaxlc.config import Config, write_text_atomic
+from jaxlc.config import Config
+from jaxlc.files import write_text
 from jaxlc.stats import wilson
 from jaxlc.training.metrics import curves
 
@@ -167,8 +168,10 @@ def margin_note(margin: float) -> str:
     """The sentence a report adds when its Q-network policies were cautious (eval.change_margin > 0)."""
     if not margin:
         return ""
-    return (f" Decision-time caution: the Q-network methods take a lane-change action only where its Q-value "
-            f"beats the best decision in lane by {margin:g} (`eval.change_margin`; BC keeps its argmax).")
+    return (
+        f" Decision-time caution: the Q-network methods take a lane-change action only where its Q-value "
+        f"beats the best decision in lane by {margin:g} (`eval.change_margin`; BC keeps its argmax)."
+    )
 
 
 def plot_caution(result: dict, path: str) -> None:
@@ -239,18 +242,22 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
     lines = [
         f"# jaxlc run `{cfg.run.name}`",
         "",
-        (f"Methods {', '.join(cfg.run.methods)}; seeds {list(cfg.seeds)}; {t.env_steps} environment steps per "
-         f"D3QN member ({t.num_envs} environments each, batch {t.batch_size}, replay mode `{cfg.replay.mode}`, "
-         f"demo share {cfg.replay.demo_share} for d3qn_demo and d3qn_dagger); demonstrations: "
-         f"{evaluation.get('demos', {}).get('summary', 'none')}."),
+        (
+            f"Methods {', '.join(cfg.run.methods)}; seeds {list(cfg.seeds)}; {t.env_steps} environment steps per "
+            f"D3QN member ({t.num_envs} environments each, batch {t.batch_size}, replay mode `{cfg.replay.mode}`, "
+            f"demo share {cfg.replay.demo_share} for d3qn_demo and d3qn_dagger); demonstrations: "
+            f"{evaluation.get('demos', {}).get('summary', 'none')}."
+        ),
         "",
         "## Held-out evaluation (the paper's Table 3)",
         "",
-        (f"Greedy policies on {cfg.eval_episodes_per_seed} held-out episodes per seed (seed s of every policy plays the same "
-         "scenarios); rates pooled over seeds with 95 % Wilson intervals; traffic speed is the mean speed of the "
-         "surrounding vehicles, mean +- std over episodes. Reference policies: `maintain` never changes lane, "
-         "`random` is uniform over the 5 actions, `expert` is the scripted demonstrator (privileged state)."
-         + margin_note(evaluation.get("change_margin", 0.0))),
+        (
+            f"Greedy policies on {cfg.eval_episodes_per_seed} held-out episodes per seed (seed s of every policy plays the same "
+            "scenarios); rates pooled over seeds with 95 % Wilson intervals; traffic speed is the mean speed of the "
+            "surrounding vehicles, mean +- std over episodes. Reference policies: `maintain` never changes lane, "
+            "`random` is uniform over the 5 actions, `expert` is the scripted demonstrator (privileged state)."
+            + margin_note(evaluation.get("change_margin", 0.0))
+        ),
         "",
         table(evaluation),
         "",
@@ -268,5 +275,8 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
         ]  # fmt: skip
     lines += ["## Wall-clock time", "", "| stage | seconds |", "| --- | ---: |"]
     lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()]
-    lines += ["", "The resolved configuration is in `config.toml`; per-episode training metrics in `train_metrics.csv`."]
-    write_text_atomic(os.path.join(run_dir, "report.md"), "\n".join(lines) + "\n")
+    lines += [
+        "",
+        "The resolved configuration is in `config.toml`; per-episode training metrics in `train_metrics.csv`.",
+    ]
+    write_text(os.path.join(run_dir, "report.md"), "\n".join(lines) + "\n")

@@ -7,7 +7,8 @@ traffic (25 vehicles instead of 15: a different EnvConfig, so its own compiled
 evaluation) and slower or faster traffic (the IDM desired-speed range). Every policy of
 the run (its D3QN members, BC, and the expert as the reference) plays the same held-out
 scenarios of each condition. Writes robustness.json, robustness.png and
-robustness.md into the run directory; the run's own outputs are left as they are.
+robustness.md into the run directory, or into ``out_dir`` (a new or empty directory);
+the run's own outputs are left as they are.
 """
 
 from __future__ import annotations
@@ -17,8 +18,9 @@ import json
 import os
 import time
 
-from jaxlc.config import ConfigError, load_config, write_text_atomic
-from jaxlc.training.run import CONFIG_FILE, RunError, evaluate_run, load_trained
+from jaxlc.config import ConfigError, load_config
+from jaxlc.files import write_text
+from jaxlc.training.run import CONFIG_FILE, RunError, check_out_dir, evaluate_run, load_trained
 
 KMH = 1.0 / 3.6
 CONDITIONS: dict[str, tuple[str, ...]] = {
@@ -36,13 +38,16 @@ def condition_config(run_dir: str, overrides: tuple[str, ...]):
         raise RunError(f"robustness condition {list(overrides)}: {err}") from None
 
 
-def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: dict | None = None) -> dict:
+def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: dict | None = None,
+                        out_dir: str | None = None) -> dict:  # fmt: skip
     """Every policy of the run under every condition; ``episodes`` per policy (split
-    over the seeds, default eval.episodes)."""
+    over the seeds, default eval.episodes). The outputs go to ``out_dir`` (a new or
+    empty directory) when given, else into the run directory."""
     from jaxlc.training.report import plot_robustness
 
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
+    check_out_dir(out_dir)
     conditions = CONDITIONS if conditions is None else conditions
     run = load_trained(run_dir)
     result = {"episodes_per_seed": None, "eval_seed": run.cfg.eval.seed, "change_margin": run.cfg.eval.change_margin,
@@ -60,9 +65,10 @@ def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: d
             f"{m} {100 * r['success_rate']:.1f} % success / {100 * r['collision_rate']:.1f} % collisions"
             for m, r in {**out["methods"], **out["baselines"]}.items()
         ), flush=True)  # fmt: skip
-    write_text_atomic(os.path.join(run_dir, "robustness.json"), json.dumps(result, indent=2) + "\n")
-    plot_robustness(result, os.path.join(run_dir, "robustness.png"))
-    _write_report(run_dir, result)
+    out_dir = out_dir or run_dir
+    write_text(os.path.join(out_dir, "robustness.json"), json.dumps(result, indent=2) + "\n")
+    plot_robustness(result, os.path.join(out_dir, "robustness.png"))
+    _write_report(out_dir, result)
     return result
 
 
@@ -79,5 +85,5 @@ def _write_report(run_dir: str, result: dict) -> None:
         robustness_table(result),
         "",
         "![robustness](robustness.png)",
-    ]
-    write_text_atomic(os.path.join(run_dir, "robustness.md"), "\n".join(lines) + "\n")
+    ]  # fmt: skip
+    write_text(os.path.join(run_dir, "robustness.md"), "\n".join(lines) + "\n")

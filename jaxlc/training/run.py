@@ -25,12 +25,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlc.agent import bc as bc_lib
-from jaxlc.config import DEMO_METHODS, Config, dump_toml, dumps_toml, is_change_margin, load_config, write_text_atomic
+from jaxlc.config import (
+    DEMO_METHODS,
+    Config,
+    apply_overrides,
+    dump_toml,
+    is_change_margin,
+    load_config,
+    parse_override,
+    to_dict,
+)
 from jaxlc.demos import format as demo_format
 from jaxlc.demos.generate import generate_demos
+from jaxlc.files import write_text
 from jaxlc.training import evaluation as ev
 from jaxlc.training import hosts
-from jaxlc.training.checkpoint import Checkpoints, load_params, save_params
+from jaxlc.training.checkpoint import CheckpointError, Checkpoints, load_params, save_params
 from jaxlc.training.memory import check_fits
 from jaxlc.training.metrics import episode_rows, read_csv, write_csv
 from jaxlc.training.report import plot_curves, plot_trace, write_report
@@ -53,8 +63,23 @@ def _say(msg: str) -> None:
 
 
 # --- demonstrations --------------------------------------------------------------------------
-def prepare_demos(cfg: Config, run_dir: str) -> demo_format.DemoSet | None:
-    """The run's demonstrations, saved in the run directory (reloaded on resume)."""
+def load_demo_files(cfg: Config) -> demo_format.DemoSet | None:
+    """The merged ``demos.files`` (None without files, or without a method that learns
+    from demonstrations); a missing or bad file is a RunError naming it."""
+    if not cfg.demos.files or not (set(DEMO_METHODS) & set(cfg.run.methods)):
+        return None
+    env, params = cfg.make_env(), cfg.env_params()
+    try:
+        return demo_format.merge([demo_format.load(f, env.config, params) for f in cfg.demos.files])
+    except FileNotFoundError as err:
+        raise RunError(f"demo file {err.filename} does not exist") from None
+    except demo_format.DemoFormatError as err:
+        raise RunError(str(err)) from None
+
+
+def prepare_demos(cfg: Config, run_dir: str, files: demo_format.DemoSet | None = None) -> demo_format.DemoSet | None:
+    """The run's demonstrations, saved in the run directory (reloaded on resume):
+    ``files`` (the loaded ``demos.files``), or generated."""
     if not (set(DEMO_METHODS) & set(cfg.run.methods)):
         return None
     env, params = cfg.make_env(), cfg.env_params()
@@ -62,11 +87,11 @@ def prepare_demos(cfg: Config, run_dir: str) -> demo_format.DemoSet | None:
     if os.path.exists(path):
         return demo_format.load(path, env.config, params)
     if cfg.demos.files:
-        demos = demo_format.merge([demo_format.load(f, env.config, params) for f in cfg.demos.files])
+        demos = files if files is not None else load_demo_files(cfg)
     else:
         t0 = time.time()
         demos = generate_demos(env, params, jax.random.PRNGKey(cfg.demos.seed), cfg.demos.episodes,
-                               expert=cfg.demonstrator_params(), human_like=cfg.demos.source == "human_like")
+                               expert=cfg.demonstrator_params(), human_like=cfg.demos.source == "human_like")  # fmt: skip
         _say(f"generated {demos.num_episodes} {cfg.demos.source} demonstrations in {time.time() - t0:.1f} s")
     if cfg.demos.drop_collisions:
         demos = demos.without_collisions()
@@ -104,8 +129,17 @@ def train_bc_seeds(cfg: Config, demos) -> tuple:
     keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), 1) for s in cfg.seeds])
     b = cfg.bc
     params, _, accs = _train_bc_members(keys, obs, acts, jnp.float32(b.learning_rate), bc_agent(cfg), b.batch_size,
-                                        b.num_steps)  # fmt: skip
+                                        cfg.bc_steps)  # fmt: skip
     return params, np.asarray(accs[:, -100:].mean(axis=1))
+
+
+def load_bc(bc_dir: str, cfg: Config, demos):
+    """The saved BC networks; a RunError when they do not fit this config's network."""
+    try:
+        return load_params(bc_dir, _bc_like(cfg, demos))
+    except Exception as err:  # noqa: BLE001 - orbax raises many kinds for a mismatch or damage
+        raise RunError(f"{bc_dir} does not read back into this config's BC networks ({type(err).__name__}: "
+                       f"{str(err)[:160]}); was the run's {CONFIG_FILE} edited?") from None  # fmt: skip
 
 
 def _bc_like(cfg: Config, demos):
@@ -125,17 +159,54 @@ def open_run_dir(cfg: Config | None, run_dir: str, resume: bool) -> Config:
         if not os.path.exists(path):
             raise RunError(f"--resume {run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
         saved = load_config(path)
-        if cfg is not None and dumps_toml(cfg) != dumps_toml(saved):
-            raise RunError(f"--resume {run_dir}: that run holds another config than the one given; "
-                           f"resume without --config/--set, or use another --out")  # fmt: skip
-        return saved
+        if cfg is None or cfg == saved:
+            return saved
+        changed = config_changes(cfg, json.loads(json.dumps(to_dict(saved))))
+        refused = [k for k in changed if not k.startswith(RESUMABLE_CHANGES)]
+        if refused:
+            raise RunError(f"--resume {run_dir}: a resumed run keeps its config; {', '.join(refused)} would change "
+                           f"what it trains (only {', '.join(RESUMABLE_CHANGES)}* may change): train a new run")  # fmt: skip
+        dump_toml(cfg, path)
+        _say(f"resuming with {', '.join(changed)} changed")
+        return cfg
     if cfg is None:
         raise ValueError("a config is needed for a new run")
     if os.path.exists(path):
         raise RunError(f"{run_dir} already holds a run; pass --resume {run_dir} to continue it, or another --out")
-    os.makedirs(run_dir, exist_ok=True)
+    if os.path.exists(run_dir) and not os.path.isdir(run_dir):
+        raise RunError(f"--out {run_dir} is a file; name a new or empty folder for the run")
+    if os.path.isdir(run_dir) and os.listdir(run_dir):  # never write over files that are not a run's
+        raise RunError(f"--out {run_dir} holds files but no jaxlc run ({', '.join(sorted(os.listdir(run_dir))[:3])}"
+                       f"{', ...' if len(os.listdir(run_dir)) > 3 else ''}); name a new or empty folder")  # fmt: skip
+    try:
+        os.makedirs(run_dir, exist_ok=True)
+    except OSError as err:
+        raise RunError(f"--out {run_dir}: cannot create the folder ({err.strerror}: {err.filename})") from None
     dump_toml(cfg, path)
     return cfg
+
+
+# Keys a resumed run may change from the config its checkpoints were written with.
+RESUMABLE_CHANGES = ("train.checkpoint_every", "train.keep_checkpoints", "eval.")
+
+
+def config_changes(cfg: Config, saved: dict) -> list[str]:
+    """The ``section.key`` names where ``cfg`` differs from ``saved`` (a to_dict as JSON)."""
+    now = json.loads(json.dumps(to_dict(cfg)))  # tuples as lists, like the saved JSON
+    changed = [f"{name}.{key}" for name, table in now.items() for key, value in table.items()
+               if saved.get(name, {}).get(key) != value]  # fmt: skip
+    return changed + [f"{name}.{key}" for name, table in saved.items() for key in table if key not in now.get(name, {})]
+
+
+def check_unchanged(cfg: Config, saved: dict | None, run_dir: str) -> None:
+    """Refuse to resume when the run's config differs from the one its checkpoint was
+    written with (beyond ``RESUMABLE_CHANGES``): the result would be neither run."""
+    if saved is None:  # a checkpoint from before the config was saved with it
+        return
+    refused = [k for k in config_changes(cfg, saved) if not k.startswith(RESUMABLE_CHANGES)]
+    if refused:
+        raise RunError(f"--resume {run_dir}: its {CONFIG_FILE} differs from the config its checkpoints were written "
+                       f"with in {', '.join(refused)}; restore those values, or train a new run")  # fmt: skip
 
 
 def _open_run_dir_everywhere(cfg: Config | None, run_dir: str, resume: bool) -> Config:
@@ -179,9 +250,13 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     csv_path = os.path.join(run_dir, "train_metrics.csv")
     state = sweep.init()
     chunk_done, rows, elapsed = 0, [], 0.0
-    restored = ckpts.restore_latest(state) if resume else None
+    try:
+        restored = ckpts.restore_latest(state, set_aside=True) if resume else None
+    except CheckpointError as err:
+        raise RunError(f"--resume {run_dir}: {err}") from None
     if restored is not None:
         chunk_done, state, meta = restored
+        check_unchanged(cfg, meta.get("config"), run_dir)
         env_steps = int(meta["env_steps"])
         rows = [r for r in read_csv(csv_path) if r["env_steps"] <= env_steps] if os.path.exists(csv_path) else []
         elapsed = float(meta.get("seconds", 0.0))
@@ -195,7 +270,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
         if hosts.is_primary():
             write_csv(csv_path, rows)
         env_steps = int(hosts.to_host(state.env_steps)[0])
-        ckpts.save(done, state, {"env_steps": env_steps, "seconds": elapsed, "chunks": done})
+        ckpts.save(done, state, {"env_steps": env_steps, "seconds": elapsed, "chunks": done, "config": to_dict(cfg)})
 
     members = sweep.members
     t, n_chunks = cfg.train, cfg.num_chunks
@@ -295,7 +370,7 @@ def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict],
     from jaxlc import viz
 
     evaluation["timings_s"] = timings
-    write_text_atomic(os.path.join(run_dir, "eval.json"), json.dumps(evaluation, indent=2) + "\n")
+    write_text(os.path.join(run_dir, "eval.json"), json.dumps(evaluation, indent=2) + "\n")
     plot_curves(rows, list(cfg.run.methods), list(cfg.seeds), os.path.join(run_dir, "curves.png"),
                 bc_eval=evaluation["methods"].get("bc"))  # fmt: skip
     best = best_method(evaluation)
@@ -323,10 +398,11 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
             check_fits(cfg)
         except MemoryError as err:
             raise RunError(str(err)) from None
+    files = load_demo_files(cfg) if cfg is not None and not resume else None  # checked before the folder exists
     cfg = _open_run_dir_everywhere(cfg, run_dir, resume)
     timings = {}
     t0 = time.time()
-    demos = prepare_demos(cfg, run_dir)
+    demos = prepare_demos(cfg, run_dir, files)
     timings["demonstrations"] = time.time() - t0
 
     bc_params = None
@@ -334,11 +410,11 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
         t0 = time.time()
         bc_dir = os.path.join(run_dir, "checkpoints", "bc")
         if os.path.exists(bc_dir):
-            bc_params = load_params(bc_dir, _bc_like(cfg, demos))
+            bc_params = load_bc(bc_dir, cfg, demos)
         else:
             bc_params, acc = train_bc_seeds(cfg, demos)
             save_params(bc_dir, bc_params)
-            _say(f"behaviour cloning: {cfg.bc.num_steps} steps x {len(cfg.seeds)} seeds, training accuracy "
+            _say(f"behaviour cloning: {cfg.bc_steps} steps x {len(cfg.seeds)} seeds, training accuracy "
                  f"{', '.join(f'{a:.3f}' for a in acc)} ({time.time() - t0:.1f} s)")  # fmt: skip
         timings["behaviour cloning"] = time.time() - t0
 
@@ -378,11 +454,11 @@ def _study_arms(run_dir: str):
     path = os.path.join(run_dir, "study.json")
     if not os.path.exists(path):
         return None
-    from jaxlc.training.ablation import study_arms
+    from jaxlc.training.ablation import saved_values, study_arms
 
     with open(path) as f:
         study = json.load(f)
-    return study_arms(study["study"], tuple(study["values"]))
+    return study_arms(study["study"], saved_values(study["study"], study["values"]))
 
 
 def load_trained(run_dir: str) -> TrainedRun:
@@ -392,19 +468,23 @@ def load_trained(run_dir: str) -> TrainedRun:
         raise RunError(f"{run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
     cfg = load_config(path)
     demos_path = os.path.join(run_dir, "demos.npz")
-    demos = demo_format.load(demos_path, cfg.make_env().config, cfg.env_params()) if os.path.exists(demos_path) else None
+    demos = demo_format.load(demos_path, cfg.make_env().config, cfg.env_params()) if os.path.exists(demos_path) else None  # fmt: skip
     rl_params, members, rows = None, [], []
     if cfg.rl_methods:
         sweep = build_sweep(cfg, demos, _study_arms(run_dir))
         ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"), keep=cfg.train.keep_checkpoints)
-        restored = ckpts.restore_latest(sweep.init())
-        ckpts.close()
+        try:
+            restored = ckpts.restore_latest(sweep.init())
+        except CheckpointError as err:
+            raise RunError(f"{run_dir}: {err}") from None
+        finally:
+            ckpts.close()
         if restored is None:
             raise RunError(f"{run_dir}: no readable checkpoint in {ckpts.directory}")
         step, state, _ = restored
         if step < cfg.num_chunks:
             print(f"warning: the newest checkpoint is chunk {step} of {cfg.num_chunks}: the run did not finish; "
-                  f"evaluating it as it stands (resume it with python -m jaxlc.train --resume {run_dir})")  # fmt: skip
+                  f"evaluating it as it stands (resume it with jaxlc train --resume {run_dir})")  # fmt: skip
         rl_params, members = state.agent.params, sweep.members
         csv_path = os.path.join(run_dir, "train_metrics.csv")
         rows = read_csv(csv_path) if os.path.exists(csv_path) else []
@@ -413,23 +493,40 @@ def load_trained(run_dir: str) -> TrainedRun:
         bc_dir = os.path.join(run_dir, "checkpoints", "bc")
         if not os.path.exists(bc_dir):
             raise RunError(f"{run_dir}: the run lists bc but {bc_dir} is missing")
-        bc_params = load_params(bc_dir, _bc_like(cfg, demos))
+        bc_params = load_bc(bc_dir, cfg, demos)
     return TrainedRun(cfg, demos, rl_params, members, rows, bc_params)
 
 
+def check_out_dir(out_dir: str | None) -> None:
+    """An analysis's ``--out DIR`` must be a new or empty directory: it never overwrites an earlier result."""
+    if out_dir is not None and os.path.exists(out_dir) and not (os.path.isdir(out_dir) and not os.listdir(out_dir)):
+        raise RunError(f"--out {out_dir} exists and is not an empty directory; name a new or empty one")
+
+
+def check_eval_overrides(overrides) -> None:
+    """A re-evaluation may change [eval] only: the networks were trained with the rest."""
+    for text in overrides:
+        section, key, _ = parse_override(text)
+        if section != "eval":
+            raise RunError(f"--set {text}: a re-evaluation changes eval.* keys only (the networks were trained "
+                           f"with the run's {section}.{key}; train a new run to change it)")  # fmt: skip
+
+
 def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None,
-               out_dir: str | None = None, change_margin: float | None = None) -> dict:  # fmt: skip
+               out_dir: str | None = None, change_margin: float | None = None, overrides=()) -> dict:  # fmt: skip
     """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs, or
     write them to ``out_dir`` (a new or empty directory) and leave the run's untouched:
-    a validation evaluation on other scenarios then keeps the held-out one."""
+    a validation evaluation on other scenarios then keeps the held-out one. ``overrides``:
+    ``eval.key=value`` changes of the run's [eval] (``episodes``, ``eval_seed`` and
+    ``change_margin``, when given, are applied after them)."""
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     if change_margin is not None and not is_change_margin(change_margin):
         raise RunError(f"--change-margin must be a finite number >= 0, got {change_margin}")
-    if out_dir is not None and os.path.exists(out_dir) and not (os.path.isdir(out_dir) and not os.listdir(out_dir)):
-        raise RunError(f"--out {out_dir} exists and is not an empty directory; name a new or empty one")
+    check_out_dir(out_dir)
+    check_eval_overrides(overrides)
     run = load_trained(run_dir)
-    cfg = run.cfg
+    cfg = apply_overrides(run.cfg, overrides) if overrides else run.cfg
     if eval_seed is not None:
         cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, seed=eval_seed))
     if episodes is not None:

@@ -13,8 +13,8 @@ over them (``jaxlc.training.devices``): still one program.
 
 An ablation is the same sweep with ``Variant`` arms instead of methods: each arm is a
 d3qn_demo member with some ``MemberHyper`` fields changed (demo share, number of demo
-episodes, sampling, D3QN hyperparameters), ``members[i] = (arm name, seed)``, all arms
-in one program.
+episodes, sampling, or overrides of the traced [hyper] and [teacher] config sections),
+``members[i] = (arm name, seed)``, all arms in one program.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlc import replay
-from jaxlc.config import DEMO_METHODS, Config
+from jaxlc.config import DEMO_METHODS, Config, apply_overrides, parse_override
 from jaxlc.sim.params import EnvParams
 from jaxlc.training.devices import member_shardings
 from jaxlc.training.program import MemberHyper, MemberState, Program, StepLog, init_member, train_chunk
@@ -51,14 +51,19 @@ def make_program(cfg: Config, teacher: bool = False) -> Program:
     )  # fmt: skip
 
 
+# The config sections whose values are traced (one per member): an arm may change them.
+TRACED_SECTIONS = ("hyper", "teacher")
+
+
 @dataclasses.dataclass(frozen=True)
 class Variant:
     """One arm of an ablation: a d3qn_demo member with these changes.
 
     demo_share, alpha, beta: MemberHyper values; pool_share: sample uniformly over
     demos + agent data; demo_episodes: use only the first that many demo episodes;
-    d3qn: (field, value) pairs of D3QNHyper (gamma, learning_rate...); teacher: (field,
-    value) pairs of the labelling expert's ExpertParams (min_ttc, front_margin...)."""
+    overrides: ``section.key=value`` overrides of the traced sections (``TRACED_SECTIONS``:
+    [hyper], and [teacher], the expert that labels agent transitions), applied to the
+    config; the member's D3QNHyper and teacher come from the config so changed."""
 
     name: str
     demo_share: float | None = None
@@ -66,8 +71,21 @@ class Variant:
     demo_episodes: int | None = None
     alpha: float | None = None
     beta: float | None = None
-    d3qn: tuple[tuple[str, float], ...] = ()
-    teacher: tuple[tuple[str, float], ...] = ()
+    overrides: tuple[str, ...] = ()
+
+    def sets(self, key: str) -> bool:
+        """Whether one of the overrides sets ``section.key``."""
+        return any(".".join(parse_override(text)[:2]) == key for text in self.overrides)
+
+
+def arm_config(cfg: Config, variant: Variant) -> Config:
+    """cfg with the variant's overrides of the traced sections applied (validated)."""
+    for text in variant.overrides:
+        section, key, _ = parse_override(text)
+        if section not in TRACED_SECTIONS:
+            raise ValueError(f"variant {variant.name!r}: {section}.{key} is not in a traced section "
+                             f"({', '.join(TRACED_SECTIONS)}); it cannot differ between the members of one program")  # fmt: skip
+    return apply_overrides(cfg, variant.overrides) if variant.overrides else cfg
 
 
 def member_hyper(cfg: Config, method: str, demo_set=None, variant: Variant | None = None) -> MemberHyper:
@@ -82,22 +100,17 @@ def member_hyper(cfg: Config, method: str, demo_set=None, variant: Variant | Non
             raise ValueError(f"variant {v.name!r} asks for {v.demo_episodes} demo episodes; the run has {available}")
         demo_limit = int(demo_set.lengths[: v.demo_episodes].sum())
     pick = lambda value, default: default if value is None else value
-    d3qn_hyper = cfg.hyper_params()
-    if method != "d3qn_dagger":  # the teacher's labels are d3qn_dagger's alone
+    arm_cfg = arm_config(cfg, v)
+    d3qn_hyper = arm_cfg.hyper_params()  # the schedules' fractions as counts of this run
+    # The teacher's labels are d3qn_dagger's alone, unless an arm gives them a weight itself.
+    if method != "d3qn_dagger" and not v.sets("hyper.teacher_margin_weight"):
         d3qn_hyper = d3qn_hyper.replace(teacher_margin_weight=f(0.0))
-    teacher = cfg.teacher_params()
-    for what, changes, base in (("D3QNHyper", v.d3qn, d3qn_hyper), ("ExpertParams", v.teacher, teacher)):
-        unknown = [k for k, _ in changes if not hasattr(base, k)]
-        if unknown:
-            raise ValueError(f"variant {v.name!r}: {unknown} are not {what} fields")
-    d3qn_hyper = d3qn_hyper.replace(**{k: f(x) for k, x in v.d3qn})
-    teacher = teacher.replace(**{k: jnp.asarray(x, getattr(teacher, k).dtype) for k, x in v.teacher})
     return MemberHyper(
         d3qn=d3qn_hyper, demo_share=f(pick(v.demo_share, share)),
         pool_share=jnp.asarray(pick(v.pool_share, r.mode == "uniform"), jnp.bool_),
         demo_limit=jnp.asarray(demo_limit, jnp.int32), alpha=f(pick(v.alpha, r.alpha)), beta=f(pick(v.beta, r.beta)),
         eps_agent=f(r.eps_agent), eps_demo=f(r.eps_demo),
-        teacher=teacher,
+        teacher=arm_cfg.teacher_params(),
     )  # fmt: skip
 
 

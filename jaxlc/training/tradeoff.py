@@ -2,7 +2,7 @@
 
 A *setting* is one trained policy family (a method of a run, or an arm of a study) and
 the evaluations of it to pool: its held-out eval.json and, say, a validation one from
-``python -m jaxlc.evaluate RUN --seed S --out DIR``. Counts are pooled over the
+``jaxlc evaluate RUN --eval-seed S --out DIR``. Counts are pooled over the
 evaluations (collisions and successes out of all their episodes), with 95 % Wilson
 intervals, so two settings compare on every episode they were judged on.
 """
@@ -23,7 +23,7 @@ class TradeoffError(ValueError):
 @dataclass(frozen=True)
 class Setting:
     label: str
-    sources: tuple[str, ...]  # "DIR:KEY" of each pooled evaluation
+    sources: tuple[str, ...]  # "RUN_DIR:METHOD" of each pooled evaluation
     episodes: int
     collisions: int
     successes: int
@@ -53,22 +53,31 @@ def _entries(run_dir: str) -> dict:
     raise TradeoffError(f"{run_dir!r} has neither eval.json nor ablation.json")
 
 
-def read_setting(spec: str) -> Setting:
-    """``LABEL=DIR[:KEY][,DIR[:KEY]...]``; KEY is a method or arm name, by default
-    d3qn_demo where the directory has it, or its only entry."""
-    label, sep, sources = spec.partition("=")
-    if not sep or not label.strip() or not sources.strip():
-        raise TradeoffError(f"setting {spec!r} must look like LABEL=DIR[:KEY][,DIR[:KEY]...]")
+def split_source(source: str) -> tuple[str, str]:
+    """``RUN_DIR[:METHOD]`` -> (RUN_DIR, METHOD or ""); a directory whose name holds ":" stays whole."""
+    run_dir, sep, key = source.rpartition(":")
+    if not sep or os.path.isdir(source):
+        return source, ""
+    return run_dir, key
+
+
+def read_setting(label: str, sources) -> Setting:
+    """A setting named ``label``, pooled over ``sources``, each ``RUN_DIR[:METHOD]``; METHOD
+    is a method or arm name, by default d3qn_demo where the directory has it, or its only entry."""
+    if not label.strip():
+        raise TradeoffError("--setting: the label (its first value) is empty")
+    if not sources:
+        raise TradeoffError(f"--setting {label}: name at least one RUN_DIR[:METHOD] after the label")
     episodes = collisions = successes = 0
     used = []
-    for source in sources.split(","):
-        run_dir, _, key = source.strip().partition(":")
+    for source in sources:
+        run_dir, key = split_source(source.strip())
         entries = _entries(run_dir)
         if not key:
             key = "d3qn_demo" if "d3qn_demo" in entries else (next(iter(entries)) if len(entries) == 1 else "")
         if key not in entries:
             raise TradeoffError(f"{run_dir!r}: no policy {key!r} to read; it has {sorted(entries)} "
-                                "(name one as DIR:KEY)")  # fmt: skip
+                                "(name one as RUN_DIR:METHOD)")  # fmt: skip
         e = entries[key]
         try:
             n = int(e["episodes"])

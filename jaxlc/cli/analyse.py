@@ -1,0 +1,163 @@
+"""``jaxlc analyse``: analyses of trained runs (caution, collisions, robustness) and of
+several runs together (tradeoff); none retrains."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+from jaxlc.cli.common import add_episodes_flag, add_out_flag, comma_list, numbers
+
+HELP = "analyses of trained runs: caution, collisions, robustness, tradeoff"
+EXAMPLES = """examples:
+  jaxlc analyse caution runs/default --margins 0,0.05,0.1 --eval-seed 6000000,7000000
+  jaxlc analyse collisions runs/default
+  jaxlc analyse tradeoff --setting demos runs/default --setting BC runs/default:bc
+"""
+
+CAUTION = """Decision-time caution on a trained run: its Q-networks, without retraining, take a lane-change
+action only where its Q-value beats the best decision in lane by the margin (and that
+decision otherwise); every margin plays the same scenarios. Pick a margin on scenario seeds
+other than the held-out eval.seed (9000000 by default), then confirm it there (--eval-seed
+9000000) or with `jaxlc evaluate RUN_DIR --change-margin M --out DIR`. --ensemble mean,unanimous
+adds each method's seed networks deciding together, as one policy on the same scenarios: the
+argmax of their mean Q, with the margin on the mean ("mean"), or a lane change only where
+every network leads with it by the margin ("unanimous"). Writes caution.json, caution.md and
+caution.png."""
+CAUTION_EXAMPLES = """examples:
+  jaxlc analyse caution runs/default --margins 0,0.05,0.1,0.2 --eval-seed 6000000,7000000 --methods d3qn_demo
+  jaxlc analyse caution runs/default --margins 0,0.1 --ensemble mean,unanimous --out caution
+"""
+COLLISIONS = """Where a trained run's collisions come from: every policy replays the held-out scenarios of the
+run's eval.json, and each collision is classified (during the ego's own lane change or not,
+the decision that change began at, the vehicle hit ahead or behind, whether the scripted
+expert would have begun that change). Writes collisions.json and collisions.md."""
+COLLISIONS_EXAMPLES = """examples:
+  jaxlc analyse collisions runs/default
+  jaxlc analyse collisions runs/default --episodes 200 --out collisions
+"""
+ROBUSTNESS = """A trained run on scenarios it was not trained on, without retraining: denser traffic (25
+vehicles) and slower or faster traffic. Writes robustness.json, robustness.png and
+robustness.md."""
+ROBUSTNESS_EXAMPLES = """examples:
+  jaxlc analyse robustness runs/default
+  jaxlc analyse robustness runs/default --episodes 600 --out robustness
+"""
+TRADEOFF = """Compare trained settings on the safety / success plane. Each --setting is a LABEL and one or
+more RUN_DIR[:METHOD]: the eval.json (or a study's ablation.json) of each RUN_DIR, for the
+method or arm METHOD (default d3qn_demo, or the directory's only one), pooled. Prints a
+markdown table and writes it (tradeoff.md) with the figure (tradeoff.png)."""
+TRADEOFF_EXAMPLES = """examples:
+  jaxlc analyse tradeoff --setting "D3QN + demos" runs/default validation --setting BC runs/default:bc
+  jaxlc analyse tradeoff --setting "share 0.5" "runs/ablate-demo_share:share 0.5" --out figures
+"""
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("analyse", help=HELP, description=HELP, epilog=EXAMPLES)
+    analyses = p.add_subparsers(dest="analysis", required=True, metavar="ANALYSIS")
+    add_caution(analyses)
+    add_collisions(analyses)
+    add_robustness(analyses)
+    add_tradeoff(analyses)
+
+
+def _run_dir(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (jaxlc train or jaxlc ablate)")
+
+
+# --- caution ---------------------------------------------------------------------------------
+def add_caution(sub) -> None:
+    p = sub.add_parser("caution", help="a run's Q-networks under several decision-time change margins",
+                       description=CAUTION, epilog=CAUTION_EXAMPLES)  # fmt: skip
+    _run_dir(p)
+    p.add_argument("--margins", required=True, type=numbers(float, "--margins"), metavar="M1,M2,...",
+                   help="comma-separated change margins (Q-value units; 0 is the plain argmax)")  # fmt: skip
+    p.add_argument("--eval-seed", default=None, type=numbers(int, "--eval-seed"), metavar="S1,S2,...",
+                   help="comma-separated scenario seeds, pooled (default: the run's held-out eval.seed)")  # fmt: skip
+    p.add_argument("--methods", default=None, metavar="a,b", help="Q-network methods (default: all of the run's)")
+    add_episodes_flag(p, "episodes per method and scenario seed, split over its seeds (default: eval.episodes)")
+    p.add_argument("--ensemble", default="", metavar="mean,unanimous",
+                   help="comma-separated rules: also each method's seed networks deciding together")  # fmt: skip
+    add_out_flag(p, "caution.json, caution.md and caution.png", default_text="RUN_DIR")
+    p.set_defaults(func=caution)
+
+
+def caution(args: argparse.Namespace) -> int:
+    from jaxlc.training.caution import caution_curve, table
+
+    t0 = time.time()
+    result = caution_curve(args.run_dir, args.margins, args.eval_seed, comma_list(args.methods), args.episodes,
+                           args.out, comma_list(args.ensemble))  # fmt: skip
+    print(table(result))
+    print(f"\n{time.time() - t0:.0f} s; report: {os.path.join(args.out or args.run_dir, 'caution.md')}")
+    return 0
+
+
+# --- collisions ------------------------------------------------------------------------------
+def add_collisions(sub) -> None:
+    p = sub.add_parser("collisions", help="classify a run's held-out collisions", description=COLLISIONS,
+                       epilog=COLLISIONS_EXAMPLES)  # fmt: skip
+    _run_dir(p)
+    add_episodes_flag(p, "held-out episodes per policy, split over its seeds (default: those of eval.json)")
+    add_out_flag(p, "collisions.json and collisions.md, a new or empty one", default_text="RUN_DIR")
+    p.set_defaults(func=collisions)
+
+
+def collisions(args: argparse.Namespace) -> int:
+    from jaxlc.training.collisions import collision_table, diagnose_collisions, expert_table, failed_check_table
+
+    t0 = time.time()
+    result = diagnose_collisions(args.run_dir, args.episodes, args.out)
+    print("\n\n".join([collision_table(result), expert_table(result), failed_check_table(result)]))
+    print(f"\n{time.time() - t0:.0f} s; report: {os.path.join(args.out or args.run_dir, 'collisions.md')}")
+    return 0
+
+
+# --- robustness ------------------------------------------------------------------------------
+def add_robustness(sub) -> None:
+    p = sub.add_parser("robustness", help="a run's policies in denser, slower and faster traffic",
+                       description=ROBUSTNESS, epilog=ROBUSTNESS_EXAMPLES)  # fmt: skip
+    _run_dir(p)
+    add_episodes_flag(p, "held-out episodes per policy and condition, split over its seeds (default: eval.episodes)")
+    add_out_flag(p, "robustness.json, robustness.png and robustness.md, a new or empty one", default_text="RUN_DIR")
+    p.set_defaults(func=robustness)
+
+
+def robustness(args: argparse.Namespace) -> int:
+    from jaxlc.training.report import robustness_table
+    from jaxlc.training.robustness import evaluate_robustness
+
+    t0 = time.time()
+    result = evaluate_robustness(args.run_dir, args.episodes, out_dir=args.out)
+    print(robustness_table(result))
+    print(f"\n{time.time() - t0:.0f} s; report: {os.path.join(args.out or args.run_dir, 'robustness.md')}")
+    return 0
+
+
+# --- tradeoff --------------------------------------------------------------------------------
+def add_tradeoff(sub) -> None:
+    p = sub.add_parser("tradeoff", help="several runs' settings on the safety / success plane",
+                       description=TRADEOFF, epilog=TRADEOFF_EXAMPLES)  # fmt: skip
+    p.add_argument("--setting", dest="settings", action="append", nargs="+", required=True,
+                   metavar=("LABEL", "RUN_DIR[:METHOD]"),
+                   help="a label, then the evaluations to pool (repeatable: one per setting)")  # fmt: skip
+    add_out_flag(p, "tradeoff.png and tradeoff.md", default=".")
+    p.add_argument("--title", default="held-out collision and success rates", metavar="T", help="the figure's title")
+    p.set_defaults(func=tradeoff)
+
+
+def tradeoff(args: argparse.Namespace) -> int:
+    from jaxlc.files import write_text
+    from jaxlc.training.report import plot_tradeoff
+    from jaxlc.training.tradeoff import read_setting, table
+
+    settings = [read_setting(label, sources) for label, *sources in args.settings]
+    text = table(settings)
+    print(text)
+    os.makedirs(args.out, exist_ok=True)
+    write_text(os.path.join(args.out, "tradeoff.md"), text + "\n")
+    plot_tradeoff(settings, os.path.join(args.out, "tradeoff.png"), args.title)
+    print(f"\ntable and figure: {os.path.join(args.out, 'tradeoff.md')}, {os.path.join(args.out, 'tradeoff.png')}")
+    return 0

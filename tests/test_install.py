@@ -1,0 +1,40 @@
+"""A non-editable install works from any directory: the console script, the built-in
+configs (package data) and the main command, with nothing read from the source tree."""
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.mark.slow
+def test_a_non_editable_install_runs_from_another_directory(tmp_path):
+    source = tmp_path / "source"  # a copy, so the build leaves nothing in the checkout
+    shutil.copytree(os.path.join(ROOT, "jaxlc"), source / "jaxlc", ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(os.path.join(ROOT, name), source / name)
+    venv = tmp_path / "venv"  # the dependencies come from this interpreter's site-packages
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
+    python, jaxlc = str(venv / "bin" / "python"), str(venv / "bin" / "jaxlc")
+    install = [python, "-m", "pip", "install", "-q", "--no-deps", str(source)]
+    subprocess.run(install, check=True, capture_output=True)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+
+    def run(*args):
+        done = subprocess.run(args, cwd=elsewhere, env=env, capture_output=True, text=True, timeout=900, check=False)
+        assert done.returncode == 0, done.stderr[-3000:]
+        return done.stdout
+
+    where = run(python, "-c", "import jaxlc; print(jaxlc.__file__)")
+    assert where.startswith(str(venv)), where
+    assert "train" in run(jaxlc, "--help")
+    with open(os.path.join(ROOT, "jaxlc", "configs", "default.toml")) as f:
+        assert run(jaxlc, "config") == f.read()  # --print-config of the default is configs/default.toml
+    run(python, "-m", "jaxlc.train", "--config", "smoke", "--out", "run")
+    assert (elsewhere / "run" / "eval.json").is_file() and (elsewhere / "run" / "report.md").is_file()
