@@ -205,8 +205,8 @@ def _fake_demos(cfg: Config):
 # --- report ----------------------------------------------------------------------------------
 def markdown(results: dict) -> str:
     m = results["machine"]
-    lines = [f"# jaxlc benchmark suite: {m['device']} ({m['backend']}), {m['cpu_count']} CPUs, jax {m['jax']}, "
-             f"{m['date']}", ""]  # fmt: skip
+    lines = [(f"# jaxlc benchmark suite: {m['device']} ({m['backend']}), {m['cpu_count']} CPUs, jax {m['jax']}, "
+              f"{m['date']}"), ""]  # fmt: skip
     fmt = lambda s, d=0: f"{s['median']:,.{d}f} | {s['min']:,.{d}f} | {s['max']:,.{d}f}"
     peer = {p["num_workers"]: p["steps_per_s_median"] for p in results.get("peer") or []}
     if "env" in results:
@@ -232,9 +232,9 @@ def markdown(results: dict) -> str:
     if "update" in results:
         u = results["update"]
         lines += ["## D3QN update (the CPU convolution trap)", "",
-                  f"conv `{u['impl']}` (what `auto` picks here), batch {u['batch']}: alone "
-                  f"{u['alone_updates_per_s']:.1f} updates/s, inside lax.scan {u['scan_updates_per_s']:.1f} "
-                  f"({u['scan_updates_per_s'] / u['alone_updates_per_s']:.2f}x)", ""]  # fmt: skip
+                  (f"conv `{u['impl']}` (what `auto` picks here), batch {u['batch']}: alone "
+                   f"{u['alone_updates_per_s']:.1f} updates/s, inside lax.scan {u['scan_updates_per_s']:.1f} "
+                   f"({u['scan_updates_per_s'] / u['alone_updates_per_s']:.2f}x)"), ""]  # fmt: skip
     if "train" in results:
         lines += ["## Training program (default config)", "",
                   "| setting | env steps/s (median) | min | max | member-updates/s (median) | compile s |",
@@ -256,12 +256,12 @@ def markdown(results: dict) -> str:
         t = results["ttr"]
         if t["reached"]:
             r = t["reached"]
-            lines += ["## Time to result", "", f"d3qn_demo (1 seed, default config) first reached {100 * t['target_success']:.0f} % "
+            lines += ["## Time to result", "", (f"d3qn_demo (1 seed, default config) first reached {100 * t['target_success']:.0f} % "
                       f"success on {t['eval_episodes']} held-out episodes after {r['wall_s']:.0f} s "
-                      f"({r['env_steps']:,} env steps, compiling and evaluations included).", ""]  # fmt: skip
+                      f"({r['env_steps']:,} env steps, compiling and evaluations included)."), ""]  # fmt: skip
         else:
-            lines += ["## Time to result", "", f"d3qn_demo did not reach {100 * t['target_success']:.0f} % within "
-                      f"{t['max_env_steps']:,} env steps (best {max([h['success'] for h in t['history']] or [0]):.2f}).", ""]  # fmt: skip
+            lines += ["## Time to result", "", (f"d3qn_demo did not reach {100 * t['target_success']:.0f} % within "
+                      f"{t['max_env_steps']:,} env steps (best {max([h['success'] for h in t['history']] or [0]):.2f})."), ""]  # fmt: skip
     if "memory" in results:
         lines += ["## Training program memory", "", "| config | members | state GiB | replay GiB | peak estimate GiB |",
                   "| --- | ---: | ---: | ---: | ---: |"]  # fmt: skip

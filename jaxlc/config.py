@@ -556,17 +556,16 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | tu
 
 def apply_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Config:
     """``cfg`` with ``section.key=value`` overrides applied, validated."""
-    data = {
-        name: {k: list(v) if isinstance(v, tuple) else v for k, v in table.items()}
-        for name, table in to_dict(cfg).items()
-    }  # tuples as TOML's lists, which from_dict reads
+    data = to_dict(cfg)
     for text in overrides:
         _set(data, text)
     return from_dict(data)
 
 
 def to_dict(cfg: Config) -> dict:
-    out = {name: dataclasses.asdict(getattr(cfg, name)) for name in SECTIONS}
+    """The config as the nested dict TOML (and JSON) give: tuples as lists; ``from_dict`` reads it back."""
+    out = {name: {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(getattr(cfg, name)).items()}
+           for name in SECTIONS}  # fmt: skip
     out["scenario"] = dict(cfg.scenario)
     return out
 

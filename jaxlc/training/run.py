@@ -161,7 +161,7 @@ def open_run_dir(cfg: Config | None, run_dir: str, resume: bool) -> Config:
         saved = load_config(path)
         if cfg is None or cfg == saved:
             return saved
-        changed = config_changes(cfg, json.loads(json.dumps(to_dict(saved))))
+        changed = config_changes(cfg, to_dict(saved))
         refused = [k for k in changed if not k.startswith(RESUMABLE_CHANGES)]
         if refused:
             raise RunError(f"--resume {run_dir}: a resumed run keeps its config; {', '.join(refused)} would change "
@@ -191,8 +191,8 @@ RESUMABLE_CHANGES = ("train.checkpoint_every", "train.keep_checkpoints", "eval."
 
 
 def config_changes(cfg: Config, saved: dict) -> list[str]:
-    """The ``section.key`` names where ``cfg`` differs from ``saved`` (a to_dict as JSON)."""
-    now = json.loads(json.dumps(to_dict(cfg)))  # tuples as lists, like the saved JSON
+    """The ``section.key`` names where ``cfg`` differs from ``saved`` (a ``to_dict``, as saved in JSON)."""
+    now = to_dict(cfg)
     changed = [f"{name}.{key}" for name, table in now.items() for key, value in table.items()
                if saved.get(name, {}).get(key) != value]  # fmt: skip
     return changed + [f"{name}.{key}" for name, table in saved.items() for key in table if key not in now.get(name, {})]
