@@ -234,6 +234,52 @@ def test_a_sweep_that_cannot_fit_is_refused_before_anything_runs(tmp_path, capsy
     assert not out.exists()  # refused before the run directory was made
 
 
+def test_no_room_for_the_first_checkpoint_is_refused_before_anything_runs(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("jaxlc.training.memory.free_bytes", lambda path: 1000)
+    out = tmp_path / "small-disk"
+    assert jaxlc(["train", "--config", SMOKE, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "free on its disk" in err and "first checkpoint" in err
+    assert not out.exists()
+
+
+def test_a_full_disk_stops_the_run_with_its_last_checkpoint_and_resume_finishes_it(smoke_run, tmp_path, capsys,
+                                                                                   monkeypatch):
+    """The newest checkpoint's save fails as orbax fails on a full disk (a tmpfs run is
+    described in the robustness issue's note): one line with the --resume command, the
+    older checkpoint intact, and that command then ends like the uninterrupted run."""
+    run_dir = str(tmp_path / "full")
+    shutil.copytree(smoke_run, run_dir)
+    ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"))
+    older, newest = ckpts.steps()
+    ckpts.close()
+    shutil.rmtree(os.path.join(run_dir, "checkpoints", str(newest)))
+    os.remove(os.path.join(run_dir, "eval.json"))
+    import orbax.checkpoint as ocp
+
+    save = ocp.CheckpointManager.save
+
+    def save_into_a_full_disk(self, step, *args, **kwargs):  # what orbax raises on a full disk
+        if step == newest:
+            try:
+                raise OSError(28, "No space left on device")
+            except OSError as err:
+                raise ValueError("RESOURCE_EXHAUSTED: Error writing local file: No space left on device") from err
+        return save(self, step, *args, **kwargs)
+
+    monkeypatch.setattr(ocp.CheckpointManager, "save", save_into_a_full_disk)
+    assert jaxlc(["train", "--resume", run_dir]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"checkpoint {newest}" in err and f"jaxlc train --resume {run_dir}" in err
+    assert Checkpoints(os.path.join(run_dir, "checkpoints")).steps() == [older]
+    assert not os.path.exists(os.path.join(run_dir, "eval.json"))
+    monkeypatch.setattr(ocp.CheckpointManager, "save", save)
+    assert jaxlc(["train", "--resume", run_dir]) == 0
+    csv_name = "train_metrics.csv"
+    assert read_csv(os.path.join(run_dir, csv_name)) == read_csv(os.path.join(smoke_run, csv_name))
+
+
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
     run_dir = str(tmp_path / "nan")
     # Adam steps of size 1e30 overflow the network at once: the loss becomes inf / nan.

@@ -15,6 +15,7 @@ from jaxlc.cli.common import (
     fresh_run_dir,
     print_config,
     saved_config,
+    stopped,
 )
 
 HELP = "an ablation study of d3qn_demo, as one vmapped sweep"
@@ -78,6 +79,17 @@ def saved_study(args: argparse.Namespace) -> str:
     return args.resume or args.report
 
 
+def _continuable(study, run_dir: str):
+    """``study()``'s result, or the exit status after Ctrl-C or a full disk (with how to continue)."""
+    try:
+        return study()
+    except (KeyboardInterrupt, OSError) as err:
+        code = stopped(err, f"jaxlc ablate --resume {run_dir}")
+        if code is None:
+            raise
+        return code
+
+
 def main(args: argparse.Namespace) -> int:
     from jaxlc.training.ablation import check_arms, rewrite_outputs, run_ablation, study_config
     from jaxlc.training.report import table
@@ -87,7 +99,10 @@ def main(args: argparse.Namespace) -> int:
         run_dir = saved_study(args)
         if args.print_config:
             return print_config(saved_config(run_dir, "--resume" if args.resume else "--report"))
-        result = rewrite_outputs(run_dir) if args.report else run_ablation(None, None, run_dir, resume=True)
+        if args.report:
+            result = rewrite_outputs(run_dir)
+        else:
+            result = _continuable(lambda: run_ablation(None, None, run_dir, resume=True), run_dir)
     else:
         study, values = study_and_values(args)
         cfg = config_from_args(args, [f"run.seeds={args.seeds}"] if args.seeds is not None else [])
@@ -97,7 +112,9 @@ def main(args: argparse.Namespace) -> int:
                 check_arms(cfg, values)
             return print_config(cfg)
         run_dir = args.out or fresh_run_dir(os.path.join("runs", f"ablate-{study}"))
-        result = run_ablation(cfg, study, run_dir, values)
+        result = _continuable(lambda: run_ablation(cfg, study, run_dir, values), run_dir)
+    if isinstance(result, int):
+        return result
     print(table({"methods": result["arms"]}))
     print(f"\n{result['study']}: success spread {100 * result['spread_success']:.1f} points, collision spread "
           f"{100 * result['spread_collision']:.1f} points; {time.time() - t0:.0f} s; report: "

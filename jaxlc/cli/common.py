@@ -43,6 +43,20 @@ def fail(err: BaseException | str) -> int:
     return 2
 
 
+def stopped(err: BaseException, resume_command: str) -> int | None:
+    """The exit status for a long command stopped by Ctrl-C (130) or a full disk (2), after
+    saying how to continue (the last finished checkpoint is intact); None for other errors."""
+    from jaxlc.files import is_disk_full
+
+    if isinstance(err, KeyboardInterrupt):
+        print(f"\ninterrupted; continue from the last checkpoint with: {resume_command}", file=sys.stderr)
+        return 130
+    if isinstance(err, OSError) and is_disk_full(err):
+        print(f"error: {err}; free some space there, then continue with: {resume_command}", file=sys.stderr)
+        return 2
+    return None
+
+
 def non_finite_error() -> type[BaseException]:
     from jaxlc.training.run import NonFiniteError
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
 from jaxlc.cli.common import (
@@ -17,6 +16,7 @@ from jaxlc.cli.common import (
     fresh_run_dir,
     print_config,
     saved_config,
+    stopped,
 )
 
 HELP = "train, evaluate and report a sweep (the main job)"
@@ -114,9 +114,11 @@ def main(args: argparse.Namespace) -> int:
     t0 = time.time()
     try:
         evaluation = run_experiment(cfg, run_dir, resume=args.resume is not None)  # a NonFiniteError exits with 3
-    except KeyboardInterrupt:  # checkpoints are written aside and renamed: the last finished one is intact
-        print(f"\ninterrupted; continue from the last checkpoint with: jaxlc train --resume {run_dir}", file=sys.stderr)
-        return 130
+    except (KeyboardInterrupt, OSError) as err:  # checkpoints are written aside and renamed: the last one is intact
+        code = stopped(err, f"jaxlc train --resume {run_dir}")
+        if code is None:
+            raise
+        return code
     from jaxlc.training import hosts
     from jaxlc.training.report import table
 

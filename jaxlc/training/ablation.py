@@ -34,13 +34,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 import time
 
 import numpy as np
 
 from jaxlc.config import Config, ConfigError, apply_overrides, parse_override
 from jaxlc.files import write_text
-from jaxlc.training.memory import check_fits
+from jaxlc.training.memory import check_disk, check_fits
 from jaxlc.training.run import (
     RunError,
     evaluate_run,
@@ -210,8 +211,11 @@ def run_ablation(cfg: Config | None, study: str, run_dir: str, values: tuple | N
             check_arms(cfg, values)
         try:
             check_fits(cfg, num_arms=len(arms))
+            warning = check_disk(cfg, run_dir, num_arms=len(arms))
         except MemoryError as err:
             raise RunError(str(err)) from None
+        if warning:
+            print(warning, file=sys.stderr)
     files = load_demo_files(cfg) if cfg is not None and not resume else None  # checked before the folder exists
     cfg = open_run_dir(cfg, run_dir, resume)
     _check_study(run_dir, {"study": study, "values": list(values)}, resume)

@@ -13,6 +13,7 @@ that field left out and then taken from the fresh state passed as ``like``.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 import sys
 from typing import Any
@@ -21,6 +22,7 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
+from jaxlc.files import DiskFullError, is_disk_full
 from jaxlc.replay import ReplayState
 
 # ReplayState fields newer than some checkpoints, and what an older checkpoint gets instead
@@ -30,6 +32,20 @@ ADDED_BUFFER_FIELDS = ("teacher_action",)
 
 class CheckpointError(RuntimeError):
     """Checkpoints exist but none of them reads back into the state asked for."""
+
+
+class _DropDiskFullReports(logging.Filter):
+    """orbax's worker threads log a full disk with their tracebacks before ``save`` raises
+    it; the DiskFullError that ``save`` raises says it once."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not is_disk_full(Exception(record.getMessage())) and not (
+            record.exc_info and is_disk_full(record.exc_info[1])
+        )
+
+
+for _name in ("absl", "asyncio"):
+    logging.getLogger(_name).addFilter(_DropDiskFullReports())
 
 
 def _abstract(tree):
@@ -43,9 +59,15 @@ class Checkpoints:
         self.manager = ocp.CheckpointManager(self.directory, options=options)
 
     def save(self, step: int, state: Any, meta: dict) -> None:
+        """Checkpoint ``step``; a full disk is a DiskFullError (the older checkpoints stay intact)."""
         args = ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta))
-        self.manager.save(step, args=args, force=True)
-        self.manager.wait_until_finished()
+        try:
+            self.manager.save(step, args=args, force=True)
+            self.manager.wait_until_finished()
+        except Exception as err:
+            if is_disk_full(err):
+                raise DiskFullError(f"no space left on the device to write checkpoint {step} in {self.directory}") from None
+            raise
 
     def steps(self) -> list[int]:
         self.manager.reload()
@@ -123,8 +145,13 @@ def save_params(directory: str | os.PathLike, params: Any) -> None:
     """A standalone parameter tree (e.g. the BC networks), atomically, as host arrays (so
     that every process of a multi-process run can save the copy it holds)."""
     path = os.path.abspath(directory)
-    with ocp.StandardCheckpointer() as ckpt:
-        ckpt.save(path, jax.tree.map(np.asarray, params), force=True)
+    try:
+        with ocp.StandardCheckpointer() as ckpt:
+            ckpt.save(path, jax.tree.map(np.asarray, params), force=True)
+    except Exception as err:
+        if is_disk_full(err):
+            raise DiskFullError(f"no space left on the device to write {path}") from None
+        raise
 
 
 def load_params(directory: str | os.PathLike, like: Any) -> Any:

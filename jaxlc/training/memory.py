@@ -1,8 +1,9 @@
-"""How much device memory a sweep needs, known from shapes alone (nothing is allocated).
+"""How much device memory and disk a sweep needs, known from shapes alone (nothing is allocated).
 
 ``check_fits`` runs before anything is compiled: a config whose training state cannot
 fit the device is refused with the figures and what to lower, instead of failing deep
-inside XLA (or swapping a CPU machine to a halt).
+inside XLA (or swapping a CPU machine to a halt). ``check_disk`` runs before the run
+directory is created: no room for the first checkpoint is refused the same way.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlc.config import DEMO_METHODS
+from jaxlc.files import free_bytes
 
 GiB = 2**30
 
@@ -89,3 +91,32 @@ def check_fits(cfg, headroom: float = 1.5, limit_bytes: int | None = None, num_a
             f"replay.capacity, run.seeds, run.methods or train.num_envs"
         )
     return figures
+
+
+def _size(n: float) -> str:
+    return f"{n / GiB:.1f} GiB" if n >= GiB else f"{n / 2**20:.1f} MiB"
+
+
+def check_disk(cfg, run_dir: str, num_arms: int | None = None, free: int | None = None) -> str | None:
+    """Refuse (MemoryError) when the disk of ``run_dir`` has no room for the first
+    checkpoint (the state without its replay buffer, which starts empty); return a warning
+    when it may not hold ``train.keep_checkpoints`` + 1 full ones (their uncompressed size,
+    an upper bound: orbax compresses), else None. ``free``: bytes, instead of measuring."""
+    need = config_state_bytes(cfg, num_arms)
+    if need["members"] == 0:
+        return None
+    free = free_bytes(run_dir) if free is None else free
+    first, full = need["state"] - need["replay"], need["state"]
+    if free < first:
+        raise MemoryError(
+            f"{os.path.abspath(run_dir)}: {_size(free)} free on its disk, but the first checkpoint needs about "
+            f"{_size(first)} (and later ones up to {_size(full)} each); free some space or choose another --out"
+        )
+    kept = cfg.train.keep_checkpoints + 1  # the newest is written before the oldest is deleted
+    if free < kept * full:
+        return (
+            f"note: {_size(free)} free for {run_dir}; its {kept} checkpoints may take up to {_size(kept * full)} "
+            "(uncompressed). If the disk fills, the run stops with its last checkpoint intact, to be continued "
+            "with --resume"
+        )
+    return None

@@ -7,7 +7,7 @@ import os
 import numpy as np
 
 from jaxlc.config import Config
-from jaxlc.files import write_text
+from jaxlc.files import atomic_write, write_text
 from jaxlc.stats import wilson
 from jaxlc.training.metrics import curves
 
@@ -32,10 +32,7 @@ def _pyplot():
 
 
 def _save(fig, path: str) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    tmp = os.path.join(folder, "." + os.path.basename(path) + ".tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"), binary=True)
 
 
 def plot_curves(rows: list[dict], methods: list[str], seeds: list[int], path: str, window: int = 20,

@@ -41,7 +41,7 @@ from jaxlc.files import write_text
 from jaxlc.training import evaluation as ev
 from jaxlc.training import hosts
 from jaxlc.training.checkpoint import CheckpointError, Checkpoints, load_params, save_params
-from jaxlc.training.memory import check_fits
+from jaxlc.training.memory import check_disk, check_fits
 from jaxlc.training.metrics import episode_rows, read_csv, write_csv
 from jaxlc.training.report import plot_curves, plot_trace, write_report
 from jaxlc.training.sweep import build_sweep
@@ -396,8 +396,11 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
     if cfg is not None and cfg.rl_methods:
         try:  # before anything is written or compiled
             check_fits(cfg)
+            warning = check_disk(cfg, run_dir)
         except MemoryError as err:
             raise RunError(str(err)) from None
+        if warning and hosts.is_primary():
+            print(warning, file=sys.stderr)
     files = load_demo_files(cfg) if cfg is not None and not resume else None  # checked before the folder exists
     cfg = _open_run_dir_everywhere(cfg, run_dir, resume)
     timings = {}
