@@ -16,9 +16,9 @@ import jax
 import numpy as np
 
 from jaxlc import LaneChangeEnv
-from jaxlc.policies import POLICIES, make_policy
-from jaxlc.rollout import episode_outcomes
-from jaxlc.stats import wilson
+from jaxlc.evaluation.policies import POLICIES, make_policy
+from jaxlc.evaluation.rollout import episode_outcomes
+from jaxlc.evaluation.stats import wilson
 
 
 def rate(flags: np.ndarray) -> str:

@@ -41,8 +41,8 @@ from benchmarks.env_throughput import RESULTS_DIR, machine_info, summary
 from jaxlc import LaneChangeEnv
 from jaxlc.agent.networks import resolve_conv_impl
 from jaxlc.config import Config, load_config
+from jaxlc.evaluation import heldout as ev
 from jaxlc.files import write_text
-from jaxlc.training import evaluation as ev
 from jaxlc.training.memory import tree_bytes
 from jaxlc.training.sweep import build_sweep, init_members, run_members
 

@@ -383,7 +383,7 @@ def _validate(cfg: Config) -> None:
         _need(getattr(cfg.teacher, name) >= 0, f"teacher.{name}", ">= 0", getattr(cfg.teacher, name))
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
     _need(is_change_margin(e.change_margin), "eval.change_margin", "a finite number >= 0", e.change_margin)
-    from jaxlc.policies import POLICIES
+    from jaxlc.evaluation.policies import POLICIES
 
     for name in e.baselines:
         _need(name in POLICIES, "eval.baselines", f"names from {sorted(POLICIES)}", name)

@@ -14,8 +14,8 @@ from PIL import Image, ImageDraw
 
 from jaxlc import actions
 from jaxlc.env import LaneChangeEnv
+from jaxlc.evaluation.policies import Policy, make_policy
 from jaxlc.files import atomic_write
-from jaxlc.policies import Policy, make_policy
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EGO, EnvState
 
@@ -33,7 +33,7 @@ def run_episode(
 ) -> EpisodeFrames:
     """Play one episode on the host, one jitted decision at a time (viewer speed is fine).
 
-    ``policy``: a name from ``jaxlc.policies`` or any ``policy(key, obs, state, params)``.
+    ``policy``: a name from ``jaxlc.evaluation.policies`` or any ``policy(key, obs, state, params)``.
     The episode's scenario comes from ``key`` if given, else from ``jax.random.key(seed)``."""
     params = env.default_params if params is None else params
     policy = make_policy(policy, env) if isinstance(policy, str) else policy

@@ -12,17 +12,20 @@ import pytest
 from conftest import ego_start_lateral, prefer_lane_right
 from PIL import Image
 
+from jaxlc.analysis.ablation import parse_arms, parse_values, study_config
+from jaxlc.analysis.caution import caution_curve
+from jaxlc.analysis.robustness import evaluate_robustness
 from jaxlc.cli import main as jaxlc
 from jaxlc.config import ConfigError, load_config
 from jaxlc.demos import format as demo_format
-from jaxlc.training import evaluation as ev
-from jaxlc.training.ablation import parse_arms, parse_values, study_arms, study_config
-from jaxlc.training.caution import caution_curve
-from jaxlc.training.evaluation import cautious_argmax, ensemble_argmax
+from jaxlc.errors import RunError
+from jaxlc.evaluation import heldout as ev
+from jaxlc.evaluation.decisions import cautious_argmax, ensemble_argmax
 from jaxlc.training.metrics import read_csv
-from jaxlc.training.robustness import evaluate_robustness
-from jaxlc.training.run import RunError, load_trained, reevaluate
+from jaxlc.training.results import reevaluate
+from jaxlc.training.studies import study_arms
 from jaxlc.training.sweep import Variant, build_sweep
+from jaxlc.training.trained import load_trained
 
 SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
 
@@ -164,7 +167,7 @@ def test_collision_diagnosis_of_a_study_replays_its_evaluation(study_run, tmp_pa
     """jaxlc analyse collisions on a study directory: one policy per arm, on the scenarios
     the study evaluated (so the same collision counts as its ablation.json); --out DIR
     gets the outputs and the study directory none."""
-    from jaxlc.training.collisions import diagnose_collisions
+    from jaxlc.analysis.collisions import diagnose_collisions
 
     with open(os.path.join(study_run, "ablation.json")) as f:
         arms = json.load(f)["arms"]
@@ -248,8 +251,8 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
 
 @pytest.mark.slow
 def test_a_network_that_leads_with_a_change_keeps_to_its_lane_under_a_larger_margin(study_run):
+    from jaxlc.analysis.collisions import trace_networks
     from jaxlc.demos.expert import ExpertParams
-    from jaxlc.training.collisions import trace_networks
 
     run = load_trained(study_run)
     cfg = run.cfg

@@ -4,10 +4,10 @@ must agree with the evaluation's own outcomes."""
 import jax
 import numpy as np
 
+from jaxlc.analysis.collisions import Trace, classify, trace_baseline
 from jaxlc.demos.expert import ExpertParams
-from jaxlc.policies import always_right_policy
-from jaxlc.rollout import episode_outcomes
-from jaxlc.training.collisions import Trace, classify, trace_baseline
+from jaxlc.evaluation.policies import always_right_policy
+from jaxlc.evaluation.rollout import episode_outcomes
 
 
 def _trace(changing, collision, dx, traffic_changing=None, expert_go=None, expert_fails=None):

@@ -5,8 +5,8 @@ import pytest
 
 from jaxlc import actions
 from jaxlc.demos.expert import ExpertParams, expert_action
-from jaxlc.policies import make_policy
-from jaxlc.rollout import episode_outcomes
+from jaxlc.evaluation.policies import make_policy
+from jaxlc.evaluation.rollout import episode_outcomes
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,8 @@
 import jax
 import numpy as np
 
-from jaxlc.policies import POLICIES, always_right_policy, maintain_policy
-from jaxlc.rollout import episode_outcomes
+from jaxlc.evaluation.policies import POLICIES, always_right_policy, maintain_policy
+from jaxlc.evaluation.rollout import episode_outcomes
 
 
 def test_episode_outcomes_count_each_episode_once(env, params):

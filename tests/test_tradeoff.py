@@ -2,8 +2,8 @@ import json
 
 import pytest
 
+from jaxlc.analysis.tradeoff import TradeoffError, read_setting
 from jaxlc.cli import main as jaxlc
-from jaxlc.training.tradeoff import TradeoffError, read_setting
 
 
 def _write(folder, name, field, entries):

@@ -16,9 +16,10 @@ from PIL import Image
 from jaxlc.cli import main as jaxlc
 from jaxlc.cli.common import fresh_run_dir
 from jaxlc.config import load_config
+from jaxlc.errors import RunError
 from jaxlc.training.checkpoint import Checkpoints
 from jaxlc.training.metrics import COLUMNS, read_csv
-from jaxlc.training.run import RunError, run_experiment
+from jaxlc.training.pipeline import run_experiment
 from jaxlc.training.sweep import build_sweep
 
 SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
@@ -178,8 +179,9 @@ def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
 def test_a_change_margin_is_recorded_and_leaves_bc_alone(smoke_run, tmp_path):
     run_dir = str(tmp_path / "copy")
     shutil.copytree(smoke_run, run_dir)
-    from jaxlc.training.collisions import diagnose_collisions
-    from jaxlc.training.run import evaluate_run, load_trained, reevaluate
+    from jaxlc.analysis.collisions import diagnose_collisions
+    from jaxlc.training.results import evaluate_run, reevaluate
+    from jaxlc.training.trained import load_trained
 
     plain = reevaluate(run_dir, episodes=3, out_dir=str(tmp_path / "plain"))  # the shapes of the tests above
     plain_bc = diagnose_collisions(run_dir, episodes=3)["policies"]["bc"]

@@ -18,7 +18,7 @@ from jaxlc.cli.common import (
 )
 
 HELP = "an ablation study of d3qn_demo, as one vmapped sweep"
-DESCRIPTION = """Ablations of d3qn_demo, each study's arms x seeds as one vmapped sweep (jaxlc/training/ablation.py):
+DESCRIPTION = """Ablations of d3qn_demo, each study's arms x seeds as one vmapped sweep (jaxlc/analysis/ablation.py):
 demo_share (0, 0.1, 0.25, 0.5), demo_episodes (5, 20, 50) and sampling (uniform, ratio,
 prioritized) take --values; hyper takes its arms as --arm, each one or more [hyper] / [teacher]
 overrides in the --set syntax (--arm config: the config's own values). Writes config.toml,
@@ -51,7 +51,7 @@ def add_parser(sub) -> None:
 
 def study_and_values(args: argparse.Namespace) -> tuple[str, tuple]:
     """The study and its arms' values: --values for every study but hyper, --arm for hyper."""
-    from jaxlc.training.ablation import check_study, parse_arms, parse_values
+    from jaxlc.analysis.ablation import check_study, parse_arms, parse_values
 
     if not args.study:
         raise CliError("name a study (demo_share, demo_episodes, sampling or hyper), or --resume DIR / --report DIR")
@@ -79,7 +79,7 @@ def saved_study(args: argparse.Namespace) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from jaxlc.training.ablation import check_arms, rewrite_outputs, run_ablation, study_config
+    from jaxlc.analysis.ablation import check_arms, rewrite_outputs, run_ablation, study_config
     from jaxlc.training.report import table
 
     t0 = time.time()

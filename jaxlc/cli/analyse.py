@@ -85,7 +85,7 @@ def add_caution(sub) -> None:
 
 
 def caution(args: argparse.Namespace) -> int:
-    from jaxlc.training.caution import caution_curve, table
+    from jaxlc.analysis.caution import caution_curve, table
 
     t0 = time.time()
     result = caution_curve(args.run_dir, args.margins, args.eval_seed, comma_list(args.methods), args.episodes,
@@ -106,7 +106,7 @@ def add_collisions(sub) -> None:
 
 
 def collisions(args: argparse.Namespace) -> int:
-    from jaxlc.training.collisions import collision_table, diagnose_collisions, expert_table, failed_check_table
+    from jaxlc.analysis.collisions import collision_table, diagnose_collisions, expert_table, failed_check_table
 
     t0 = time.time()
     result = diagnose_collisions(args.run_dir, args.episodes, args.out)
@@ -126,8 +126,8 @@ def add_robustness(sub) -> None:
 
 
 def robustness(args: argparse.Namespace) -> int:
-    from jaxlc.training.report import robustness_table
-    from jaxlc.training.robustness import evaluate_robustness
+    from jaxlc.analysis.figures import robustness_table
+    from jaxlc.analysis.robustness import evaluate_robustness
 
     t0 = time.time()
     result = evaluate_robustness(args.run_dir, args.episodes, out_dir=args.out)
@@ -149,9 +149,9 @@ def add_tradeoff(sub) -> None:
 
 
 def tradeoff(args: argparse.Namespace) -> int:
+    from jaxlc.analysis.figures import plot_tradeoff
+    from jaxlc.analysis.tradeoff import read_setting, table
     from jaxlc.files import write_text
-    from jaxlc.training.report import plot_tradeoff
-    from jaxlc.training.tradeoff import read_setting, table
 
     settings = [read_setting(label, sources) for label, *sources in args.settings]
     text = table(settings)

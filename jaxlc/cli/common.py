@@ -12,6 +12,8 @@ import argparse
 import os
 import sys
 
+from jaxlc.errors import NonFiniteError, RunError
+
 
 class CliError(ValueError):
     """A command line that cannot be run as given; the message names the flag."""
@@ -29,11 +31,11 @@ class Parser(argparse.ArgumentParser):
 
 
 def user_errors() -> tuple[type[BaseException], ...]:
-    """The exceptions that mean a bad input (imported when one is raised: --help stays light)."""
+    """The exceptions that mean a bad input (those of modules --help need not load are
+    imported when one is raised: --help stays light)."""
+    from jaxlc.analysis.tradeoff import TradeoffError
     from jaxlc.config import ConfigError
     from jaxlc.demos.format import DemoFormatError
-    from jaxlc.training.run import RunError
-    from jaxlc.training.tradeoff import TradeoffError
 
     return (CliError, ConfigError, RunError, TradeoffError, DemoFormatError, OSError)
 
@@ -43,12 +45,6 @@ def fail(err: BaseException | str) -> int:
     return 2
 
 
-def non_finite_error() -> type[BaseException]:
-    from jaxlc.training.run import NonFiniteError
-
-    return NonFiniteError
-
-
 def run(command, args: argparse.Namespace) -> int:
     """``command(args)``, with a bad input reported as one line and exit status 2 (a loss
     that became NaN or Inf, not a bad input: exit status 3)."""
@@ -56,7 +52,7 @@ def run(command, args: argparse.Namespace) -> int:
         return command(args)
     except user_errors() as err:  # the except clauses are evaluated only when something was raised
         return fail(err)
-    except non_finite_error() as err:
+    except NonFiniteError as err:
         fail(err)
         return 3
     except KeyboardInterrupt:
@@ -121,7 +117,7 @@ def config_from_args(args: argparse.Namespace, extra: list[str] = ()):
 def saved_config(run_dir: str, flag: str):
     """The config a run directory holds (its config.toml)."""
     from jaxlc.config import load_config
-    from jaxlc.training.run import CONFIG_FILE
+    from jaxlc.training.rundir import CONFIG_FILE
 
     path = os.path.join(run_dir, CONFIG_FILE)
     if not os.path.exists(path):

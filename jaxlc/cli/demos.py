@@ -94,7 +94,7 @@ def generate(args: argparse.Namespace) -> int:
     def progress(done):
         print(f"  {done}/{d.episodes} episodes ({time.perf_counter() - t0:.1f} s)", flush=True)
 
-    # As jaxlc.training.run.prepare_demos generates them: the same key, demonstrator and scenario.
+    # As jaxlc.training.pipeline.prepare_demos generates them: the same key, demonstrator and scenario.
     demos = generate_demos(env, params, jax.random.PRNGKey(d.seed), d.episodes, expert=cfg.demonstrator_params(),
                            human_like=d.source == "human_like", progress=progress)  # fmt: skip
     demo_format.save(demos, path)

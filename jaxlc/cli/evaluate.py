@@ -37,7 +37,7 @@ def add_parser(sub) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from jaxlc.training.report import table
-    from jaxlc.training.run import reevaluate
+    from jaxlc.training.results import reevaluate
 
     t0 = time.time()
     evaluation = reevaluate(args.run_dir, args.episodes, args.eval_seed, args.out, args.change_margin,

@@ -98,7 +98,7 @@ def start_processes(args: argparse.Namespace) -> None:
 def main(args: argparse.Namespace) -> int:
     if args.print_config:
         return print_config(resumed_config(args) if args.resume else resolve_config(args))
-    from jaxlc.training.run import run_experiment
+    from jaxlc.training.pipeline import run_experiment
 
     start_processes(args)
     if args.resume is not None:

@@ -8,7 +8,7 @@ import os
 from jaxlc.cli.common import CliError, add_out_flag
 
 HELP = "one episode of a policy as a GIF"
-DESCRIPTION = """Writes a GIF of one episode of a reference policy (jaxlc.policies) on the default scenario:
+DESCRIPTION = """Writes a GIF of one episode of a reference policy (jaxlc.evaluation.policies) on the default scenario:
 the colour scene on top, the agent's newest BEV frame (scaled up) and a HUD below; one frame
 per decision (0.5 s), played in real time at the default --fps 2. Writes
 DIR/episode_<policy>_<scenario seed>.gif."""
@@ -19,7 +19,7 @@ EXAMPLES = """examples:
 
 
 def add_parser(sub) -> None:
-    from jaxlc.policies import POLICIES
+    from jaxlc.evaluation.policies import POLICIES
 
     p = sub.add_parser("viz", help=HELP, description=DESCRIPTION, epilog=EXAMPLES)
     p.add_argument("--policy", default="random", choices=sorted(POLICIES), metavar="P",

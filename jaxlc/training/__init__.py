@@ -1,1 +1,2 @@
-"""Training: the compiled sweep program, its host loop, checkpoints, evaluation and reports."""
+"""Training: the compiled sweep program, its host loop, checkpoints, the run directory and
+the run pipeline (demos, BC, the D3QN sweep, evaluation, the run's report)."""

@@ -39,6 +39,12 @@ def is_primary() -> bool:
     return jax.process_index() == 0
 
 
+def say(msg: str) -> None:
+    """Print on process 0 only (every process runs the same host loop)."""
+    if is_primary():
+        print(msg, flush=True)
+
+
 def to_host(tree):
     """Numpy copies of a pytree of (possibly sharded across processes) arrays, whole on
     every process."""

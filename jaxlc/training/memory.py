@@ -13,7 +13,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxlc import replay
 from jaxlc.config import DEMO_METHODS
+from jaxlc.training.sweep import init_members, make_program
 
 GiB = 2**30
 
@@ -26,9 +28,6 @@ def config_state_bytes(cfg, num_arms: int | None = None) -> dict:
     """Bytes of the stacked D3QN training state that ``cfg`` would create (with
     ``num_arms`` ablation arms of d3qn_demo instead of its methods, if given), and of its
     demonstrations (estimated from demos.episodes at 120 decisions each, an upper bound)."""
-    from jaxlc import replay
-    from jaxlc.training.sweep import init_members, make_program
-
     program = make_program(cfg)
     members = (len(cfg.rl_methods) if num_arms is None else num_arms) * len(cfg.seeds)
     if members == 0:

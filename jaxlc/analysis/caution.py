@@ -11,8 +11,8 @@ expected gain against a rare penalty. Every margin and method plays the same sce
 evaluation), pooled over the seeds and the eval seeds. Choose a margin on scenario
 seeds other than the run's held-out ``eval.seed``, then report it there. With
 ``ensemble_rules`` ("mean", "unanimous") each method's seed networks also play as one
-policy (``evaluation.ensemble_argmax``) on the same scenarios. Writes caution.json,
-caution.md and caution.png into the output directory.
+policy (``jaxlc.evaluation.decisions.ensemble_argmax``) on the same scenarios. Writes
+caution.json, caution.md and caution.png into the output directory.
 """
 
 from __future__ import annotations
@@ -25,10 +25,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxlc.analysis.figures import plot_caution
 from jaxlc.config import is_change_margin
+from jaxlc.errors import RunError
+from jaxlc.evaluation import heldout as ev
+from jaxlc.evaluation.decisions import ENSEMBLE_RULES
 from jaxlc.files import write_text
-from jaxlc.training import evaluation as ev
-from jaxlc.training.run import RunError, arms, load_trained
+from jaxlc.training.trained import arms, load_trained
 
 
 def check_margins(margins) -> tuple[float, ...]:
@@ -45,9 +48,9 @@ def check_margins(margins) -> tuple[float, ...]:
 
 def check_rules(rules) -> tuple[str, ...]:
     rules = tuple(rules)
-    unknown = [r for r in rules if r not in ev.ENSEMBLE_RULES]
+    unknown = [r for r in rules if r not in ENSEMBLE_RULES]
     if unknown:
-        raise RunError(f"--ensemble: {unknown}: expected rules from {list(ev.ENSEMBLE_RULES)}")
+        raise RunError(f"--ensemble: {unknown}: expected rules from {list(ENSEMBLE_RULES)}")
     if len(set(rules)) != len(rules):
         raise RunError(f"--ensemble: {list(rules)} repeats a rule")
     return rules
@@ -57,10 +60,8 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
                   out_dir: str | None = None, ensemble_rules=()) -> dict:  # fmt: skip
     """Rates of each Q-network method at each margin; ``episodes`` per method and eval
     seed, split over the run's seeds (default eval.episodes). With ``ensemble_rules``,
-    also each method's seed networks deciding together (``evaluation.ensemble_argmax``)
+    also each method's seed networks deciding together (``ensemble_argmax``)
     on the same scenarios, at the same margins: result["ensembles"][method][rule]."""
-    from jaxlc.training.report import plot_caution
-
     margins = check_margins(margins)
     ensemble_rules = check_rules(ensemble_rules)
     if episodes is not None and episodes < 1:

@@ -13,7 +13,7 @@ import json
 import os
 from dataclasses import dataclass
 
-from jaxlc.stats import wilson
+from jaxlc.evaluation.stats import wilson
 
 
 class TradeoffError(ValueError):

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxlc.env import LaneChangeEnv
-from jaxlc.policies import Policy
+from jaxlc.evaluation.policies import Policy
 from jaxlc.sim.params import EnvParams
 
 

@@ -37,11 +37,15 @@ from flax import struct
 from jaxlc import actions
 from jaxlc.demos.expert import GAP_CHECKS, ExpertParams, expert_action, gap_checks
 from jaxlc.env import LaneChangeEnv
+from jaxlc.errors import RunError
+from jaxlc.evaluation import heldout as ev
+from jaxlc.evaluation.policies import Policy, make_policy
 from jaxlc.files import write_text
-from jaxlc.policies import Policy, make_policy
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EGO
-from jaxlc.training import evaluation as ev
+from jaxlc.training.report import margin_note
+from jaxlc.training.rundir import check_out_dir
+from jaxlc.training.trained import arms, bc_agent, load_trained
 
 
 @struct.dataclass
@@ -174,8 +178,6 @@ def diagnose_collisions(run_dir: str, episodes: int | None = None, out_dir: str 
     """Classify every policy's held-out collisions: the scenarios of the run's eval.json,
     or ``episodes`` per policy (split over the seeds) when given. The outputs go to
     ``out_dir`` (a new or empty directory) when given, else into the run directory."""
-    from jaxlc.training.run import RunError, arms, bc_agent, check_out_dir, load_trained
-
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     check_out_dir(out_dir)
@@ -255,8 +257,6 @@ def failed_check_table(result: dict) -> str:
 
 
 def collision_report(result: dict) -> str:
-    from jaxlc.training.report import margin_note
-
     lines = [
         "# Where the collisions come from",
         "",

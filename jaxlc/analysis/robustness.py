@@ -18,9 +18,14 @@ import json
 import os
 import time
 
+from jaxlc.analysis.figures import plot_robustness, robustness_table
 from jaxlc.config import ConfigError, load_config
+from jaxlc.errors import RunError
 from jaxlc.files import write_text
-from jaxlc.training.run import CONFIG_FILE, RunError, check_out_dir, evaluate_run, load_trained
+from jaxlc.training.report import margin_note
+from jaxlc.training.results import evaluate_run
+from jaxlc.training.rundir import CONFIG_FILE, check_out_dir
+from jaxlc.training.trained import load_trained
 
 KMH = 1.0 / 3.6
 CONDITIONS: dict[str, tuple[str, ...]] = {
@@ -43,8 +48,6 @@ def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: d
     """Every policy of the run under every condition; ``episodes`` per policy (split
     over the seeds, default eval.episodes). The outputs go to ``out_dir`` (a new or
     empty directory) when given, else into the run directory."""
-    from jaxlc.training.report import plot_robustness
-
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     check_out_dir(out_dir)
@@ -73,8 +76,6 @@ def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: d
 
 
 def _write_report(run_dir: str, result: dict) -> None:
-    from jaxlc.training.report import margin_note, robustness_table
-
     lines = [
         "# Robustness: the trained policies on scenarios they were not trained on",
         "",

@@ -7,12 +7,13 @@ the env's static config); they serve as baselines, demonstrators and viewer driv
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 
 from jaxlc import actions
+from jaxlc.demos.expert import ExpertParams, expert_action
 from jaxlc.env import LaneChangeEnv
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EnvState
@@ -41,8 +42,6 @@ def always_right_policy(key, obs, state, params):
 def expert_policy(env: LaneChangeEnv, human_like: bool = False, watch_far_lane: bool = False,
                   reads_intent: bool = True) -> Policy:  # fmt: skip
     """The rule-based expert of ``jaxlc.demos.expert`` as a policy."""
-    from jaxlc.demos.expert import ExpertParams, expert_action
-
     expert = ExpertParams.of(human_like, watch_far_lane=watch_far_lane, reads_intent=reads_intent)
 
     def policy(key, obs, state, params):

@@ -38,32 +38,27 @@ import time
 
 import numpy as np
 
-from jaxlc.config import Config, ConfigError, apply_overrides, parse_override
+from jaxlc.analysis.figures import plot_rates
+from jaxlc.config import Config, ConfigError, apply_overrides, load_config, parse_override
+from jaxlc.errors import RunError
 from jaxlc.files import write_text
+from jaxlc.training.loop import train_sweep
 from jaxlc.training.memory import check_fits
-from jaxlc.training.run import (
-    RunError,
-    evaluate_run,
-    load_demo_files,
-    open_run_dir,
-    prepare_demos,
-    train_sweep,
+from jaxlc.training.metrics import read_csv
+from jaxlc.training.pipeline import load_demo_files, prepare_demos
+from jaxlc.training.report import margin_note, plot_curves, table
+from jaxlc.training.results import evaluate_run
+from jaxlc.training.rundir import open_run_dir
+from jaxlc.training.studies import (
+    DEFAULT_VALUES,
+    SAMPLING,
+    STUDIES,
+    STUDY_FILE,
+    arm_label,
+    saved_values,
+    study_arms,
 )
-from jaxlc.training.sweep import TRACED_SECTIONS, Variant
-
-STUDIES = ("demo_share", "demo_episodes", "sampling", "hyper")
-DEFAULT_VALUES = {
-    "demo_share": (0.0, 0.1, 0.25, 0.5),
-    "demo_episodes": (5, 20, 50),
-    "sampling": ("uniform", "ratio", "prioritized"),
-    "hyper": None,
-}
-SAMPLING = {
-    "uniform": {"pool_share": True, "alpha": 0.0, "beta": 0.0},
-    "ratio": {"pool_share": False, "alpha": 0.0, "beta": 0.0},
-    "prioritized": {"pool_share": False},
-}
-STUDY_FILE = "study.json"
+from jaxlc.training.sweep import TRACED_SECTIONS
 
 
 def check_study(study: str) -> str:
@@ -137,11 +132,6 @@ def _arm_token(token: str) -> str:
     return f"{section}.{key}={token.split('=', 1)[1].strip()}"
 
 
-def arm_label(arm) -> str:
-    """A hyper arm's name in reports: its overrides joined, or "config" for none."""
-    return " ".join(arm) or "config"
-
-
 def check_arms(cfg: Config, arms) -> None:
     """Every hyper arm applies to cfg (known keys, allowed values), before anything runs."""
     for arm in arms:
@@ -149,21 +139,6 @@ def check_arms(cfg: Config, arms) -> None:
             apply_overrides(cfg, arm)
         except ConfigError as err:
             raise RunError(f"--arm {arm_label(arm)}: {err}") from None
-
-
-def saved_values(study: str, values: list) -> tuple:
-    """A study's values as study.json holds them (lists) back as parse_values / parse_arms give them."""
-    return tuple(tuple(v) for v in values) if study == "hyper" else tuple(values)
-
-
-def study_arms(study: str, values: tuple) -> list[Variant]:
-    if study == "demo_share":
-        return [Variant(f"share {v:g}", demo_share=float(v)) for v in values]
-    if study == "demo_episodes":
-        return [Variant(f"{n} episodes", demo_episodes=int(n)) for n in values]
-    if study == "hyper":
-        return [Variant(arm_label(arm), overrides=tuple(arm)) for arm in values]
-    return [Variant(v, **SAMPLING[v]) for v in values]
 
 
 def study_config(cfg: Config, study: str, values: tuple) -> Config:
@@ -229,9 +204,6 @@ def run_ablation(cfg: Config | None, study: str, run_dir: str, values: tuple | N
 def rewrite_outputs(run_dir: str) -> dict:
     """Rewrite a finished study's ablation.json, figures and report from its saved
     evaluation and training metrics (no training or evaluation)."""
-    from jaxlc.config import load_config
-    from jaxlc.training.metrics import read_csv
-
     paths = [os.path.join(run_dir, f) for f in ("config.toml", STUDY_FILE, "ablation.json", "train_metrics.csv")]
     missing = [p for p in paths if not os.path.exists(p)]
     if missing:
@@ -268,8 +240,6 @@ def write_study_outputs(run_dir: str, cfg: Config, study: str, values, arm_resul
                         timings: dict) -> dict:  # fmt: skip
     """ablation.json, curves.png, ablation.png and report.md (train_metrics.csv is
     written by the training loop at its checkpoints)."""
-    from jaxlc.training.report import plot_curves, plot_rates
-
     names = list(arm_results)
     result = {
         "study": study,
@@ -303,8 +273,6 @@ def _spread(arms: dict, key: str) -> float:
 
 
 def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
-    from jaxlc.training.report import margin_note, table
-
     lines = [
         f"# Ablation `{result['study']}`: {', '.join(_value_labels(result['study'], result['values']))}",
         "",

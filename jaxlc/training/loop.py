@@ -1,0 +1,151 @@
+"""The training itself: BC's seeds in one vmapped program, and the D3QN sweep's host loop.
+
+Host loop: the compiled sweep runs ``train.chunk_steps`` vector steps per call; after
+each chunk the episodes that ended are logged, the progress bar moves, and every
+``train.checkpoint_every`` chunks the metrics CSV and then an orbax checkpoint are
+written (in that order, so a resumed run keeps the CSV rows up to its checkpoint's
+env steps and recomputes the rest exactly). Nothing is left on the host that a resume
+could not rebuild.
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlc.agent import bc as bc_lib
+from jaxlc.config import Config, to_dict
+from jaxlc.errors import NonFiniteError, RunError
+from jaxlc.training import hosts
+from jaxlc.training.checkpoint import CheckpointError, Checkpoints
+from jaxlc.training.metrics import episode_rows, read_csv, write_csv
+from jaxlc.training.rundir import check_unchanged
+from jaxlc.training.sweep import build_sweep
+from jaxlc.training.trained import arms, bc_agent
+
+
+@functools.partial(jax.jit, static_argnames=("agent", "batch_size", "num_steps"))
+def _train_bc_members(keys, obs, actions, learning_rate, agent, batch_size: int, num_steps: int):
+    hyper = bc_lib.BCHyper(learning_rate, batch_size, num_steps)
+    return jax.vmap(lambda k: bc_lib.train_bc(k, obs, actions, agent, hyper))(keys)
+
+
+def train_bc_seeds(cfg: Config, demos) -> tuple:
+    """BC networks for every seed, stacked (one vmapped program); and the final accuracies."""
+    obs = jnp.asarray(demos.observations())
+    acts = jnp.asarray(demos.actions, jnp.int32)
+    keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), 1) for s in cfg.seeds])
+    b = cfg.bc
+    params, _, accs = _train_bc_members(keys, obs, acts, jnp.float32(b.learning_rate), bc_agent(cfg), b.batch_size,
+                                        cfg.bc_steps)  # fmt: skip
+    return params, np.asarray(accs[:, -100:].mean(axis=1))
+
+
+def _progress(total: int, initial: int):
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency; stay usable without it
+        return None
+    return tqdm(total=total, initial=initial, unit="chunk", dynamic_ncols=True, file=sys.stdout)
+
+
+def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
+    """Train every D3QN member (of cfg's methods, or of the ablation ``variants``);
+    returns (sweep, final state, rows, seconds)."""
+    try:
+        sweep = build_sweep(cfg, demos, variants)
+    except ValueError as err:  # e.g. members that cannot be split over the processes
+        raise RunError(str(err)) from None
+    ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"), keep=cfg.train.keep_checkpoints)
+    csv_path = os.path.join(run_dir, "train_metrics.csv")
+    state = sweep.init()
+    chunk_done, rows, elapsed = 0, [], 0.0
+    try:
+        restored = ckpts.restore_latest(state, set_aside=True) if resume else None
+    except CheckpointError as err:
+        raise RunError(f"--resume {run_dir}: {err}") from None
+    if restored is not None:
+        chunk_done, state, meta = restored
+        check_unchanged(cfg, meta.get("config"), run_dir)
+        env_steps = int(meta["env_steps"])
+        rows = [r for r in read_csv(csv_path) if r["env_steps"] <= env_steps] if os.path.exists(csv_path) else []
+        elapsed = float(meta.get("seconds", 0.0))
+        hosts.say(
+            f"resumed from checkpoint {chunk_done} ({env_steps} env steps per member, {len(rows)} episodes logged)"
+        )
+    episodes = {}
+    for r in rows:
+        key = (r["method"], r["seed"])
+        episodes[key] = max(episodes.get(key, 0), r["episode"])
+
+    def checkpoint(done: int):
+        if hosts.is_primary():
+            write_csv(csv_path, rows)
+        env_steps = int(hosts.to_host(state.env_steps)[0])
+        ckpts.save(done, state, {"env_steps": env_steps, "seconds": elapsed, "chunks": done, "config": to_dict(cfg)})
+
+    members = sweep.members
+    t, n_chunks = cfg.train, cfg.num_chunks
+    hosts.say(f"D3QN sweep on {sweep.num_devices} device(s): {len(members)} members ({', '.join(f'{m}/{s}' for m, s in members)}), {t.num_envs} envs each, "
+         f"{n_chunks} chunks of {t.chunk_steps} steps after {cfg.warmup_steps} warm-up steps; "
+         f"{n_chunks * t.chunk_steps * t.updates_per_step} updates of batch {t.batch_size} per member")  # fmt: skip
+    if chunk_done == 0 and restored is None:
+        t0 = time.time()
+        if cfg.warmup_steps:
+            state, logs = sweep.warmup(state)
+            rows += episode_rows(hosts.to_host(logs), members, episodes)
+        elapsed += time.time() - t0
+        checkpoint(0)
+    bar = _progress(n_chunks, chunk_done) if hosts.is_primary() else None
+    recent_chunks = collections.deque(maxlen=4)  # the progress bar's figures: the last 4 chunks' episodes
+    try:
+        for c in range(chunk_done, n_chunks):
+            t0 = time.time()
+            state, logs = sweep.chunk(state)
+            logs = hosts.to_host(logs)
+            dt = time.time() - t0
+            elapsed += dt
+            bad = ~np.isfinite(logs.loss)
+            if bad.any():
+                m, step = np.argwhere(bad)[0]
+                method, seed = members[m]
+                raise NonFiniteError(
+                    f"non-finite loss for {method} seed {seed} at env step {int(logs.env_steps[m, step])} "
+                    f"(chunk {c + 1}); the last good checkpoint is kept in {ckpts.directory}"
+                )
+            new = episode_rows(logs, members, episodes)
+            rows += new
+            if c == chunk_done:
+                compile_s = dt
+            elif c == chunk_done + 1:  # the first chunk includes compiling; the second is a fair clock
+                hosts.say(f"\nfirst chunk (with compiling) {compile_s:.1f} s, then {dt:.1f} s per chunk: about "
+                     f"{(n_chunks - c - 1) * dt / 60:.1f} min of D3QN training left")  # fmt: skip
+            if bar is not None:
+                recent_chunks.append(new)
+                recent = [r for chunk_rows in recent_chunks for r in chunk_rows]
+                steps_per_s = len(members) * t.num_envs * t.chunk_steps / dt
+                bar.set_postfix_str(
+                    f"{steps_per_s:,.0f} env steps/s, {sum(episodes.values())} episodes, "
+                    + ", ".join(
+                        f"{m}: R {np.mean([r['return'] for r in recent if r['method'] == m] or [np.nan]):.2f} "
+                        f"succ {np.mean([r['success'] for r in recent if r['method'] == m] or [np.nan]):.2f} "
+                        f"coll {np.mean([r['collision'] for r in recent if r['method'] == m] or [np.nan]):.2f}"
+                        for m in arms(members)
+                    ),
+                    refresh=False,
+                )
+                bar.update(1)
+            if (c + 1) % t.checkpoint_every == 0 or c + 1 == n_chunks:
+                checkpoint(c + 1)
+    finally:
+        if bar is not None:
+            bar.close()
+        ckpts.close()
+    return sweep, state, rows, elapsed

@@ -1,0 +1,112 @@
+"""The whole experiment in one call: demos, BC, the D3QN sweep, evaluation, report.
+
+    result = run_experiment(cfg, "runs/default")          # or resume=True on a killed run
+
+The steps live in their own modules: the run directory (``rundir``), the training
+(``loop``), the evaluation and outputs (``results``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import jax
+
+from jaxlc.config import DEMO_METHODS, Config
+from jaxlc.demos import format as demo_format
+from jaxlc.demos.generate import generate_demos
+from jaxlc.errors import RunError
+from jaxlc.training import hosts
+from jaxlc.training.checkpoint import save_params
+from jaxlc.training.loop import train_bc_seeds, train_sweep
+from jaxlc.training.memory import check_fits
+from jaxlc.training.results import demo_summary, evaluate_run, write_outputs
+from jaxlc.training.rundir import open_run_dir_everywhere
+from jaxlc.training.trained import load_bc
+
+
+def load_demo_files(cfg: Config) -> demo_format.DemoSet | None:
+    """The merged ``demos.files`` (None without files, or without a method that learns
+    from demonstrations); a missing or bad file is a RunError naming it."""
+    if not cfg.demos.files or not (set(DEMO_METHODS) & set(cfg.run.methods)):
+        return None
+    env, params = cfg.make_env(), cfg.env_params()
+    try:
+        return demo_format.merge([demo_format.load(f, env.config, params) for f in cfg.demos.files])
+    except FileNotFoundError as err:
+        raise RunError(f"demo file {err.filename} does not exist") from None
+    except demo_format.DemoFormatError as err:
+        raise RunError(str(err)) from None
+
+
+def prepare_demos(cfg: Config, run_dir: str, files: demo_format.DemoSet | None = None) -> demo_format.DemoSet | None:
+    """The run's demonstrations, saved in the run directory (reloaded on resume):
+    ``files`` (the loaded ``demos.files``), or generated."""
+    if not (set(DEMO_METHODS) & set(cfg.run.methods)):
+        return None
+    env, params = cfg.make_env(), cfg.env_params()
+    path = os.path.join(run_dir, "demos.npz")
+    if os.path.exists(path):
+        return demo_format.load(path, env.config, params)
+    if cfg.demos.files:
+        demos = files if files is not None else load_demo_files(cfg)
+    else:
+        t0 = time.time()
+        demos = generate_demos(env, params, jax.random.PRNGKey(cfg.demos.seed), cfg.demos.episodes,
+                               expert=cfg.demonstrator_params(), human_like=cfg.demos.source == "human_like")  # fmt: skip
+        hosts.say(f"generated {demos.num_episodes} {cfg.demos.source} demonstrations in {time.time() - t0:.1f} s")
+    if cfg.demos.drop_collisions:
+        demos = demos.without_collisions()
+    if demos.num_transitions == 0:
+        needing = ", ".join(m for m in cfg.run.methods if m in DEMO_METHODS)
+        raise RunError(f"no demonstration is left (all collided?): {needing} need some")
+    if hosts.is_primary():  # every process generated the same demos; one writes them
+        demo_format.save(demos, path)
+    return demos
+
+
+def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> dict:
+    """Train (or resume), evaluate and report; returns the evaluation dict."""
+    if cfg is not None and cfg.rl_methods:
+        try:  # before anything is written or compiled
+            check_fits(cfg)
+        except MemoryError as err:
+            raise RunError(str(err)) from None
+    files = load_demo_files(cfg) if cfg is not None and not resume else None  # checked before the folder exists
+    cfg = open_run_dir_everywhere(cfg, run_dir, resume)
+    timings = {}
+    t0 = time.time()
+    demos = prepare_demos(cfg, run_dir, files)
+    timings["demonstrations"] = time.time() - t0
+
+    bc_params = None
+    if "bc" in cfg.run.methods:
+        t0 = time.time()
+        bc_dir = os.path.join(run_dir, "checkpoints", "bc")
+        if os.path.exists(bc_dir):
+            bc_params = load_bc(bc_dir, cfg, demos)
+        else:
+            bc_params, acc = train_bc_seeds(cfg, demos)
+            save_params(bc_dir, bc_params)
+            hosts.say(f"behaviour cloning: {cfg.bc_steps} steps x {len(cfg.seeds)} seeds, training accuracy "
+                 f"{', '.join(f'{a:.3f}' for a in acc)} ({time.time() - t0:.1f} s)")  # fmt: skip
+        timings["behaviour cloning"] = time.time() - t0
+
+    rl_params, rows, members = None, [], []
+    if cfg.rl_methods:
+        sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume)
+        timings["D3QN sweep (this and earlier sessions)"] = seconds
+        members = sweep.members
+        rl_params = state.agent.params if hosts.count() == 1 else hosts.to_host(state.agent.params)
+
+    if not hosts.is_primary():  # process 0 evaluates and writes the outputs
+        return {}
+    t0 = time.time()
+    evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval_episodes_per_seed, members)
+    evaluation["demos"] = {"summary": demo_summary(demos)}
+    timings["evaluation"] = time.time() - t0
+    t0 = time.time()
+    write_outputs(cfg, run_dir, evaluation, rows, timings, rl_params, bc_params, members)
+    timings["report"] = time.time() - t0
+    return evaluation

@@ -1,0 +1,135 @@
+"""A run's results: the held-out evaluation of its networks (eval.json) and its outputs
+(eval.json, curves.png, trace.png, episode.gif, report.md), and the re-evaluation of a
+saved run (``jaxlc evaluate``).
+
+    evaluation = reevaluate("runs/default", eval_seed=8_000_000, out_dir="runs/default-val")
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxlc import viz
+from jaxlc.config import Config, apply_overrides, is_change_margin, parse_override
+from jaxlc.errors import RunError
+from jaxlc.evaluation import heldout as ev
+from jaxlc.files import write_text
+from jaxlc.training.report import plot_curves, plot_trace, write_report
+from jaxlc.training.rundir import check_out_dir
+from jaxlc.training.trained import arms, bc_agent, load_trained
+
+
+def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> dict:
+    """eval.json's content: per method (pooled over seeds) and per reference policy;
+    ``episodes`` per seed."""
+    env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
+    seeds = list(cfg.seeds)
+    out = {"methods": {}, "baselines": {}, "eval_seed": cfg.eval.seed, "episodes_per_seed": episodes,
+           "change_margin": cfg.eval.change_margin}  # fmt: skip
+    if rl_params is not None:
+        keys = jnp.stack([ev.eval_key(cfg.eval.seed, s) for _, s in members])
+        outcomes = ev.evaluate_networks(env, params, agent, rl_params, keys, episodes, cfg.eval.change_margin)
+        outcomes = jax.tree.map(np.asarray, outcomes)
+        for method in arms(members):
+            idx = [i for i, (m, _) in enumerate(members) if m == method]
+            out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
+    if bc_params is not None:
+        keys = ev.stack_keys(cfg.eval.seed, seeds)
+        outcomes = ev.evaluate_networks(env, params, bc_agent(cfg), bc_params, keys, episodes)
+        out["methods"]["bc"] = ev.summarize(outcomes, seeds)
+    keys = ev.stack_keys(cfg.eval.seed, seeds)
+    for name in cfg.eval.baselines:
+        out["baselines"][name] = ev.summarize(ev.evaluate_baseline(env, params, name, keys, episodes), seeds)
+    return out
+
+
+def demo_summary(demos) -> str:
+    """eval.json's and report.md's one-line account of the demonstrations used."""
+    if demos is None:
+        return "none"
+    return (f"{demos.num_episodes} episodes, {demos.num_transitions} transitions, source "
+            f"{demos.metadata.get('source')}, {int(demos.success.sum())} successful")  # fmt: skip
+
+
+def best_method(evaluation: dict) -> str | None:
+    methods = evaluation.get("methods", {})
+    if not methods:
+        return None
+    return max(methods, key=lambda m: (methods[m]["success_rate"], -methods[m]["collision_rate"]))
+
+
+def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict], timings: dict, rl_params,
+                  bc_params, members) -> None:  # fmt: skip
+    """eval.json, curves.png, trace.png, episode.gif and report.md."""
+    evaluation["timings_s"] = timings
+    write_text(os.path.join(run_dir, "eval.json"), json.dumps(evaluation, indent=2) + "\n")
+    plot_curves(rows, list(cfg.run.methods), list(cfg.seeds), os.path.join(run_dir, "curves.png"),
+                bc_eval=evaluation["methods"].get("bc"))  # fmt: skip
+    best = best_method(evaluation)
+    if best is not None:
+        seed = cfg.seeds[0]
+        if best == "bc":
+            net, agent, margin = jax.tree.map(lambda x: x[0], bc_params), bc_agent(cfg), 0.0
+        else:
+            i = members.index((best, seed))
+            net, agent, margin = jax.tree.map(lambda x: x[i], rl_params), cfg.agent_config(), cfg.eval.change_margin
+        key = jax.random.fold_in(ev.eval_key(cfg.eval.seed, seed), 10**6)
+        policy = ev.greedy_policy(net, agent, margin)
+        frames = viz.run_episode(cfg.make_env(), policy, seed, cfg.env_params(), key=key)
+        plot_trace(frames.hud, os.path.join(run_dir, "trace.png"),
+                   f"{best}, seed {seed}: one held-out episode ({frames.outcome})")  # fmt: skip
+        viz.write_gif(frames, os.path.join(run_dir, "episode.gif"))
+    write_report(run_dir, cfg, evaluation, timings, best)
+
+
+def check_eval_overrides(overrides) -> None:
+    """A re-evaluation may change [eval] only: the networks were trained with the rest."""
+    for text in overrides:
+        section, key, _ = parse_override(text)
+        if section != "eval":
+            raise RunError(f"--set {text}: a re-evaluation changes eval.* keys only (the networks were trained "
+                           f"with the run's {section}.{key}; train a new run to change it)")  # fmt: skip
+
+
+def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None,
+               out_dir: str | None = None, change_margin: float | None = None, overrides=()) -> dict:  # fmt: skip
+    """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs, or
+    write them to ``out_dir`` (a new or empty directory) and leave the run's untouched:
+    a validation evaluation on other scenarios then keeps the held-out one. ``overrides``:
+    ``eval.key=value`` changes of the run's [eval] (``episodes``, ``eval_seed`` and
+    ``change_margin``, when given, are applied after them)."""
+    if episodes is not None and episodes < 1:
+        raise RunError(f"--episodes must be >= 1, got {episodes}")
+    if change_margin is not None and not is_change_margin(change_margin):
+        raise RunError(f"--change-margin must be a finite number >= 0, got {change_margin}")
+    check_out_dir(out_dir)
+    check_eval_overrides(overrides)
+    run = load_trained(run_dir)
+    cfg = apply_overrides(run.cfg, overrides) if overrides else run.cfg
+    if eval_seed is not None:
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, seed=eval_seed))
+    if episodes is not None:
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, episodes=episodes))
+    if change_margin is not None:
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, change_margin=change_margin))
+    t0 = time.time()
+    evaluation = evaluate_run(cfg, run.rl_params, run.bc_params, cfg.eval_episodes_per_seed, run.members)
+    evaluation["demos"] = {"summary": demo_summary(run.demos)}
+    old = os.path.join(run_dir, "eval.json")
+    timings = {}
+    if os.path.exists(old):
+        with open(old) as f:
+            timings = json.load(f).get("timings_s", {})
+    timings["evaluation"] = time.time() - t0
+    if out_dir is not None:
+        evaluation["evaluated_run"] = os.path.abspath(run_dir)
+        os.makedirs(out_dir, exist_ok=True)
+    write_outputs(cfg, out_dir or run_dir, evaluation, run.rows, timings, run.rl_params, run.bc_params, run.members)
+    return evaluation
