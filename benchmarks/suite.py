@@ -1,6 +1,6 @@
 """The benchmark suite: everything that makes jaxlc worth using, on whatever backend runs it.
 
-    python -m benchmarks                 # the full suite (about 15 min on a 2-core CPU)
+    python -m benchmarks                 # the full suite
     python -m benchmarks --quick         # tiny settings: what the tests run (figures meaningless)
     python -m benchmarks --only env,train,scaling
 

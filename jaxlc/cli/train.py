@@ -27,8 +27,8 @@ into the run directory (--out DIR, default runs/<run.name>, or runs/<run.name>-2
 holds a run already). Several processes (jax.distributed, jaxlc/training/hosts.py) run one
 job with --out on a shared directory and --coordinator HOST:PORT --num-processes N --process-id I."""
 EXAMPLES = """examples:
-  jaxlc train                                    # the default config (about an hour on 2 CPU cores)
-  jaxlc train --config quick                     # a third of its env steps (about 23 min)
+  jaxlc train                                    # the default config (the README says how long)
+  jaxlc train --config quick                     # a first look: fewer env steps
   jaxlc train --seeds 5 --methods d3qn_demo,d3qn --set train.env_steps=60000
   jaxlc train --resume runs/default              # continue a killed run
 """
