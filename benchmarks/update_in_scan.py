@@ -43,7 +43,7 @@ def random_batch(key, batch: int, obs_shape=(45, 80, 4)) -> d3qn.Batch:
 
 
 def measure(impl: str, batch: int, updates: int, repeats: int) -> dict:
-    config = d3qn.D3QNConfig(conv_impl=impl)
+    config = d3qn.D3QNConfig.default(conv_impl=impl)
     hyper = d3qn.D3QNHyper.paper()
     state = d3qn.init(jax.random.key(0), config, (45, 80, 4))
     batches = jax.vmap(lambda k: random_batch(k, batch))(jax.random.split(jax.random.key(1), updates))

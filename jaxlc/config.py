@@ -9,7 +9,12 @@ a test keeps the two equal) and the other configs only say how they differ. Ever
 a file is one dataclass; a key that is not a field, a value of the wrong type, or a value out
 of range is a ``ConfigError`` that names ``section.key`` and says what is allowed. A
 top-level ``base = "other.toml"`` starts from another file instead of the defaults.
-Schedules are fractions of the run, so ``train.env_steps=N`` keeps them consistent.
+Schedules are fractions of the run, so ``train.env_steps=N`` keeps them consistent; the
+agent layer takes counts (absolute), and ``Config.hyper_params()`` / ``bc_hyper()`` convert.
+The library dataclasses a section configures have no defaults of their own: [agent], [hyper]
+and [bc] are ``D3QNConfig``, ``D3QNHyper`` and ``BCHyper`` field for field (less what the env
+and the method decide, schedules as fractions), [teacher]'s defaults are the scripted expert's
+``DEFAULTS``, and tests/test_config.py checks all of it.
 ``dumps_toml`` writes the resolved config (every field, with its comment) so a run directory
 records exactly what ran; it loads back to the same config.
 """
@@ -29,8 +34,11 @@ from typing import Any
 
 import jax.numpy as jnp
 
+from jaxlc.agent.bc import BCHyper
 from jaxlc.agent.d3qn import LOSSES, TARGET_UPDATES, D3QNConfig, D3QNHyper
 from jaxlc.agent.networks import CONV_IMPLS
+from jaxlc.demos.expert import DEFAULTS as EXPERT
+from jaxlc.demos.expert import HUMAN_LIKE, ExpertParams
 from jaxlc.env import LaneChangeEnv
 from jaxlc.files import write_text
 from jaxlc.replay import MODES
@@ -171,10 +179,10 @@ class TeacherSection:
     """The gap acceptance of the expert that labels d3qn_dagger's own transitions (the
     demonstrator's rule, jaxlc.demos.expert; these defaults are the demonstrator's own)."""
 
-    front_margin: float = 2.0  # m of bumper gap to the target lane's front vehicle
-    rear_margin: float = 3.0  # m to its rear vehicle
-    headway: float = 0.3  # s, the gaps grow with speed by this much
-    min_ttc: float = 3.0  # s, both TTCs in the target lane must stay above it
+    front_margin: float = EXPERT["front_margin"]  # m of bumper gap to the target lane's front vehicle
+    rear_margin: float = EXPERT["rear_margin"]  # m to its rear vehicle
+    headway: float = EXPERT["headway"]  # s, the gaps grow with speed by this much
+    min_ttc: float = EXPERT["min_ttc"]  # s, both TTCs in the target lane must stay above it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,6 +197,9 @@ class EvalSection:
     # much, and that decision otherwise; 0 is the paper's argmax (jaxlc analyse caution sweeps it).
     change_margin: float = 0.0
 
+
+# The [demos] fields that are the "expert" source's ExpertParams of the same name.
+DEMONSTRATOR_FIELDS = ("observe_steps", "watch_far_lane", "hesitation", "speed_noise")
 
 # Keys of earlier versions, and what replaced them (an old config names its fix).
 RENAMED = {
@@ -233,42 +244,39 @@ class Config:
         return LaneChangeEnv(self.env)
 
     def env_params(self) -> EnvParams:
-        params = EnvParams.default()
-        for name, value in self.scenario:
-            dtype = getattr(params, name).dtype
-            params = params.replace(**{name: jnp.asarray(value, dtype)})
-        return params
+        return EnvParams.default(**dict(self.scenario))
 
     def agent_config(self) -> D3QNConfig:
-        return D3QNConfig(**dataclasses.asdict(self.agent)).validate()
+        """[agent], for the env's actions, without the teacher term (d3qn_dagger's sweep sets it)."""
+        return D3QNConfig(num_actions=self.make_env().num_actions, teacher_margin=False,
+                          **dataclasses.asdict(self.agent)).validate()  # fmt: skip
 
     def hyper_params(self) -> D3QNHyper:
         """[hyper] with its schedules as counts: lr decay over updates, epsilon over transitions."""
         values = dataclasses.asdict(self.hyper)
         values["lr_decay_steps"] = values.pop("lr_decay_fraction") * self.num_updates
         values["epsilon_decay_steps"] = values.pop("epsilon_decay_fraction") * self.train.env_steps
-        return D3QNHyper.paper(**values)
+        return D3QNHyper(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
 
-    def demonstrator_params(self):
-        """The scripted demonstrator (jaxlc.demos.expert.ExpertParams) of [demos]: its source,
-        observe_steps and watch_far_lane, and for the "expert" source its hesitation and
-        speed noise."""
-        from jaxlc.demos.expert import ExpertParams
+    def bc_hyper(self) -> BCHyper:
+        """[bc] with its steps as a count (``bc_steps``)."""
+        b = self.bc
+        return BCHyper(jnp.asarray(b.learning_rate, jnp.float32), b.batch_size, self.bc_steps)
 
+    def demonstrator_params(self) -> ExpertParams:
+        """The scripted demonstrator of [demos]: its source, ``DEMONSTRATOR_FIELDS`` (for the
+        "human_like" source only observe_steps and watch_far_lane: it fixes its own noise)."""
         d = self.demos
         if d.source == "human_like":
-            return ExpertParams.of(True, d.observe_steps, d.watch_far_lane)
-        return ExpertParams.of(False, d.observe_steps, d.watch_far_lane, hesitation=d.hesitation,
-                               speed_noise=d.speed_noise)  # fmt: skip
+            return ExpertParams.human_like(observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane)
+        return ExpertParams.default(**{k: getattr(d, k) for k in DEMONSTRATOR_FIELDS})
 
-    def teacher_params(self):
-        """The labelling expert (jaxlc.demos.expert.ExpertParams): the deterministic
-        demonstrator, watching ``demos.observe_steps`` decisions first (and the far lane
-        with ``demos.watch_far_lane``), with [teacher]'s gaps."""
-        from jaxlc.demos.expert import ExpertParams
-
-        expert = ExpertParams.of(observe_steps=self.demos.observe_steps, watch_far_lane=self.demos.watch_far_lane)
-        return expert.replace(**{k: jnp.asarray(v, jnp.float32) for k, v in dataclasses.asdict(self.teacher).items()})
+    def teacher_params(self) -> ExpertParams:
+        """The labelling expert: the noiseless demonstrator, watching ``demos.observe_steps``
+        decisions first (and the far lane with ``demos.watch_far_lane``), with [teacher]'s gaps."""
+        d = self.demos
+        return ExpertParams.default(observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane,
+                                    **dataclasses.asdict(self.teacher))  # fmt: skip
 
     @property
     def rl_methods(self) -> tuple[str, ...]:
@@ -337,7 +345,8 @@ def _validate(cfg: Config) -> None:
         p = getattr(d, name)
         _need(0.0 <= p <= 1.0, f"demos.{name}", "a probability in [0, 1]", p)
         _need(p == 0.0 or d.source == "expert", f"demos.{name}",
-              '0 with demos.source = "human_like" (which fixes hesitation 0.5 and speed noise 0.1); '
+              f'0 with demos.source = "human_like" (which fixes hesitation {HUMAN_LIKE["hesitation"]} and '
+              f'speed noise {HUMAN_LIKE["speed_noise"]}); '
               'set it with demos.source = "expert"', p)  # fmt: skip
     for name in ("num_envs", "env_steps", "batch_size", "updates_per_step", "chunk_steps", "checkpoint_every",
                  "keep_checkpoints"):  # fmt: skip
@@ -379,7 +388,7 @@ def _validate(cfg: Config) -> None:
     _need(cfg.bc_steps >= 1 or "bc" not in r.methods, "bc.steps_per_env_step",
           f"at least one BC step: round(steps_per_env_step * train.env_steps = {t.env_steps}) >= 1",
           b.steps_per_env_step)  # fmt: skip
-    for name in ("front_margin", "rear_margin", "headway", "min_ttc"):
+    for name in (f.name for f in dataclasses.fields(TeacherSection)):
         _need(getattr(cfg.teacher, name) >= 0, f"teacher.{name}", ">= 0", getattr(cfg.teacher, name))
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
     _need(is_change_margin(e.change_margin), "eval.change_margin", "a finite number >= 0", e.change_margin)

@@ -43,7 +43,8 @@ def expert_policy(env: LaneChangeEnv, human_like: bool = False, watch_far_lane: 
     """The rule-based expert of ``jaxlc.demos.expert`` as a policy."""
     from jaxlc.demos.expert import ExpertParams, expert_action
 
-    expert = ExpertParams.of(human_like, watch_far_lane=watch_far_lane, reads_intent=reads_intent)
+    preset = ExpertParams.human_like if human_like else ExpertParams.default
+    expert = preset(watch_far_lane=watch_far_lane, reads_intent=reads_intent)
 
     def policy(key, obs, state, params):
         del obs

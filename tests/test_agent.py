@@ -11,7 +11,7 @@ import pytest
 from jaxlc.agent import bc, d3qn
 from jaxlc.agent.networks import QNetwork, conv3x3_stride2, dueling_aggregate
 
-TINY = d3qn.D3QNConfig(num_actions=2, conv_features=(8,), hidden=(32,), target_update="period", target_period=25)
+TINY = d3qn.D3QNConfig.default(num_actions=2, conv_features=(8,), hidden=(32,), target_update="period", target_period=25)
 
 
 def test_conv_implementations_agree_with_a_naive_convolution():
@@ -143,10 +143,11 @@ def test_teacher_margin_overrules_the_td_loss_where_it_labels():
     agent rows) when weighted enough, and leaves the demo-only states (s0, s2) alone."""
     config = dataclasses.replace(TINY, teacher_margin=True)
     batch = chain_batch().replace(teacher_action=jnp.ones(8, jnp.int32))
+    paper = d3qn.D3QNHyper.paper(learning_rate=3e-3)  # outside jit: it reads and validates the paper config
 
     @jax.jit
     def greedy_after(weight):
-        hyper = d3qn.D3QNHyper.paper(learning_rate=3e-3, teacher_margin_weight=weight)
+        hyper = paper.replace(teacher_margin_weight=weight)
         state = d3qn.init(jax.random.key(0), config, (7, 7, 1))
         state, _ = jax.lax.scan(lambda s, _: (d3qn.update(s, batch, hyper, config)[0], None), state, None, length=800)
         return d3qn.greedy(state.params, batch.obs[:4], config)
@@ -197,7 +198,7 @@ def test_behaviour_cloning_fits_a_small_expert_set(env, params):
 
     demos = generate_demos(env, params, jax.random.key(7), 3)
     obs, acts = jnp.asarray(demos.observations()), jnp.asarray(demos.actions)
-    config = d3qn.D3QNConfig(conv_features=(8, 16, 16), hidden=(64,))
+    config = d3qn.D3QNConfig.default(conv_features=(8, 16, 16), hidden=(64,))
     hyper = bc.BCHyper.default(learning_rate=1e-3, batch_size=32, num_steps=300)
     params_bc, losses, _ = jax.jit(lambda k: bc.train_bc(k, obs, acts, config, hyper))(jax.random.key(0))
     assert float(losses[-20:].mean()) < 0.5 * float(losses[:20].mean())

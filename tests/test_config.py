@@ -3,14 +3,23 @@
 import dataclasses
 import os
 
+import jax
 import numpy as np
 import pytest
 
+from jaxlc.agent.bc import BCHyper
+from jaxlc.agent.d3qn import D3QNConfig, D3QNHyper
 from jaxlc.config import (
     CONFIG_DIR,
+    DEMONSTRATOR_FIELDS,
     SECTIONS,
+    AgentSection,
+    BCSection,
     Config,
     ConfigError,
+    DemoSection,
+    HyperSection,
+    TeacherSection,
     apply_overrides,
     builtin_configs,
     dump_toml,
@@ -19,6 +28,7 @@ from jaxlc.config import (
     load_config,
     parse_override,
 )
+from jaxlc.demos import expert as expert_lib
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BUILTIN = ["default", "quick", "paper", "smoke"]
@@ -250,3 +260,77 @@ def test_quick_config_is_the_default_with_a_third_of_the_steps():
     assert dataclasses.replace(quick.hyper, epsilon_decay_fraction=0) == dataclasses.replace(
         default.hyper, epsilon_decay_fraction=0
     )
+
+
+def _fields(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)}
+
+
+# Where the run config is relative (fractions of the run) and the agent absolute (counts).
+AS_COUNTS = {"lr_decay_fraction": "lr_decay_steps", "epsilon_decay_fraction": "epsilon_decay_steps",
+             "steps_per_env_step": "num_steps"}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("section", "library", "derived"),
+    [
+        (AgentSection, D3QNConfig, {"num_actions", "teacher_margin"}),
+        (HyperSection, D3QNHyper, set()),
+        (BCSection, BCHyper, set()),
+    ],
+)
+def test_a_section_is_its_library_dataclass_field_for_field(section, library, derived):
+    """A field added to one side only fails here; the library side has no defaults to disagree."""
+    assert {AS_COUNTS.get(n, n) for n in _fields(section)} == _fields(library) - derived
+    defaulted = [f.name for f in dataclasses.fields(library)
+                 if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING]  # fmt: skip
+    assert defaulted == []
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_the_library_dataclasses_carry_the_sections_values(name):
+    cfg = load_config(name)
+    agent = dataclasses.asdict(cfg.agent_config())
+    assert (agent.pop("num_actions"), agent.pop("teacher_margin")) == (cfg.make_env().num_actions, False)
+    assert agent == dataclasses.asdict(cfg.agent)
+    hyper = cfg.hyper_params()
+    for key, value in dataclasses.asdict(cfg.hyper).items():
+        count = {"lr_decay_fraction": cfg.num_updates, "epsilon_decay_fraction": cfg.train.env_steps}
+        want = value * count[key] if key in count else value
+        assert getattr(hyper, AS_COUNTS.get(key, key)) == np.float32(want), key
+    bc = cfg.bc_hyper()
+    assert (float(bc.learning_rate), bc.batch_size, bc.num_steps) == (
+        np.float32(cfg.bc.learning_rate), cfg.bc.batch_size, cfg.bc_steps)  # fmt: skip
+
+
+def test_the_factories_are_the_configs():
+    """``X.default(**overrides)`` is the default run's, ``D3QNHyper.paper()`` the paper config's."""
+    assert D3QNConfig.default(twin=True) == dataclasses.replace(Config().agent_config(), twin=True)
+    assert float(D3QNHyper.default().gamma) == np.float32(HyperSection.gamma)
+    paper = load_config("paper").hyper_params()
+    assert D3QNHyper.paper(gamma=0.5) == paper.replace(gamma=np.float32(0.5))
+    assert BCHyper.default(num_steps=3).num_steps == 3
+    with pytest.raises(TypeError):
+        D3QNConfig.default(conv_feature=(8,))  # a typo is no new field
+    with pytest.raises(TypeError, match="speed_nose"):
+        expert_lib.ExpertParams.default(speed_nose=0.1)
+
+
+def test_the_teacher_and_the_demonstrator_are_the_scripted_experts_own():
+    """[teacher] defaults to the demonstrator's gaps and [demos]' expert fields are its
+    fields by name, so neither can drift from jaxlc.demos.expert."""
+    expert = expert_lib.ExpertParams
+    assert set(expert_lib.DEFAULTS) == _fields(expert)
+    assert _fields(TeacherSection) <= _fields(expert)
+    assert {n: getattr(TeacherSection(), n) for n in _fields(TeacherSection)} == {
+        n: expert_lib.DEFAULTS[n] for n in _fields(TeacherSection)}  # fmt: skip
+    assert set(DEMONSTRATOR_FIELDS) <= _fields(expert) & _fields(DemoSection)
+    d = DemoSection()
+    same = lambda a, b: jax.tree.all(jax.tree.map(lambda x, y: x.dtype == y.dtype and x == y, a, b))
+    assert same(Config().teacher_params(), expert.default(observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane))
+    assert same(Config().demonstrator_params(), expert.default(**{k: getattr(d, k) for k in DEMONSTRATOR_FIELDS}))
+    human = expert.human_like(observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane)
+    assert same(apply_overrides(Config(), ["demos.source=human_like", "demos.speed_noise=0"]).demonstrator_params(), human)
+    # The comment of [demos] names the human-like preset's noise: it must be the preset's.
+    noise = f"{expert_lib.HUMAN_LIKE['hesitation']} and {expert_lib.HUMAN_LIKE['speed_noise']}"
+    assert noise in " ".join(field_comments(DemoSection)["hesitation"][0])

@@ -123,7 +123,7 @@ def _two_lanes_over(env, params, changing: bool):
 @pytest.mark.parametrize("changing", [False, True])
 def test_far_lane_watch_waits_for_a_car_two_lanes_over(env, params, decide, changing):
     state = _two_lanes_over(env, params, changing)
-    watching = ExpertParams.of(watch_far_lane=True)
+    watching = ExpertParams.default(watch_far_lane=True)
     assert int(decide(state, watching)) != actions.LANE_RIGHT
     # The default expert goes unless the car has begun changing into its target lane.
     assert (int(decide(state, ExpertParams.default())) == actions.LANE_RIGHT) == (not changing)
@@ -135,10 +135,10 @@ def test_far_lane_watch_waits_for_a_car_two_lanes_over(env, params, decide, chan
 
 def test_expert_without_intent_sees_a_lane_change_only_once_the_box_moves(env, params, decide):
     state = _two_lanes_over(env, params, changing=True)
-    blind = ExpertParams.of(reads_intent=False)
+    blind = ExpertParams.default(reads_intent=False)
     assert int(decide(state, ExpertParams.default())) != actions.LANE_RIGHT  # reads the reservation
     assert int(decide(state, blind)) == actions.LANE_RIGHT  # the box is still in lane 2
-    assert int(decide(state, ExpertParams.of(watch_far_lane=True, reads_intent=False))) != actions.LANE_RIGHT
+    assert int(decide(state, ExpertParams.default(watch_far_lane=True, reads_intent=False))) != actions.LANE_RIGHT
     v = state.vehicles  # half a lane over: now its box overlaps lane 1
     moved = state.replace(vehicles=v.replace(y=v.y.at[1].add(-1.75)))
     assert int(decide(moved, blind)) != actions.LANE_RIGHT

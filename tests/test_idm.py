@@ -3,7 +3,7 @@ import pytest
 
 from jaxlc.sim.idm import NO_LEADER_GAP, IDMParams, idm_acceleration
 
-P = IDMParams.create(max_accel=1.5, comfort_decel=2.0, time_headway=1.5, min_gap=2.0, delta=4.0, max_decel=8.0)
+P = IDMParams.default(max_accel=1.5, comfort_decel=2.0, time_headway=1.5, min_gap=2.0, delta=4.0, max_decel=8.0)
 
 
 def test_against_hand_computation():

@@ -28,7 +28,7 @@ FLOAT = {"allow_nan": False, "allow_infinity": False, "width": 32}
     headway=st.floats(0.5, 2.5, **FLOAT), s0=st.floats(0.5, 4.0, **FLOAT), delta=st.sampled_from([2.0, 4.0]),
 )  # fmt: skip
 def test_idm_stays_within_its_acceleration_limits(speed, desired, gap, closing, a, b, headway, s0, delta):
-    p = IDMParams.create(max_accel=a, comfort_decel=b, time_headway=headway, min_gap=s0, delta=delta, max_decel=8.0)
+    p = IDMParams.default(max_accel=a, comfort_decel=b, time_headway=headway, min_gap=s0, delta=delta, max_decel=8.0)
     acc = float(_idm(jnp.float32(speed), jnp.float32(desired), jnp.float32(gap), jnp.float32(closing), p))
     assert np.isfinite(acc)
     assert -8.0 - 1e-4 <= acc <= a + 1e-4

@@ -53,7 +53,7 @@ def test_each_transition_is_labelled_with_the_experts_action_in_its_state(demo_s
     sweep = build_sweep(cfg, demo_set)
     state = sweep.init()
     env, params = sweep.program.env, sweep.env_params
-    teacher = ExpertParams.of(observe_steps=1)
+    teacher = ExpertParams.default(observe_steps=1)
     label = jax.jit(jax.vmap(jax.vmap(lambda s: expert_action(s, params, env.config, teacher))))
     want = []
     for _ in range(12):  # one vector step at a time: the label is the expert's on the state acted in

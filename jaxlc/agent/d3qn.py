@@ -5,6 +5,7 @@ Pieces (all pure; jit at the call site):
 * ``double_q_target`` - r + discount * Q_target(s', argmax_a Q_online(s', a)).
 * ``D3QNConfig`` (static) - network, loss kind, twin networks, target updates, extras.
 * ``D3QNHyper`` (traced, vmappable) - gamma, learning rate, epsilon schedule, margin...
+  Both are built from the run config (``jaxlc.config``), whose sections hold their defaults.
 * ``init`` / ``update`` - one gradient step on a batch; ``greedy`` / ``epsilon_greedy``.
 
 Loss on a batch of n1 demonstration and n2 agent transitions (``batch.is_demo``), each
@@ -47,19 +48,30 @@ TARGET_UPDATES = ("period", "polyak")
 
 @dataclasses.dataclass(frozen=True)
 class D3QNConfig:
-    num_actions: int = 5
-    conv_features: tuple[int, ...] = (16, 32, 64)
-    hidden: tuple[int, ...] = (256, 128)
-    dueling: bool = True
-    conv_impl: str = "auto"
-    loss: str = "squared"  # the paper's; "huber" is more robust to large TD errors
-    twin: bool = False  # the paper's Eq. 3: two networks, each evaluated by the other
-    target_update: str = "period"  # or "polyak"
-    target_period: int = 500  # updates between hard target copies ("period")
-    max_grad_norm: float = 10.0
-    teacher_margin: bool = False  # the margin loss on labelled agent transitions too (needs Batch.teacher_action)
+    """Static: the run config's [agent] (``jaxlc.config.AgentSection``, field for field; a test
+    keeps them equal), plus what the env and the method decide. No defaults of its own:
+    ``Config.agent_config()`` builds it, ``D3QNConfig.default(**overrides)`` the default run's."""
 
-    def validate(self) -> "D3QNConfig":
+    num_actions: int  # the env's
+    conv_features: tuple[int, ...]  # channels of the stride-2 3x3 convolutions
+    hidden: tuple[int, ...]  # units of the dense layers after them
+    dueling: bool
+    conv_impl: str  # "xla", "im2col" or "auto"
+    loss: str  # "squared" (the paper's) or "huber" (more robust to large TD errors)
+    twin: bool  # the paper's Eq. 3: two networks, each evaluated by the other
+    target_update: str  # "period" or "polyak"
+    target_period: int  # updates between hard target copies ("period")
+    max_grad_norm: float
+    teacher_margin: bool  # the method's: the margin loss on labelled agent transitions too (needs Batch.teacher_action)
+
+    @classmethod
+    def default(cls, **overrides) -> D3QNConfig:
+        """The default run's (``jaxlc.config.Config().agent_config()``), with ``overrides``."""
+        from jaxlc.config import Config  # jaxlc.config imports this module
+
+        return dataclasses.replace(Config().agent_config(), **overrides).validate()
+
+    def validate(self) -> D3QNConfig:
         if self.loss not in LOSSES:
             raise ValueError(f"D3QNConfig.loss must be one of {LOSSES}, got {self.loss!r}")
         if self.target_update not in TARGET_UPDATES:
@@ -76,32 +88,40 @@ class D3QNConfig:
 
 @struct.dataclass
 class D3QNHyper:
-    """Traced hyperparameters: one value per sweep member can be vmapped."""
+    """Traced hyperparameters: one value per sweep member can be vmapped. The run config's
+    [hyper] (``jaxlc.config.HyperSection``, field for field but the schedules, which it gives
+    as fractions of the run and this as counts; a test keeps them equal). No defaults of its
+    own: ``Config.hyper_params()`` builds it; ``default`` and ``paper`` are those of the
+    default and the paper config."""
 
-    gamma: jax.Array  # () discount (paper 0.9)
-    learning_rate: jax.Array  # () initial Adam step size (paper 0.005)
+    gamma: jax.Array  # () discount
+    learning_rate: jax.Array  # () initial Adam step size
     lr_decay_steps: jax.Array  # () updates over which it decays linearly ...
     lr_final_fraction: jax.Array  # () ... to this fraction of itself (1 = constant)
-    epsilon_start: jax.Array  # () paper 1.0
-    epsilon_end: jax.Array  # () paper 0.1
+    epsilon_start: jax.Array  # ()
+    epsilon_end: jax.Array  # ()
     epsilon_decay_steps: jax.Array  # () env steps of the linear epsilon schedule
     huber_delta: jax.Array  # () for loss = "huber"
     polyak_tau: jax.Array  # () for target_update = "polyak"
-    margin: jax.Array  # () DQfD large margin (0.8)
+    margin: jax.Array  # () DQfD large margin
     margin_weight: jax.Array  # () 0 disables the large-margin loss
     l2_weight: jax.Array  # () 0 disables L2 regularisation (DQfD: 1e-5)
     teacher_margin_weight: jax.Array  # () the margin loss on teacher-labelled agent transitions (teacher_margin)
 
     @classmethod
-    def paper(cls, **overrides) -> "D3QNHyper":
-        f = lambda v: jnp.asarray(v, jnp.float32)
-        values = dict(
-            gamma=0.9, learning_rate=0.005, lr_decay_steps=1.0, lr_final_fraction=1.0, epsilon_start=1.0,
-            epsilon_end=0.1, epsilon_decay_steps=10_000.0, huber_delta=1.0, polyak_tau=0.005, margin=0.8,
-            margin_weight=0.0, l2_weight=0.0, teacher_margin_weight=0.0,
-        )  # fmt: skip
-        values.update(overrides)
-        return cls(**{k: f(v) for k, v in values.items()})
+    def default(cls, **overrides: float) -> D3QNHyper:
+        """The default run's (``Config().hyper_params()``), with ``overrides`` (numbers)."""
+        from jaxlc.config import Config  # jaxlc.config imports this module
+
+        return Config().hyper_params().replace(**{k: jnp.asarray(v, jnp.float32) for k, v in overrides.items()})
+
+    @classmethod
+    def paper(cls, **overrides: float) -> D3QNHyper:
+        """The paper config's (jaxlc/configs/paper.toml: Table 2), with ``overrides``; outside
+        jit (it reads and validates that config)."""
+        from jaxlc.config import load_config  # jaxlc.config imports this module
+
+        return load_config("paper").hyper_params().replace(**{k: jnp.asarray(v, jnp.float32) for k, v in overrides.items()})
 
 
 @struct.dataclass

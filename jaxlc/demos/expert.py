@@ -35,6 +35,8 @@ demonstrations inconsistent, like a human's.
 
 from __future__ import annotations
 
+from types import MappingProxyType
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -43,6 +45,17 @@ from jaxlc import actions
 from jaxlc.sim.params import KMH, EnvConfig, EnvParams
 from jaxlc.sim.state import EGO, EnvState
 from jaxlc.sim.traffic import footprint_lanes, occupancy
+
+# The scripted demonstrator's behaviour (SI units), the one copy: ExpertParams.default() is
+# these, and the run config's [teacher] gaps default to them (jaxlc.config reads this dict).
+DEFAULTS = MappingProxyType({
+    "front_margin": 2.0, "rear_margin": 3.0, "headway": 0.3, "min_ttc": 3.0, "cruise_speed": 6.0,
+    "min_speed": 12.0 * KMH, "max_speed": 46.0 * KMH, "deadline_margin": 20.0, "hesitation": 0.0,
+    "speed_noise": 0.0, "observe_steps": 0, "watch_far_lane": 0.0, "reads_intent": 1.0,
+})  # fmt: skip
+# What ExpertParams.human_like() changes: slower to react (a mean delay of 1 s once a gap is
+# acceptable) and less consistent.
+HUMAN_LIKE = MappingProxyType({"hesitation": 0.5, "speed_noise": 0.1})
 
 
 @struct.dataclass
@@ -62,33 +75,21 @@ class ExpertParams:
     reads_intent: jax.Array  # () 1: a vehicle is in the lane it changes into from the start (0: once its box is)
 
     @classmethod
-    def default(cls) -> "ExpertParams":
-        f = lambda v: jnp.asarray(v, jnp.float32)
-        return cls(
-            front_margin=f(2.0), rear_margin=f(3.0), headway=f(0.3), min_ttc=f(3.0),
-            cruise_speed=f(6.0), min_speed=f(12.0 * KMH), max_speed=f(46.0 * KMH),
-            deadline_margin=f(20.0), hesitation=f(0.0), speed_noise=f(0.0),
-            observe_steps=jnp.asarray(0, jnp.int32), watch_far_lane=f(0.0), reads_intent=f(1.0),
-        )  # fmt: skip
+    def default(cls, **overrides: float | bool) -> ExpertParams:
+        """The demonstrator (``DEFAULTS``), with ``overrides`` by field name (numbers or
+        bools; observe_steps as int32, the rest float32)."""
+        unknown = sorted(set(overrides) - set(DEFAULTS))
+        if unknown:
+            raise TypeError(f"ExpertParams has no field {unknown[0]!r}; fields: {', '.join(DEFAULTS)}")
+        values = {**DEFAULTS, **overrides}
+        dtype = lambda name: jnp.int32 if name == "observe_steps" else jnp.float32
+        return cls(**{k: jnp.asarray(float(v) if isinstance(v, bool) else v, dtype(k)) for k, v in values.items()})
 
     @classmethod
-    def human_like(cls) -> "ExpertParams":
-        """Slower to react (mean delay 1 s once a gap is acceptable) and less consistent."""
-        return cls.default().replace(hesitation=jnp.float32(0.5), speed_noise=jnp.float32(0.1))
-
-    @classmethod
-    def of(cls, human_like: bool = False, observe_steps: int = 0, watch_far_lane: bool = False,
-           reads_intent: bool = True, hesitation: float | None = None,
-           speed_noise: float | None = None) -> "ExpertParams":  # fmt: skip
-        """The default or human-like expert that watches ``observe_steps`` decisions first
-        (and, with ``watch_far_lane``, the lane beyond its target lane); ``hesitation`` and
-        ``speed_noise``, where given, replace the preset's (0 / 0, human-like 0.5 / 0.1)."""
-        expert = cls.human_like() if human_like else cls.default()
-        flag = lambda b: jnp.asarray(float(b), jnp.float32)
-        expert = expert.replace(observe_steps=jnp.asarray(observe_steps, jnp.int32),
-                                watch_far_lane=flag(watch_far_lane), reads_intent=flag(reads_intent))  # fmt: skip
-        noise = {"hesitation": hesitation, "speed_noise": speed_noise}
-        return expert.replace(**{k: jnp.float32(p) for k, p in noise.items() if p is not None})
+    def human_like(cls, **overrides: float | bool) -> ExpertParams:
+        """The demonstrator with ``HUMAN_LIKE``'s hesitation and speed noise (``overrides``
+        as for ``default``, over both)."""
+        return cls.default(**{**HUMAN_LIKE, **overrides})
 
 
 def target_lane_gaps(state: EnvState, config: EnvConfig, lanes_over: int = 1, reads_intent: jax.Array | bool = True):

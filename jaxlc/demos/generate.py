@@ -53,14 +53,16 @@ def generate_demos(
 
     Episodes are run ``chunk_size`` at a time in one compiled program each; every
     episode ends within ``params.max_steps`` decisions, so nothing is cut short.
-    ``expert`` defaults to ``ExpertParams.of(human_like, observe_steps, watch_far_lane)``
+    ``expert`` defaults to ``ExpertParams.default`` (``human_like``: ``.human_like``) with ``observe_steps`` and ``watch_far_lane``
     (``human_like`` then only names it in the notes). An expert with hesitation or speed
     noise gets its random key; a noiseless one none, so its demos stay as they were.
     ``progress`` (optional) is called with the number of episodes done so far.
     """
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
-    expert = ExpertParams.of(human_like, observe_steps, watch_far_lane) if expert is None else expert
+    if expert is None:
+        preset = ExpertParams.human_like if human_like else ExpertParams.default
+        expert = preset(observe_steps=observe_steps, watch_far_lane=watch_far_lane)
     hesitation, speed_noise = float(expert.hesitation), float(expert.speed_noise)
     stochastic = hesitation > 0 or speed_noise > 0
     steps = int(params.max_steps)

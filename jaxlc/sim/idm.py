@@ -32,15 +32,17 @@ class IDMParams:
     max_decel: jax.Array  # () or (n,) m/s^2, physical braking limit (>= b)
 
     @classmethod
-    def create(
+    def default(
         cls,
+        *,
         max_accel: float = 1.5,
         comfort_decel: float = 2.0,
         time_headway: float = 1.5,
         min_gap: float = 2.0,
         delta: float = 4.0,
         max_decel: float = 8.0,
-    ) -> "IDMParams":
+    ) -> IDMParams:
+        """Every vehicle's IDM (the ego's and the traffic's in ``EnvParams.default()``)."""
         f = lambda v: jnp.asarray(v, jnp.float32)
         return cls(f(max_accel), f(comfort_decel), f(time_headway), f(min_gap), f(delta), f(max_decel))
 

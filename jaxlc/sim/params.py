@@ -159,11 +159,13 @@ class EnvParams:
     # target lane in the BEV (its turn signal); 0 = the paper's BEV, which shows no intentions
 
     @classmethod
-    def default(cls) -> EnvParams:
+    def default(cls, **overrides: float | IDMParams) -> EnvParams:
+        """The paper's scenario, with ``overrides`` by field name: numbers are cast to the
+        field's dtype (the run config's [scenario] goes through here)."""
         f = lambda v: jnp.asarray(v, jnp.float32)
-        return cls(
-            traffic_idm=IDMParams.create(),
-            ego_idm=IDMParams.create(),
+        params = cls(
+            traffic_idm=IDMParams.default(),
+            ego_idm=IDMParams.default(),
             traffic_speed_min=f(20.0 * KMH),
             traffic_speed_max=f(50.0 * KMH),
             traffic_initial_speed_jitter=f(0.1),
@@ -194,6 +196,8 @@ class EnvParams:
             ttc_inverse_cap=f(1.0),
             bev_signal_width=f(0.0),
         )
+        cast = lambda name, v: v if isinstance(v, IDMParams) else jnp.asarray(v, getattr(params, name).dtype)
+        return params.replace(**{name: cast(name, v) for name, v in overrides.items()})
 
     def validate(self, config: EnvConfig) -> EnvParams:
         """Check concrete (not traced) values; raise ValueError naming the field."""
