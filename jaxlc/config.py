@@ -246,22 +246,25 @@ class Config:
     def env_params(self) -> EnvParams:
         return EnvParams.default(**dict(self.scenario))
 
-    def agent_config(self) -> D3QNConfig:
-        """[agent], for the env's actions, without the teacher term (d3qn_dagger's sweep sets it)."""
-        return D3QNConfig(num_actions=self.make_env().num_actions, teacher_margin=False,
-                          **dataclasses.asdict(self.agent)).validate()  # fmt: skip
+    def agent_config(self, **overrides) -> D3QNConfig:
+        """[agent], for the env's actions, without the teacher term (d3qn_dagger's sweep sets
+        it); ``overrides`` replace fields (a test's tiny network)."""
+        values = dataclasses.asdict(self.agent) | {"num_actions": self.make_env().num_actions, "teacher_margin": False}
+        return D3QNConfig(**(values | overrides)).validate()
 
-    def hyper_params(self) -> D3QNHyper:
-        """[hyper] with its schedules as counts: lr decay over updates, epsilon over transitions."""
+    def hyper_params(self, **overrides: float) -> D3QNHyper:
+        """[hyper] with its schedules as counts: lr decay over updates, epsilon over transitions;
+        ``overrides`` (numbers) replace D3QNHyper fields."""
         values = dataclasses.asdict(self.hyper)
         values["lr_decay_steps"] = values.pop("lr_decay_fraction") * self.num_updates
         values["epsilon_decay_steps"] = values.pop("epsilon_decay_fraction") * self.train.env_steps
-        return D3QNHyper(**{k: jnp.asarray(v, jnp.float32) for k, v in values.items()})
+        return D3QNHyper(**{k: jnp.asarray(v, jnp.float32) for k, v in (values | overrides).items()})
 
-    def bc_hyper(self) -> BCHyper:
-        """[bc] with its steps as a count (``bc_steps``)."""
-        b = self.bc
-        return BCHyper(jnp.asarray(b.learning_rate, jnp.float32), b.batch_size, self.bc_steps)
+    def bc_hyper(self, **overrides) -> BCHyper:
+        """[bc] with its steps as a count (``bc_steps``); ``overrides`` replace BCHyper fields."""
+        values = {"learning_rate": self.bc.learning_rate, "batch_size": self.bc.batch_size, "num_steps": self.bc_steps}
+        values |= overrides
+        return BCHyper(jnp.asarray(values["learning_rate"], jnp.float32), values["batch_size"], values["num_steps"])
 
     def demonstrator_params(self) -> ExpertParams:
         """The scripted demonstrator of [demos]: its source, ``DEMONSTRATOR_FIELDS`` (for the

@@ -10,8 +10,10 @@ import pytest
 
 from jaxlc.agent import bc, d3qn
 from jaxlc.agent.networks import QNetwork, conv3x3_stride2, dueling_aggregate
+from jaxlc.config import Config, load_config
 
-TINY = d3qn.D3QNConfig.default(num_actions=2, conv_features=(8,), hidden=(32,), target_update="period", target_period=25)
+PAPER = load_config("paper")  # Table 2
+TINY = Config().agent_config(num_actions=2, conv_features=(8,), hidden=(32,), target_update="period", target_period=25)
 
 
 def test_conv_implementations_agree_with_a_naive_convolution():
@@ -86,7 +88,7 @@ def chain_batch():
 @pytest.mark.parametrize("twin", [False, True])
 def test_d3qn_learns_the_exact_q_values_of_a_chain(twin):
     config = TINY.__class__(**{**TINY.__dict__, "twin": twin})
-    hyper = d3qn.D3QNHyper.paper(learning_rate=3e-3)
+    hyper = PAPER.hyper_params(learning_rate=3e-3)
     batch = chain_batch()
 
     @jax.jit
@@ -112,7 +114,7 @@ def test_td_errors_match_a_hand_computation_on_the_network():
     best = np.argmax(np.asarray(q_next_online), axis=1)
     want = np.asarray(batch.reward) + np.asarray(batch.discount) * np.asarray(q_next_target)[np.arange(8), best]
     want = want - np.asarray(q)[np.arange(8), np.asarray(batch.action)]
-    loss, (td, _) = d3qn.loss_fn(state.params, target, batch, d3qn.D3QNHyper.paper(), config)
+    loss, (td, _) = d3qn.loss_fn(state.params, target, batch, PAPER.hyper_params(), config)
     np.testing.assert_allclose(td, want, rtol=1e-5, atol=1e-6)
     demo = np.asarray(batch.is_demo)
     assert float(loss) == pytest.approx(np.mean(want[demo] ** 2) + np.mean(want[~demo] ** 2), rel=1e-5)
@@ -125,7 +127,7 @@ def test_teacher_margin_by_hand():
     state = d3qn.init(jax.random.key(4), config, (7, 7, 1))
     labels = jnp.asarray([1, 1, 0, 0, 1, -1, 1, 0], jnp.int32)  # is_demo: even positions
     batch = chain_batch().replace(teacher_action=labels)
-    hyper = d3qn.D3QNHyper.paper(teacher_margin_weight=2.0)
+    hyper = PAPER.hyper_params(teacher_margin_weight=2.0)
     q = config.network().apply(state.params, batch.obs)
     per = np.asarray(d3qn.large_margin(q, jnp.maximum(labels, 0), hyper.margin))
     want = per[[1, 3, 7]].mean()  # agent rows with a label
@@ -143,7 +145,7 @@ def test_teacher_margin_overrules_the_td_loss_where_it_labels():
     agent rows) when weighted enough, and leaves the demo-only states (s0, s2) alone."""
     config = dataclasses.replace(TINY, teacher_margin=True)
     batch = chain_batch().replace(teacher_action=jnp.ones(8, jnp.int32))
-    paper = d3qn.D3QNHyper.paper(learning_rate=3e-3)  # outside jit: it reads and validates the paper config
+    paper = PAPER.hyper_params(learning_rate=3e-3)  # outside jit: it reads and validates the paper config
 
     @jax.jit
     def greedy_after(weight):
@@ -158,7 +160,7 @@ def test_teacher_margin_overrules_the_td_loss_where_it_labels():
 
 def test_target_network_copies_on_period_and_moves_with_polyak():
     batch = chain_batch()
-    hyper = d3qn.D3QNHyper.paper(learning_rate=1e-3)
+    hyper = PAPER.hyper_params(learning_rate=1e-3)
     state = d3qn.init(jax.random.key(0), TINY, (7, 7, 1))
     step = jax.jit(lambda s: d3qn.update(s, batch, hyper, TINY)[0])
     first = state
@@ -181,7 +183,7 @@ def test_different_seeds_give_different_initial_parameters():
 
 
 def test_epsilon_schedule_and_exploration():
-    hyper = d3qn.D3QNHyper.paper(epsilon_decay_steps=100.0)
+    hyper = PAPER.hyper_params(epsilon_decay_steps=100.0)
     assert float(d3qn.epsilon(jnp.float32(0), hyper)) == pytest.approx(1.0)
     assert float(d3qn.epsilon(jnp.float32(50), hyper)) == pytest.approx(0.55)
     assert float(d3qn.epsilon(jnp.float32(1e6), hyper)) == pytest.approx(0.1)
@@ -198,8 +200,8 @@ def test_behaviour_cloning_fits_a_small_expert_set(env, params):
 
     demos = generate_demos(env, params, jax.random.key(7), 3)
     obs, acts = jnp.asarray(demos.observations()), jnp.asarray(demos.actions)
-    config = d3qn.D3QNConfig.default(conv_features=(8, 16, 16), hidden=(64,))
-    hyper = bc.BCHyper.default(learning_rate=1e-3, batch_size=32, num_steps=300)
+    config = Config().agent_config(conv_features=(8, 16, 16), hidden=(64,))
+    hyper = Config().bc_hyper(learning_rate=1e-3, batch_size=32, num_steps=300)
     params_bc, losses, _ = jax.jit(lambda k: bc.train_bc(k, obs, acts, config, hyper))(jax.random.key(0))
     assert float(losses[-20:].mean()) < 0.5 * float(losses[:20].mean())
     _, acc = jax.jit(lambda p: bc.bc_loss(p, obs, acts, config))(params_bc)
@@ -222,7 +224,7 @@ def test_d3qn_learns_the_chain_from_the_replay_buffer():
     rcfg = R.ReplayConfig(capacity=8, num_envs=1, obs_height=7, obs_width=7, frame_stack=1, prioritized=False)
     store = R.demo_store_from(demos, rcfg)
     replay = R.init(rcfg, jnp.zeros((1, 7, 7, 1), jnp.uint8))  # no agent data: batches are all demos
-    hyper = d3qn.D3QNHyper.paper(learning_rate=3e-3)
+    hyper = PAPER.hyper_params(learning_rate=3e-3)
 
     @jax.jit
     def train(key):

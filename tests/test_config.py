@@ -304,14 +304,17 @@ def test_the_library_dataclasses_carry_the_sections_values(name):
 
 
 def test_the_factories_are_the_configs():
-    """``X.default(**overrides)`` is the default run's, ``D3QNHyper.paper()`` the paper config's."""
-    assert D3QNConfig.default(twin=True) == dataclasses.replace(Config().agent_config(), twin=True)
-    assert float(D3QNHyper.default().gamma) == np.float32(HyperSection.gamma)
+    """The library dataclasses are built from a config (with ``overrides``), not by factories
+    of their own: one set of defaults."""
+    assert Config().agent_config(twin=True) == dataclasses.replace(Config().agent_config(), twin=True)
+    assert float(Config().hyper_params().gamma) == np.float32(HyperSection.gamma)
     paper = load_config("paper").hyper_params()
-    assert D3QNHyper.paper(gamma=0.5) == paper.replace(gamma=np.float32(0.5))
-    assert BCHyper.default(num_steps=3).num_steps == 3
+    assert load_config("paper").hyper_params(gamma=0.5) == paper.replace(gamma=np.float32(0.5))
+    assert Config().bc_hyper(num_steps=3).num_steps == 3
+    for cls in (D3QNConfig, D3QNHyper, BCHyper):
+        assert not hasattr(cls, "default") and not hasattr(cls, "paper"), cls
     with pytest.raises(TypeError):
-        D3QNConfig.default(conv_feature=(8,))  # a typo is no new field
+        Config().agent_config(conv_feature=(8,))  # a typo is no new field
     with pytest.raises(TypeError, match="speed_nose"):
         expert_lib.ExpertParams.default(speed_nose=0.1)
 

@@ -20,21 +20,11 @@ from jaxlc.agent.d3qn import D3QNConfig
 class BCHyper:
     """The run config's [bc] (``jaxlc.config.BCSection``, which gives the steps per env step
     of the run where this counts them; a test keeps the fields equal). No defaults of its
-    own: ``Config.bc_hyper()`` builds it, ``BCHyper.default(**overrides)`` the default run's."""
+    own: ``Config.bc_hyper(**overrides)`` builds it."""
 
     learning_rate: jax.Array  # () Adam step size
     batch_size: int = struct.field(pytree_node=False)  # demonstrated decisions per gradient step
     num_steps: int = struct.field(pytree_node=False)  # gradient steps
-
-    @classmethod
-    def default(cls, **overrides) -> BCHyper:
-        """The default run's (``jaxlc.config.Config().bc_hyper()``), with ``overrides``."""
-        from jaxlc.config import Config  # jaxlc.config imports this module
-
-        hyper = Config().bc_hyper()
-        if "learning_rate" in overrides:
-            overrides["learning_rate"] = jnp.asarray(overrides["learning_rate"], jnp.float32)
-        return hyper.replace(**overrides)
 
 
 def bc_loss(params, obs: jax.Array, actions: jax.Array, config: D3QNConfig):

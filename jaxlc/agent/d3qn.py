@@ -50,7 +50,7 @@ TARGET_UPDATES = ("period", "polyak")
 class D3QNConfig:
     """Static: the run config's [agent] (``jaxlc.config.AgentSection``, field for field; a test
     keeps them equal), plus what the env and the method decide. No defaults of its own:
-    ``Config.agent_config()`` builds it, ``D3QNConfig.default(**overrides)`` the default run's."""
+    ``Config.agent_config(**overrides)`` builds it."""
 
     num_actions: int  # the env's
     conv_features: tuple[int, ...]  # channels of the stride-2 3x3 convolutions
@@ -64,12 +64,6 @@ class D3QNConfig:
     max_grad_norm: float
     teacher_margin: bool  # the method's: the margin loss on labelled agent transitions too (needs Batch.teacher_action)
 
-    @classmethod
-    def default(cls, **overrides) -> D3QNConfig:
-        """The default run's (``jaxlc.config.Config().agent_config()``), with ``overrides``."""
-        from jaxlc.config import Config  # jaxlc.config imports this module
-
-        return dataclasses.replace(Config().agent_config(), **overrides).validate()
 
     def validate(self) -> D3QNConfig:
         if self.loss not in LOSSES:
@@ -91,8 +85,7 @@ class D3QNHyper:
     """Traced hyperparameters: one value per sweep member can be vmapped. The run config's
     [hyper] (``jaxlc.config.HyperSection``, field for field but the schedules, which it gives
     as fractions of the run and this as counts; a test keeps them equal). No defaults of its
-    own: ``Config.hyper_params()`` builds it; ``default`` and ``paper`` are those of the
-    default and the paper config."""
+    own: ``Config.hyper_params(**overrides)`` builds it (``load_config("paper")``'s: the paper's)."""
 
     gamma: jax.Array  # () discount
     learning_rate: jax.Array  # () initial Adam step size
@@ -107,21 +100,6 @@ class D3QNHyper:
     margin_weight: jax.Array  # () 0 disables the large-margin loss
     l2_weight: jax.Array  # () 0 disables L2 regularisation (DQfD: 1e-5)
     teacher_margin_weight: jax.Array  # () the margin loss on teacher-labelled agent transitions (teacher_margin)
-
-    @classmethod
-    def default(cls, **overrides: float) -> D3QNHyper:
-        """The default run's (``Config().hyper_params()``), with ``overrides`` (numbers)."""
-        from jaxlc.config import Config  # jaxlc.config imports this module
-
-        return Config().hyper_params().replace(**{k: jnp.asarray(v, jnp.float32) for k, v in overrides.items()})
-
-    @classmethod
-    def paper(cls, **overrides: float) -> D3QNHyper:
-        """The paper config's (jaxlc/configs/paper.toml: Table 2), with ``overrides``; outside
-        jit (it reads and validates that config)."""
-        from jaxlc.config import load_config  # jaxlc.config imports this module
-
-        return load_config("paper").hyper_params().replace(**{k: jnp.asarray(v, jnp.float32) for k, v in overrides.items()})
 
 
 @struct.dataclass

@@ -31,9 +31,8 @@ from jaxlc.training.sweep import build_sweep
 from jaxlc.training.trained import arms, bc_agent
 
 
-@functools.partial(jax.jit, static_argnames=("agent", "batch_size", "num_steps"))
-def _train_bc_members(keys, obs, actions, learning_rate, agent, batch_size: int, num_steps: int):
-    hyper = bc_lib.BCHyper(learning_rate, batch_size, num_steps)
+@functools.partial(jax.jit, static_argnames=("agent",))
+def _train_bc_members(keys, obs, actions, hyper: bc_lib.BCHyper, agent):
     return jax.vmap(lambda k: bc_lib.train_bc(k, obs, actions, agent, hyper))(keys)
 
 
@@ -42,9 +41,7 @@ def train_bc_seeds(cfg: Config, demos) -> tuple:
     obs = jnp.asarray(demos.observations())
     acts = jnp.asarray(demos.actions, jnp.int32)
     keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), 1) for s in cfg.seeds])
-    b = cfg.bc
-    params, _, accs = _train_bc_members(keys, obs, acts, jnp.float32(b.learning_rate), bc_agent(cfg), b.batch_size,
-                                        cfg.bc_steps)  # fmt: skip
+    params, _, accs = _train_bc_members(keys, obs, acts, cfg.bc_hyper(), bc_agent(cfg))
     return params, np.asarray(accs[:, -100:].mean(axis=1))
 
 
