@@ -16,6 +16,7 @@ from PIL import Image
 from jaxlc.cli import main as jaxlc
 from jaxlc.cli.common import fresh_run_dir
 from jaxlc.config import load_config
+from jaxlc.training import learning_log
 from jaxlc.training.checkpoint import Checkpoints
 from jaxlc.training.metrics import COLUMNS, read_csv
 from jaxlc.training.run import RunError, run_experiment
@@ -122,6 +123,9 @@ def test_resume_after_the_last_checkpoint_ends_like_the_uninterrupted_run(smoke_
     assert jaxlc(["train", "--resume", run_dir]) == 0
     csv_name = "train_metrics.csv"
     assert read_csv(os.path.join(run_dir, csv_name)) == read_csv(os.path.join(smoke_run, csv_name))
+    learned = [learning_log.read_csv(os.path.join(d, learning_log.FILE)) for d in (run_dir, smoke_run)]
+    untimed = lambda rows: [{k: v for k, v in r.items() if k != "env_steps_per_s"} for r in rows]
+    assert untimed(learned[0]) == untimed(learned[1]) and len(learned[0]) > 0  # every chunk's row, once
     for x, y in zip(jax.tree.leaves(final_state(run_dir)[3]), jax.tree.leaves(final_state(smoke_run)[3])):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     ea, eb = (json.loads(Path(d, "eval.json").read_text()) for d in (run_dir, smoke_run))
@@ -419,3 +423,105 @@ def test_two_processes_train_like_one(smoke_run, tmp_path):
         assert ea["methods"][m]["success_rate"] == eb["methods"][m]["success_rate"]
         assert ea["methods"][m]["collision_rate"] == eb["methods"][m]["collision_rate"]
     assert sorted(os.listdir(multi)) == sorted(os.listdir(single))
+
+
+def test_learning_metrics_have_a_row_per_member_and_chunk(smoke_run):
+    cfg, sweep, _, _, _ = final_state(smoke_run)
+    with open(os.path.join(smoke_run, learning_log.FILE)) as f:
+        assert tuple(next(csv.reader(f))) == learning_log.COLUMNS
+    rows = learning_log.read_csv(os.path.join(smoke_run, learning_log.FILE))
+    assert sorted((r["method"], r["seed"], r["chunk"]) for r in rows) == sorted(
+        (m, s, c) for m, s in sweep.members for c in range(1, cfg.num_chunks + 1)
+    )
+    for r in rows:
+        assert np.isfinite(r["loss"]) and r["loss"] >= 0 and r["td_error"] >= 0 and r["grad_norm"] > 0
+        assert cfg.hyper.epsilon_end <= r["epsilon"] <= cfg.hyper.epsilon_start
+        assert r["learning_rate"] == pytest.approx(cfg.hyper.learning_rate) and r["env_steps_per_s"] > 0
+    steps = [r["env_steps"] for r in rows if (r["method"], r["seed"]) == sweep.members[0]]
+    chunk = cfg.train.chunk_steps * cfg.train.num_envs
+    assert steps == [(cfg.warmup_steps * cfg.train.num_envs) + chunk * c for c in range(1, cfg.num_chunks + 1)]
+    epsilons = [r["epsilon"] for r in rows if (r["method"], r["seed"]) == sweep.members[0]]
+    assert epsilons == sorted(epsilons, reverse=True) and epsilons[0] > epsilons[-1]  # it decays
+    if learning_log.tensorboard_available():
+        assert sorted(os.listdir(os.path.join(smoke_run, learning_log.TENSORBOARD_DIR))) == sorted(
+            f"{m}_seed{s}" for m, s in sweep.members
+        )
+
+
+def _size(path) -> int:
+    return sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file()) if os.path.isdir(path) else os.path.getsize(path)
+
+
+def test_exported_policies_are_small_and_act_like_the_trained_networks(smoke_run):
+    import jaxlc
+    from jaxlc.agent import d3qn
+    from jaxlc.demos import format as demo_format
+    from jaxlc.training.run import load_trained
+
+    cfg, sweep, newest, state, _ = final_state(smoke_run)
+    run = load_trained(smoke_run)
+    expected = {(m, s) for m in cfg.run.methods for s in cfg.seeds}
+    files = sorted(os.listdir(os.path.join(smoke_run, "policies")))
+    assert files == sorted(f"{m}_seed{s}.msgpack" for m, s in expected)
+    checkpoint = _size(os.path.join(smoke_run, "checkpoints", str(newest)))
+    obs = np.asarray(demo_format.load(os.path.join(smoke_run, "demos.npz")).observations()[:64])
+    for method, seed in expected:
+        path = os.path.join(smoke_run, "policies", f"{method}_seed{seed}.msgpack")
+        assert os.path.getsize(path) < checkpoint / 10
+        loaded = jaxlc.load_policy(path)
+        assert (loaded.method, loaded.seed, loaded.cfg) == (method, seed, cfg)
+        assert loaded.env.observation_shape == obs.shape[1:] and loaded.jaxlc_version == jaxlc.__version__
+        if method == "bc":
+            i, stacked, agent = cfg.seeds.index(seed), run.bc_params, loaded.agent
+            assert not agent.twin
+        else:
+            i, stacked, agent = sweep.members.index((method, seed)), state.agent.params, cfg.agent_config()
+            assert loaded.agent == agent
+        net = jax.tree.map(lambda x, i=i: x[i], stacked)
+        for a, b in zip(jax.tree.leaves(loaded.params), jax.tree.leaves(net), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_array_equal(np.asarray(loaded.actions(obs)), np.asarray(d3qn.greedy(net, obs, agent)))
+
+
+def test_evaluate_and_viz_play_an_exported_policy(smoke_run, tmp_path, capsys):
+    evaluation = json.loads(Path(smoke_run, "eval.json").read_text())
+    for method in ("d3qn_demo", "bc"):
+        path = os.path.join(smoke_run, "policies", f"{method}_seed1.msgpack")
+        assert jaxlc(["evaluate", "--policy", path, "--out", str(tmp_path)]) == 0
+        assert "success" in capsys.readouterr().out
+        result = json.loads((tmp_path / f"eval_{method}_seed1.json").read_text())
+        # The run's own evaluation of that seed: the same scenarios, the same outcomes.
+        ran = evaluation["methods"][method]["per_seed"]["1"]
+        assert result["result"]["success_rate"] == ran["success_rate"]
+        assert result["result"]["collision_rate"] == ran["collision_rate"]
+        assert result["result"]["return_mean"] == pytest.approx(ran["return_mean"], abs=1e-5)
+        assert result["episodes"] == 2 and result["seed"] == 1
+    assert jaxlc(["evaluate", "--policy", path, "--out", str(tmp_path)]) == 2  # never overwrites a result
+    assert "exists" in capsys.readouterr().err
+    assert jaxlc(["evaluate", smoke_run, "--policy", path]) == 2
+    capsys.readouterr()
+    assert jaxlc(["viz", "--policy", path, "--scenario-seed", "2", "--out", str(tmp_path)]) == 0
+    with Image.open(tmp_path / "episode_bc_seed1_2.gif") as im:
+        assert im.format == "GIF" and im.n_frames >= 2
+
+
+def test_a_damaged_policy_file_is_one_line_naming_it(smoke_run, tmp_path, capsys):
+    from flax import serialization
+
+    from jaxlc.policy_file import PolicyFileError, load_policy
+
+    good = Path(smoke_run, "policies", "d3qn_seed0.msgpack").read_bytes()
+    cases = {"truncated.msgpack": good[: len(good) // 2], "garbage.msgpack": b"not a policy at all",
+             "other.msgpack": serialization.msgpack_serialize({"format": "something else"})}  # fmt: skip
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+    for name in [*cases, "missing.msgpack"]:
+        path = str(tmp_path / name)
+        with pytest.raises(PolicyFileError, match=name):
+            load_policy(path)
+        for argv in (["evaluate", "--policy", path], ["viz", "--policy", path, "--out", str(tmp_path)]):
+            assert jaxlc(argv) == 2
+            err = capsys.readouterr().err
+            assert path in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert jaxlc(["viz", "--policy", "no-such-policy"]) == 2
+    assert "expected one of" in capsys.readouterr().err

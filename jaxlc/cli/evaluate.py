@@ -6,7 +6,7 @@ import argparse
 import os
 import time
 
-from jaxlc.cli.common import add_episodes_flag, add_out_flag, add_set_flag
+from jaxlc.cli.common import CliError, add_episodes_flag, add_out_flag, add_set_flag
 
 HELP = "evaluate a saved run again (in place, or into --out DIR)"
 DESCRIPTION = """Evaluate a saved run again: its config.toml, newest checkpoint and BC networks play the greedy
@@ -14,17 +14,25 @@ policies on held-out scenarios, and eval.json, report.md and the figures of RUN_
 rewritten (training metrics are read from train_metrics.csv, not recomputed), or written to
 --out DIR, leaving RUN_DIR as it was. A validation evaluation on other scenarios that way
 keeps the held-out eval.json that `jaxlc analyse collisions` replays. Only [eval] can change:
-the networks are trained."""
+the networks are trained.
+
+With --policy PATH instead of RUN_DIR: one exported policy (RUN/policies/<method>_seed<seed>.msgpack)
+plays its seed's held-out scenarios (the run's eval.seed and change margin unless given; --episodes:
+the run's episodes per seed by default); prints its success and collision rates, and with --out DIR
+writes DIR/eval_<method>_seed<seed>.json. No checkpoint or run directory is read."""
 EXAMPLES = """examples:
   jaxlc evaluate runs/default --episodes 200
   jaxlc evaluate runs/default --eval-seed 8000000 --out validation   # other scenarios; runs/default unchanged
   jaxlc evaluate runs/default --change-margin 0.05 --set eval.baselines=[] --out cautious
+  jaxlc evaluate --policy runs/default/policies/d3qn_demo_seed0.msgpack --episodes 500
 """
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help=HELP, description=DESCRIPTION, epilog=EXAMPLES)
-    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (jaxlc train or jaxlc ablate)")
+    p.add_argument("run_dir", metavar="RUN_DIR", nargs="?", help="a run directory (jaxlc train or jaxlc ablate)")
+    p.add_argument("--policy", default=None, metavar="PATH",
+                   help="evaluate one exported policy file instead of a run directory")  # fmt: skip
     add_episodes_flag(p, "held-out episodes per method, split over its seeds (eval.episodes)")
     p.add_argument("--eval-seed", type=int, default=None, metavar="S", help="held-out scenario seed (eval.seed)")
     p.add_argument("--change-margin", type=float, default=None, metavar="M",
@@ -39,9 +47,51 @@ def main(args: argparse.Namespace) -> int:
     from jaxlc.training.report import table
     from jaxlc.training.run import reevaluate
 
+    if (args.run_dir is None) == (args.policy is None):
+        raise CliError("name a run directory (RUN_DIR) or one exported policy (--policy PATH), not both")
+    if args.policy is not None:
+        return evaluate_policy_file(args)
     t0 = time.time()
     evaluation = reevaluate(args.run_dir, args.episodes, args.eval_seed, args.out, args.change_margin,
                             overrides=args.overrides)  # fmt: skip
     print(table(evaluation))
     print(f"\nevaluated in {time.time() - t0:.1f} s; report: {os.path.join(args.out or args.run_dir, 'report.md')}")
+    return 0
+
+
+def evaluate_policy_file(args: argparse.Namespace) -> int:
+    """``jaxlc evaluate --policy PATH``: one exported network, no run directory."""
+    import json
+
+    from jaxlc.cli.viz import load_policy_arg
+    from jaxlc.config import is_change_margin
+    from jaxlc.files import write_text
+    from jaxlc.policy_file import evaluate_policy
+    from jaxlc.training.report import table
+
+    if args.overrides:
+        raise CliError("--set changes a run's config; with --policy use --episodes, --eval-seed and --change-margin")
+    if args.episodes is not None and args.episodes < 1:
+        raise CliError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.change_margin is not None and not is_change_margin(args.change_margin):
+        raise CliError(f"--change-margin must be a finite number >= 0, got {args.change_margin}")
+    loaded = load_policy_arg(args.policy)
+    name = f"{loaded.method}_seed{loaded.seed}"
+    out_path = None if args.out is None else os.path.join(args.out, f"eval_{name}.json")
+    if out_path is not None and os.path.exists(out_path):
+        raise CliError(f"--out {args.out}: {os.path.basename(out_path)} exists there; name another folder")
+    episodes = loaded.cfg.eval_episodes_per_seed if args.episodes is None else args.episodes
+    eval_seed = loaded.cfg.eval.seed if args.eval_seed is None else args.eval_seed
+    margin = loaded.change_margin if args.change_margin is None else args.change_margin
+    t0 = time.time()
+    print(f"evaluating {name} on {episodes} held-out episodes (eval seed {eval_seed})...", flush=True)
+    result = evaluate_policy(loaded, episodes, eval_seed, margin)
+    print(table({"methods": {name: result}}))
+    print(f"\n{name}: success {result['success_rate']:.3f}, collision {result['collision_rate']:.3f} over "
+          f"{result['episodes']} episodes ({time.time() - t0:.1f} s)")  # fmt: skip
+    if out_path is not None:
+        record = {"policy": os.path.abspath(args.policy), "method": loaded.method, "seed": loaded.seed,
+                  "eval_seed": eval_seed, "episodes": episodes, "change_margin": margin, "result": result}  # fmt: skip
+        write_text(out_path, json.dumps(record, indent=2) + "\n")
+        print(f"-> {out_path}")
     return 0

@@ -91,8 +91,15 @@ class StepLog:
     length: jax.Array  # (N,) int32 decisions
     env_steps: jax.Array  # () int32, the member's transitions after this step
     loss: jax.Array  # () float32 mean loss of this step's updates (nan without updates)
-    q_mean: jax.Array  # () float32
+    q_mean: jax.Array  # () float32 mean Q(s, a) of the sampled actions (nan without updates)
     epsilon: jax.Array  # () float32
+    td_error: jax.Array  # () float32 mean |TD error| over the batches (nan without updates)
+    learning_rate: jax.Array  # () float32 Adam step size of the updates (nan without updates)
+    grad_norm: jax.Array  # () float32 global gradient norm before clipping (nan without updates)
+
+
+# The StepLog fields that are means over a step's updates (d3qn.update's metrics, and td_error).
+UPDATE_METRICS = ("loss", "q_mean", "td_error", "learning_rate", "grad_norm")
 
 
 def init_member(key: jax.Array, program: Program, env_params: EnvParams, demos: replay.DemoStore) -> MemberState:
@@ -134,7 +141,7 @@ def _learn(state: MemberState, hyper: MemberHyper, program: Program, demos: repl
         buffer = replay.update_priorities(
             buffer, batch.is_demo, batch.env, batch.index, td, hyper.alpha, hyper.eps_agent, hyper.eps_demo
         )
-    return state.replace(agent=agent, buffer=buffer), metrics
+    return state.replace(agent=agent, buffer=buffer), metrics | {"td_error": jnp.mean(jnp.abs(td))}
 
 
 def train_step(
@@ -164,18 +171,17 @@ def train_step(
         buffer=buffer, env_state=env_state, obs=obs, key=key, env_steps=env_steps,
         ep_return=jnp.where(done, 0.0, ep_return), ep_length=jnp.where(done, 0, ep_length),
     )  # fmt: skip
-    loss = q_mean = jnp.full((), jnp.nan, jnp.float32)
+    means = dict.fromkeys(UPDATE_METRICS, jnp.full((), jnp.nan, jnp.float32))
     if learn:
-        losses, qs = [], []
+        per_update = []
         for k in jax.random.split(k_learn, program.updates_per_step):
             state, metrics = _learn(state, hyper, program, demos, k)
-            losses.append(metrics["loss"])
-            qs.append(metrics["q_mean"])
-        loss, q_mean = jnp.mean(jnp.stack(losses)), jnp.mean(jnp.stack(qs))
+            per_update.append(metrics)
+        means = {name: jnp.mean(jnp.stack([m[name] for m in per_update])).astype(jnp.float32) for name in UPDATE_METRICS}
     log = StepLog(
         done=done, episode_return=ep_return, lateral_position=info["lateral_position"],
         collision=info["collision"], success=info["success"], length=ep_length, env_steps=env_steps,
-        loss=loss, q_mean=q_mean, epsilon=eps,
+        epsilon=eps, **means,
     )  # fmt: skip
     return state, log
 

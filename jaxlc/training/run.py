@@ -38,9 +38,11 @@ from jaxlc.config import (
 from jaxlc.demos import format as demo_format
 from jaxlc.demos.generate import generate_demos
 from jaxlc.files import write_text
+from jaxlc.policy_file import export_policies
 from jaxlc.training import evaluation as ev
 from jaxlc.training import hosts
 from jaxlc.training.checkpoint import CheckpointError, Checkpoints, load_params, save_params
+from jaxlc.training.learning_log import LearningLog
 from jaxlc.training.memory import check_fits
 from jaxlc.training.metrics import episode_rows, read_csv, write_csv
 from jaxlc.training.report import plot_curves, plot_trace, write_report
@@ -250,6 +252,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     csv_path = os.path.join(run_dir, "train_metrics.csv")
     state = sweep.init()
     chunk_done, rows, elapsed = 0, [], 0.0
+    learning = LearningLog(run_dir, sweep.members, write=hosts.is_primary())
     try:
         restored = ckpts.restore_latest(state, set_aside=True) if resume else None
     except CheckpointError as err:
@@ -259,6 +262,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
         check_unchanged(cfg, meta.get("config"), run_dir)
         env_steps = int(meta["env_steps"])
         rows = [r for r in read_csv(csv_path) if r["env_steps"] <= env_steps] if os.path.exists(csv_path) else []
+        learning.resume(env_steps)
         elapsed = float(meta.get("seconds", 0.0))
         _say(f"resumed from checkpoint {chunk_done} ({env_steps} env steps per member, {len(rows)} episodes logged)")
     episodes = {}
@@ -269,6 +273,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     def checkpoint(done: int):
         if hosts.is_primary():
             write_csv(csv_path, rows)
+        learning.save()
         env_steps = int(hosts.to_host(state.env_steps)[0])
         ckpts.save(done, state, {"env_steps": env_steps, "seconds": elapsed, "chunks": done, "config": to_dict(cfg)})
 
@@ -301,6 +306,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
                     f"non-finite loss for {method} seed {seed} at env step {int(logs.env_steps[m, step])} "
                     f"(chunk {c + 1}); the last good checkpoint is kept in {ckpts.directory}"
                 )
+            learning.add(logs, c + 1, dt)
             new = episode_rows(logs, members, episodes)
             rows += new
             if c == chunk_done:
@@ -329,6 +335,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
         if bar is not None:
             bar.close()
         ckpts.close()
+        learning.close()
     return sweep, state, rows, elapsed
 
 
@@ -412,6 +419,7 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
         if os.path.exists(bc_dir):
             bc_params = load_bc(bc_dir, cfg, demos)
         else:
+            _say(f"training {len(cfg.seeds)} behaviour-cloning networks ({cfg.bc_steps} steps each)...")
             bc_params, acc = train_bc_seeds(cfg, demos)
             save_params(bc_dir, bc_params)
             _say(f"behaviour cloning: {cfg.bc_steps} steps x {len(cfg.seeds)} seeds, training accuracy "
@@ -427,10 +435,13 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
 
     if not hosts.is_primary():  # process 0 evaluates and writes the outputs
         return {}
+    export_policies(run_dir, cfg, members, rl_params, bc_params, bc_agent(cfg))
     t0 = time.time()
+    _say(f"evaluating {cfg.eval_episodes_per_seed} held-out episodes per seed of every policy...")
     evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval_episodes_per_seed, members)
     evaluation["demos"] = {"summary": _demo_summary(demos)}
     timings["evaluation"] = time.time() - t0
+    _say(f"evaluated in {timings['evaluation']:.1f} s")
     t0 = time.time()
     write_outputs(cfg, run_dir, evaluation, rows, timings, rl_params, bc_params, members)
     timings["report"] = time.time() - t0
