@@ -8,4 +8,18 @@ from jaxlc.sim.state import EnvState, VehicleState
 
 __version__ = "0.1.0"
 
-__all__ = ["LaneChangeEnv", "EnvConfig", "EnvParams", "EnvState", "VehicleState", "IDMParams", "actions", "__version__"]
+
+def __getattr__(name: str):
+    """``jaxlc.load_policy``: read an exported policy (``<run>/policies/<method>_seed<seed>.msgpack``,
+    jaxlc.training.policy_file), imported on first use so that ``import jaxlc`` stays light."""
+    if name == "load_policy":
+        from jaxlc.training.policy_file import load_policy
+
+        return load_policy
+    raise AttributeError(f"module 'jaxlc' has no attribute {name!r}")
+
+
+__all__ = [
+    "EnvConfig", "EnvParams", "EnvState", "IDMParams", "LaneChangeEnv", "VehicleState", "__version__", "actions",
+    "load_policy",
+]  # fmt: skip

@@ -24,6 +24,10 @@ LAYERS = {
 }  # fmt: skip
 LAYER_NAMES = ["base", "env", "agent/replay/demos", "evaluation", "config", "training", "analysis", "cli"]
 
+# The package's public attributes that live higher up, imported by its ``__getattr__`` on
+# first use (PEP 562): not a dependency of ``import jaxlc``, so no layer, cycle or lazy check.
+FACADE = {("jaxlc", "jaxlc.training.policy_file"): "load_policy"}
+
 # Where a jaxlc import may sit inside a function, and why.
 LAZY_ALLOWED = {
     "jaxlc.cli": "each command imports what it runs, so `jaxlc --help` and usage errors stay fast",
@@ -72,7 +76,7 @@ def _imports(name: str, path: pathlib.Path) -> list[tuple[str, int, bool]]:
     return found
 
 
-GRAPH = {name: _imports(name, path) for name, path in MODULES.items()}
+GRAPH = {name: [i for i in _imports(name, path) if (name, i[0]) not in FACADE] for name, path in MODULES.items()}
 
 
 def _layer(module: str) -> int:
@@ -93,6 +97,16 @@ def test_the_graph_is_read():
     assert len(MODULES) > 40 and "jaxlc.training.pipeline" in MODULES
     assert ("jaxlc.training.trained", False) in {(m, lazy) for m, _, lazy in GRAPH["jaxlc.training.results"]}
     assert any(lazy for _, _, lazy in GRAPH["jaxlc.cli.train"])
+
+
+def test_the_facade_is_only_lazy_attributes():
+    """Each FACADE import sits in the package's module ``__getattr__`` and nowhere else."""
+    for (module, target), attribute in FACADE.items():
+        tree = ast.parse(MODULES[module].read_text())
+        getattr_fn = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "__getattr__")
+        count = lambda node, t=target: sum(isinstance(a, ast.ImportFrom) and a.module == t for a in ast.walk(node))
+        assert count(getattr_fn) >= 1 and count(tree) == count(getattr_fn), (module, target)
+        assert getattr(__import__(module), attribute).__module__ == target
 
 
 def test_every_module_has_a_layer():

@@ -25,6 +25,7 @@ from jaxlc.config import Config, to_dict
 from jaxlc.errors import NonFiniteError, RunError
 from jaxlc.training import hosts
 from jaxlc.training.checkpoint import CheckpointError, Checkpoints
+from jaxlc.training.learning_log import LearningLog
 from jaxlc.training.metrics import episode_rows, read_csv, write_csv
 from jaxlc.training.rundir import check_unchanged
 from jaxlc.training.sweep import build_sweep
@@ -64,6 +65,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     csv_path = os.path.join(run_dir, "train_metrics.csv")
     state = sweep.init()
     chunk_done, rows, elapsed = 0, [], 0.0
+    learning = LearningLog(run_dir, sweep.members, write=hosts.is_primary())
     try:
         restored = ckpts.restore_latest(state, set_aside=True) if resume else None
     except CheckpointError as err:
@@ -73,6 +75,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
         check_unchanged(cfg, meta.get("config"), run_dir)
         env_steps = int(meta["env_steps"])
         rows = [r for r in read_csv(csv_path) if r["env_steps"] <= env_steps] if os.path.exists(csv_path) else []
+        learning.resume(env_steps)
         elapsed = float(meta.get("seconds", 0.0))
         hosts.say(
             f"resumed from checkpoint {chunk_done} ({env_steps} env steps per member, {len(rows)} episodes logged)"
@@ -85,6 +88,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     def checkpoint(done: int):
         if hosts.is_primary():
             write_csv(csv_path, rows)
+        learning.save()
         env_steps = int(hosts.to_host(state.env_steps)[0])
         ckpts.save(done, state, {"env_steps": env_steps, "seconds": elapsed, "chunks": done, "config": to_dict(cfg)})
 
@@ -117,6 +121,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
                     f"non-finite loss for {method} seed {seed} at env step {int(logs.env_steps[m, step])} "
                     f"(chunk {c + 1}); the last good checkpoint is kept in {ckpts.directory}"
                 )
+            learning.add(logs, c + 1, dt)
             new = episode_rows(logs, members, episodes)
             rows += new
             if c == chunk_done:
@@ -145,4 +150,5 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
         if bar is not None:
             bar.close()
         ckpts.close()
+        learning.close()
     return sweep, state, rows, elapsed

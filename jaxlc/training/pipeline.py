@@ -22,9 +22,10 @@ from jaxlc.training import hosts
 from jaxlc.training.checkpoint import save_params
 from jaxlc.training.loop import train_bc_seeds, train_sweep
 from jaxlc.training.memory import check_disk, check_fits
+from jaxlc.training.policy_file import export_policies
 from jaxlc.training.results import demo_summary, evaluate_run, write_outputs
 from jaxlc.training.rundir import open_run_dir_everywhere
-from jaxlc.training.trained import load_bc
+from jaxlc.training.trained import bc_agent, load_bc
 
 
 def load_demo_files(cfg: Config) -> demo_format.DemoSet | None:
@@ -91,6 +92,7 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
         if os.path.exists(bc_dir):
             bc_params = load_bc(bc_dir, cfg, demos)
         else:
+            hosts.say(f"training {len(cfg.seeds)} behaviour-cloning networks ({cfg.bc_steps} steps each)...")
             bc_params, acc = train_bc_seeds(cfg, demos)
             save_params(bc_dir, bc_params)
             hosts.say(f"behaviour cloning: {cfg.bc_steps} steps x {len(cfg.seeds)} seeds, training accuracy "
@@ -106,10 +108,13 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
 
     if not hosts.is_primary():  # process 0 evaluates and writes the outputs
         return {}
+    export_policies(run_dir, cfg, members, rl_params, bc_params, bc_agent(cfg))
     t0 = time.time()
+    hosts.say(f"evaluating {cfg.eval_episodes_per_seed} held-out episodes per seed of every policy...")
     evaluation = evaluate_run(cfg, rl_params, bc_params, cfg.eval_episodes_per_seed, members)
     evaluation["demos"] = {"summary": demo_summary(demos)}
     timings["evaluation"] = time.time() - t0
+    hosts.say(f"evaluated in {timings['evaluation']:.1f} s")
     t0 = time.time()
     write_outputs(cfg, run_dir, evaluation, rows, timings, rl_params, bc_params, members)
     timings["report"] = time.time() - t0
