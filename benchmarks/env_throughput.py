@@ -75,7 +75,7 @@ def make_rollout(env: LaneChangeEnv, num_envs: int, steps: int):
         def body(state, k):
             k_act, k_step = jax.random.split(k)
             action = jax.random.randint(k_act, (num_envs,), 0, env.num_actions)
-            _, state, reward, terminated, truncated, _ = step(jax.random.split(k_step, num_envs), state, action, params)
+            _, state, _reward, terminated, truncated, _ = step(jax.random.split(k_step, num_envs), state, action, params)
             return state, jnp.sum(terminated | truncated)
 
         state, episodes = jax.lax.scan(body, state, jax.random.split(key, steps))
@@ -122,8 +122,8 @@ def markdown(results: dict) -> str:
     peer = {p["num_workers"]: p["steps_per_s_median"] for p in results["peer"]}
     base = peer.get(1)
     lines = [
-        f"jaxlc env throughput on {results['machine']['device']} ({results['machine']['backend']}, "
-        f"{results['machine']['cpu_count']} CPUs, jax {results['machine']['jax']})",
+        (f"jaxlc env throughput on {results['machine']['device']} ({results['machine']['backend']}, "
+        f"{results['machine']['cpu_count']} CPUs, jax {results['machine']['jax']})"),
         "",
         "| setting | decision steps/s (median) | min | max | vs highway-env (1 env) |",
         "| --- | ---: | ---: | ---: | ---: |",

@@ -41,7 +41,7 @@ def highway_env_available() -> bool:
     try:
         import gymnasium  # noqa: F401
         import highway_env  # noqa: F401
-    except Exception:
+    except Exception:  # noqa: BLE001 - any failure to import the peer means: no peer here
         return False
     return True
 

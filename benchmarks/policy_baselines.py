@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     print("| policy | success | collision | failure (240 m) | truncated | return | traffic speed m/s |")
     print("| --- | --- | --- | --- | --- | ---: | ---: |")
     for name in args.policies.split(","):
-        run = jax.jit(lambda key, p, policy=make_policy(name, env): episode_outcomes(env, policy, key, p, args.episodes))
+        policy = make_policy(name, env)
+        run = jax.jit(lambda key, p, policy=policy: episode_outcomes(env, policy, key, p, args.episodes))
         t0 = time.perf_counter()
         out = jax.tree.map(np.asarray, run(jax.random.key(args.seed), params))
         assert not out.traffic_collision.any(), "surrounding vehicles collided: simulator bug"

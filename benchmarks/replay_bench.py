@@ -157,9 +157,9 @@ def measure(quick: bool = False, num_envs: int = 16, capacity: int | None = None
 def markdown(results: dict) -> str:
     m, c = results["machine"], results["config"]
     n, b, (h, w, k) = c["num_envs"], c["batch_size"], c["obs"]
-    lines = [f"jaxlc replay buffer on {m['backend']} ({m['device']}, {m['cpu_count']} CPUs, jax {m['jax']}); "
+    lines = [(f"jaxlc replay buffer on {m['backend']} ({m['device']}, {m['cpu_count']} CPUs, jax {m['jax']}); "
              f"45x80x4 frames, {n} envs, {c['capacity']:,} agent transitions (full), "
-             f"{results['filled']['demos']:,} demo transitions", "",
+             f"{results['filled']['demos']:,} demo transitions"), "",
              "| stored transition (45x80x4) | bytes |", "| --- | ---: |"]  # fmt: skip
     for s in results["bytes_per_transition"]:
         tree = "with" if s["prioritized"] else "no"

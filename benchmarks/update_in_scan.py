@@ -62,7 +62,7 @@ def measure(impl: str, batch: int, updates: int, repeats: int) -> dict:
         s = state
         t0 = time.perf_counter()
         for i in range(updates):
-            s = one(s, jax.tree.map(lambda x: x[i], batches))
+            s = one(s, jax.tree.map(lambda x, i=i: x[i], batches))
         jax.block_until_ready(s)
         return updates / (time.perf_counter() - t0)
 

@@ -228,7 +228,7 @@ SECTIONS = {
 @dataclasses.dataclass(frozen=True)
 class Config:
     run: RunSection = RunSection()
-    env: EnvConfig = EnvConfig()  # noqa: RUF009 (frozen, so one shared default is safe)
+    env: EnvConfig = EnvConfig()
     scenario: tuple[tuple[str, float], ...] = ()  # EnvParams overrides, SI units (m, s, m/s)
     demos: DemoSection = DemoSection()
     train: TrainSection = TrainSection()

@@ -4,8 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import clear_traffic, place_vehicle
+
 from jaxlc import EnvConfig, LaneChangeEnv, actions
 from jaxlc.sim.params import KMH
 from jaxlc.sim.ttc import ttc_front_rear
@@ -19,7 +19,7 @@ def fine_env():
 
 def trajectory(env, params, state, first_action, num_steps):
     def body(state, a):
-        _, state, r, te, tr, info = env.step_env(jax.random.key(0), state, a, params)
+        _, state, _r, te, _tr, info = env.step_env(jax.random.key(0), state, a, params)
         return state, (info["lateral_position"], info["ego_lateral_speed"], state.vehicles.lane[0], te)
 
     acts = jnp.zeros(num_steps, jnp.int32).at[0].set(first_action)
@@ -36,7 +36,7 @@ def test_lane_change_reaches_next_centre_in_time_with_bounded_lateral_speed(fine
     _, state = fine_env.reset(jax.random.key(0), p)
     _, (y, vy, lane, done) = fine_trajectory(p, clear_traffic(state), actions.LANE_RIGHT)
     y, vy, lane = map(np.asarray, (y, vy, lane))
-    duration_steps = int(round(5.5 / 0.02))
+    duration_steps = round(5.5 / 0.02)
     assert not np.any(np.asarray(done))
     assert abs(y[duration_steps - 1] - 3.5) < 0.05  # at the centre of lane 1 when the change ends
     assert np.max(np.abs(y[duration_steps:] - 3.5)) < 0.05  # and stays there
@@ -114,7 +114,7 @@ def test_waiting_for_the_gap_does_not_collide(env, params, reset, step_env):
     _, state = reset(jax.random.key(5), params)
     state = place_vehicle(clear_traffic(state), 1, x=60.0, lane=1, speed=float(state.vehicles.speed[0]))
     for i in range(12):
-        _, state, _, terminated, _, info = step_env(jax.random.key(i), state, actions.LANE_RIGHT, params)
+        _, state, _, _terminated, _, info = step_env(jax.random.key(i), state, actions.LANE_RIGHT, params)
         assert not bool(info["collision"])
 
 

@@ -1,5 +1,5 @@
-import numpy as np
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from jaxlc.sim.geometry import boxes_overlap, heading_direction, interval_coverage, periodic_coverage

@@ -3,4 +3,4 @@
 from jaxlc.demos.expert import ExpertParams, expert_action
 from jaxlc.demos.format import DemoFormatError, DemoSet, Episode, load, merge, save
 
-__all__ = ["ExpertParams", "expert_action", "DemoSet", "Episode", "DemoFormatError", "load", "save", "merge"]
+__all__ = ["DemoFormatError", "DemoSet", "Episode", "ExpertParams", "expert_action", "load", "merge", "save"]

@@ -82,7 +82,7 @@ def generate_demos(
                     frames=np.concatenate([first[e][None], frames[:n, e]]),
                     actions=act[:n, e], rewards=rew[:n, e], terminated=term[:n, e], truncated=trunc[:n, e],
                     success=bool(succ[n - 1, e]), collision=bool(coll[n - 1, e]),
-                )  # fmt: skip
+                )
             )
         if progress is not None:
             progress(len(episodes))

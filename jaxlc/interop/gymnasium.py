@@ -26,7 +26,7 @@ never resets by itself (call ``reset``), as gymnasium expects.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium
 import jax
@@ -65,7 +65,7 @@ def _seed_key(seed: int | None, rng: np.random.Generator) -> jax.Array:
 class LaneChangeGymEnv(gymnasium.Env):
     """One lane-change environment as a ``gymnasium.Env`` (numpy observations)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 2}
 
     def __init__(self, config: EnvConfig | None = None, params: EnvParams | None = None,
                  render_mode: str | None = None):  # fmt: skip
@@ -109,7 +109,7 @@ class LaneChangeGymEnv(gymnasium.Env):
 class LaneChangeVectorEnv(VectorEnv):
     """``num_envs`` lane-change environments stepped as one jitted, vmapped program."""
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    metadata: ClassVar[dict] = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int, config: EnvConfig | None = None, params: EnvParams | None = None):
         if num_envs < 1:

@@ -63,7 +63,7 @@ class ReplayConfig:
     def __post_init__(self):
         self.validate()
 
-    def validate(self) -> "ReplayConfig":
+    def validate(self) -> ReplayConfig:
         """Raise ValueError naming the first bad field."""
         for name in ("capacity", "num_envs", "obs_height", "obs_width", "frame_stack"):
             value = getattr(self, name)
@@ -82,7 +82,7 @@ class ReplayConfig:
                     f"{self.frame_stack + 3}, got {f!r}"
                 )
         if not isinstance(self.prioritized, bool):
-            raise ValueError(f"ReplayConfig.prioritized must be a bool, got {self.prioritized!r}")
+            raise ValueError(f"ReplayConfig.prioritized must be a bool, got {self.prioritized!r}")  # noqa: TRY004 - validate() reports every bad field as a ValueError
         return self
 
     @property

@@ -53,7 +53,7 @@ class EnvState:
     step: jax.Array  # () int32, decisions taken in this episode
     ego_lane_index: jax.Array  # () int32, lane of the ego's centre after the last decision
 
-    def validate(self, num_vehicles: int, obs_shape: tuple[int, int, int]) -> "EnvState":
+    def validate(self, num_vehicles: int, obs_shape: tuple[int, int, int]) -> EnvState:
         """Shape and dtype checks (callable under jit: shapes are static)."""
         v = num_vehicles + 1
         for name in ("x", "y", "speed", "lateral_speed", "desired_speed", "lane_change_elapsed"):
