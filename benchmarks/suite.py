@@ -144,7 +144,7 @@ def bench_time_to_result(quick: bool, demos, target: float = 0.8) -> dict:
     episodes, every = (4, 1) if quick else (200, 10)
     sweep = build_sweep(cfg, demos)
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
-    keys = ev.stack_keys(cfg.eval.seed, [cfg.run.first_seed])
+    keys = ev.stack_keys(cfg.eval.scenario_seed, [cfg.run.first_seed])
     t0 = time.perf_counter()
     state = sweep.init()
     if cfg.warmup_steps:

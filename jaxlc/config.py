@@ -182,12 +182,27 @@ class EvalSection:
     """The held-out evaluation after training."""
 
     episodes: int = 1000  # held-out episodes per method, split evenly over its seeds (rounded up)
-    seed: int = 9_000_000  # scenario seed of the held-out episodes (the same for every method)
+    seed: int = 9_000_000  # scenario seed of the held-out episodes with split = "custom" (the same for every method)
     baselines: tuple[str, ...] = ("maintain", "random", "expert")  # reference policies on the same scenarios
     # Decision-time caution for the Q-network methods (not BC): the greedy policy takes a
     # lane-change action only where its Q-value beats the best decision in lane by this
     # much, and that decision otherwise; 0 is the paper's argmax (jaxlc analyse caution sweeps it).
     change_margin: float = 0.0
+    # Each Q-network method's seed networks also play as one policy (methods with >= 2 seeds;
+    # [] skips): "mean" takes the argmax of their mean Q-values, "unanimous" lets any network
+    # veto a lane change it would not make (jaxlc.evaluation.decisions.ensemble_argmax).
+    ensembles: tuple[str, ...] = ("unanimous", "mean")
+    # Scenario stream of the held-out episodes, each a fixed seed with one role: "tuning" (9000000,
+    # where settings are chosen; the analyses' default), "validation" (8000000), "test" (10000000,
+    # reported, never used to choose), or "custom": eval.seed.
+    split: str = "test"
+
+    @property
+    def scenario_seed(self) -> int:
+        """The held-out episodes' scenario seed: the split's, or eval.seed for "custom"."""
+        from jaxlc.evaluation.heldout import SPLITS
+
+        return self.seed if self.split == "custom" else SPLITS[self.split]
 
 
 # Keys of earlier versions, and what replaced them (an old config names its fix).
@@ -387,6 +402,16 @@ def _validate(cfg: Config) -> None:
 
     for name in e.baselines:
         _need(name in POLICIES, "eval.baselines", f"names from {sorted(POLICIES)}", name)
+    from jaxlc.evaluation.decisions import ENSEMBLE_RULES
+
+    for name in e.ensembles:
+        _need(name in ENSEMBLE_RULES, "eval.ensembles", f"names from {list(ENSEMBLE_RULES)}", name)
+    _need(len(set(e.ensembles)) == len(e.ensembles), "eval.ensembles", "no repeated rule", list(e.ensembles))
+    from jaxlc.evaluation.heldout import SPLITS
+
+    _need(e.split in (*SPLITS, "custom"), "eval.split", f"one of {[*SPLITS, 'custom']}", e.split)
+    _need(e.split == "custom" or e.seed == EvalSection.seed, "eval.seed",
+          f"{EvalSection.seed} unless eval.split = \"custom\" (the splits have fixed seeds)", e.seed)  # fmt: skip
     try:
         cfg.env.validate()
     except ValueError as err:

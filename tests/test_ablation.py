@@ -257,7 +257,7 @@ def test_a_network_that_leads_with_a_change_keeps_to_its_lane_under_a_larger_mar
     run = load_trained(study_run)
     cfg = run.cfg
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
-    keys = jnp.stack([ev.eval_key(cfg.eval.seed, s) for _, s in run.members])
+    keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in run.members])
     nets = prefer_lane_right(run.rl_params, 5.0)
     lane_0 = ego_start_lateral(study_run)
     left_lane_0 = {}
@@ -297,7 +297,7 @@ def test_an_ensemble_plays_the_scenarios_of_its_members_and_a_veto_keeps_it_in_l
     cfg = run.cfg
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
     one = jax.tree.map(lambda x: x[:1], run.rl_params)  # member 0
-    key = jnp.stack([ev.eval_key(cfg.eval.seed, run.members[0][1])])
+    key = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, run.members[0][1])])
     per_seed = cfg.eval_episodes_per_seed
     # Lane right +30 and -20: the mean is the network with +5, which leaves lane 0 (previous test).
     pair = jax.tree.map(lambda *xs: jnp.concatenate(xs), prefer_lane_right(one, 30.0), prefer_lane_right(one, -20.0))
@@ -326,7 +326,7 @@ def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
     run = load_trained(study_run)
     cfg = run.cfg
     arm = np.array([i for i, (m, _) in enumerate(run.members) if m == "3 episodes"])
-    keys = jnp.stack([ev.eval_key(cfg.eval.seed, run.members[i][1]) for i in arm])
+    keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, run.members[i][1]) for i in arm])
     nets = jax.tree.map(lambda x: x[arm], run.rl_params)
     for rule in ("mean", "unanimous"):
         direct = ev.evaluate_ensemble(cfg.make_env(), cfg.env_params(), cfg.agent_config(), nets, keys,

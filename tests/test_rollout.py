@@ -1,8 +1,11 @@
 import jax
+import jax.numpy as jnp
 import numpy as np
 
+from jaxlc import actions
+from jaxlc.evaluation.heldout import driving
 from jaxlc.evaluation.policies import POLICIES, always_right_policy, maintain_policy
-from jaxlc.evaluation.rollout import episode_outcomes
+from jaxlc.evaluation.rollout import SPEED_BIN, SPEED_BINS, episode_outcomes
 
 
 def test_episode_outcomes_count_each_episode_once(env, params):
@@ -15,6 +18,26 @@ def test_episode_outcomes_count_each_episode_once(env, params):
     maintain = jax.tree.map(np.asarray, run(jax.random.key(0), maintain_policy))
     assert maintain.failure.all()  # never leaves lane 0
     np.testing.assert_allclose(maintain.lateral_position, 0.0, atol=1e-3)
+    # The ego's speed, counted once per decision inside the compiled rollout.
+    for o in (right, maintain):
+        assert o.ego_speed_hist.shape == (64, SPEED_BINS)
+        np.testing.assert_array_equal(o.ego_speed_hist.sum(axis=1), o.length)
+        assert np.all(o.ego_slow <= o.length)
+        centres = (np.arange(SPEED_BINS) + 0.5) * SPEED_BIN
+        np.testing.assert_allclose((o.ego_speed_hist * centres).sum(axis=1) / o.length, o.ego_speed,
+                                   atol=SPEED_BIN / 2 + 1e-4)  # fmt: skip
+    d = driving(maintain)  # maintain holds its initial target, 30 km/h, unless a slower leader holds it up
+    assert d["ego_speed_p5"] <= d["ego_speed_mean"] <= float(params.ego_initial_speed) + 0.1
+    assert d["decisions_per_episode"] == maintain.length.mean()
+
+
+def test_a_braking_ego_is_counted_slow(env, params):
+    brake = lambda key, obs, state, params: jnp.full(state.step.shape, actions.BRAKE, jnp.int32)
+    o = jax.tree.map(np.asarray, jax.jit(lambda k: episode_outcomes(env, brake, k, params, 8))(jax.random.key(1)))
+    d = driving(o)
+    # the target drops 2 km/h per decision from 30 km/h: under the traffic's 20 km/h within a few decisions
+    assert d["ego_slow_share"] > 0.5 and d["ego_speed_p5"] < float(params.traffic_speed_min)
+    assert np.all(o.ego_slow >= 1)
 
 
 def test_reference_policies_are_registered():

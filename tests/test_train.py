@@ -69,10 +69,29 @@ def test_outputs_are_present_and_well_formed(smoke_run):
             lo, hi = r[key.replace("rate", "ci95")]
             assert 0 <= lo <= r[key] <= hi <= 1
         assert r["traffic_speed_mean"] > 0 and r["traffic_speed_std"] >= 0
+        for key in ("collision", "success"):  # the seed bootstrap's interval spans the seeds' spread
+            lo, hi = r[f"{key}_ci_seeds"]
+            spread = r[f"{key}_rate_seed_range"]
+            assert 0 <= lo <= spread[0] <= spread[1] <= hi <= 1, name
+            assert spread == [min(v[f"{key}_rate"] for v in r["per_seed"].values()),
+                              max(v[f"{key}_rate"] for v in r["per_seed"].values())]  # fmt: skip
+        assert 0 < r["ego_speed_p5"] and 0 < r["ego_speed_mean"] < 20 and 0 <= r["ego_slow_share"] <= 1
+        assert r["decisions_per_episode"] == r["length_mean"] >= 1
     assert evaluation["baselines"]["maintain"]["success_rate"] == 0.0  # never changes lane
+    assert evaluation["split"] == "test" and evaluation["eval_seed"] == 10_000_000
+    assert evaluation["ci_seeds"].startswith("stratified bootstrap over seeds")
+    # Each Q-network method's two seed networks deciding together, by each rule of eval.ensembles.
+    assert {m: list(e) for m, e in evaluation["ensembles"].items()} == {m: ["unanimous", "mean"]
+                                                                         for m in ("d3qn_demo", "d3qn")}  # fmt: skip
+    for rules in evaluation["ensembles"].values():
+        for r in rules.values():
+            assert r["episodes"] == cfg.eval_episodes_per_seed * 2 and r["seeds"] == [0, 1]
+            assert "success_ci_seeds" not in r and 0 <= r["success_ci95"][0] <= r["success_rate"]
 
     report = Path(smoke_run, "report.md").read_text()
     assert "| policy | collision %" in report and "curves.png" in report
+    assert "| seed CI |" in report and "| d3qn_demo, 2 seeds together (unanimous) |" in report
+    assert "| method | success % per seed |" in report and "ego speed m/s, mean" in report
     for name in ("curves.png", "trace.png"):
         with Image.open(os.path.join(smoke_run, name)) as im:
             assert im.format == "PNG" and im.size[0] > 300
@@ -146,13 +165,15 @@ def test_evaluate_out_leaves_the_run_directory_untouched(smoke_run, tmp_path, ca
     assert jaxlc([*argv, "--out", str(out)]) == 0  # shapes of the test above
     assert {f: Path(smoke_run, f).read_bytes() for f in before} == before
     evaluation = json.loads((out / "eval.json").read_text())
-    assert evaluation["eval_seed"] == 123 and evaluation["episodes_per_seed"] == 2
+    assert evaluation["eval_seed"] == 123 and evaluation["split"] == "custom" and evaluation["episodes_per_seed"] == 2
     assert list(evaluation["baselines"]) == ["expert"]  # --set eval.baselines
     assert evaluation["evaluated_run"] == os.path.abspath(smoke_run)
     assert (out / "report.md").exists()
     capsys.readouterr()
     assert jaxlc(["evaluate", smoke_run, "--out", str(out)]) == 2  # never overwrites an earlier result
     assert "--out" in capsys.readouterr().err
+    assert jaxlc(["evaluate", smoke_run, "--split", "validation", "--eval-seed", "5", "--out", str(out)]) == 2
+    assert "name one" in capsys.readouterr().err
     assert json.loads((out / "eval.json").read_text()) == evaluation
 
 

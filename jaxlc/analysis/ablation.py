@@ -143,7 +143,7 @@ def check_arms(cfg: Config, arms) -> None:
 
 
 def study_config(cfg: Config, study: str, values: tuple) -> Config:
-    """cfg as the study runs it: d3qn_demo only, no BC or reference policies; the
+    """cfg as the study runs it: d3qn_demo only, no BC, reference policies or ensembles; the
     sampling study in a prioritized program; enough demo episodes for demo_episodes."""
     run = dataclasses.replace(cfg.run, methods=("d3qn_demo",))
     replay, demos = cfg.replay, cfg.demos
@@ -156,8 +156,10 @@ def study_config(cfg: Config, study: str, values: tuple) -> Config:
         if demos.files:
             raise RunError("the demo_episodes study uses generated demonstrations; leave demos.files empty")
         demos = dataclasses.replace(demos, episodes=max(demos.episodes, max(values)))
+    # An ablation chooses settings: on the tuning split unless another (not test) is named.
+    split = "tuning" if cfg.eval.split == "test" else cfg.eval.split
     return dataclasses.replace(cfg, run=run, replay=replay, demos=demos,
-                               eval=dataclasses.replace(cfg.eval, baselines=()))  # fmt: skip
+                               eval=dataclasses.replace(cfg.eval, baselines=(), ensembles=(), split=split))  # fmt: skip
 
 
 def _check_study(run_dir: str, study: dict, resume: bool) -> None:
@@ -249,7 +251,8 @@ def write_study_outputs(run_dir: str, cfg: Config, study: str, values, arm_resul
         "study": study,
         "values": list(values),
         "arms": arm_results,
-        "eval_seed": cfg.eval.seed,
+        "split": cfg.eval.split,
+        "eval_seed": cfg.eval.scenario_seed,
         "episodes_per_seed": cfg.eval_episodes_per_seed,
         "change_margin": cfg.eval.change_margin,
         "spread_success": _spread(arm_results, "success_rate"),

@@ -1,6 +1,6 @@
 """Decision-time caution: a trained run's Q-networks under several change margins, no retraining.
 
-    result = caution_curve("runs/default", margins=(0.0, 0.05, 0.1), eval_seeds=(7_000_000,))
+    result = caution_curve("runs/default", margins=(0.0, 0.05, 0.1), split="tuning")
 
 With margin m the greedy policy takes a lane-change action only where its Q-value beats
 the best decision in lane by m, and that decision otherwise (``eval.change_margin``; 0 is
@@ -8,8 +8,8 @@ the paper's argmax).
 A change the network barely prefers is the kind that collides: its value is a small
 expected gain against a rare penalty. Every margin and method plays the same scenarios
 (seed s of a method on ``fold_in(PRNGKey(eval_seed), s)``, as in the held-out
-evaluation), pooled over the seeds and the eval seeds. Choose a margin on scenario
-seeds other than the run's held-out ``eval.seed``, then report it there. With
+evaluation), pooled over the seeds and the eval seeds. Choose a margin on the tuning
+split (the default), check it on validation, report it on test. With
 ``ensemble_rules`` ("mean", "unanimous") each method's seed networks also play as one
 policy (``jaxlc.evaluation.decisions.ensemble_argmax``) on the same scenarios. Writes
 caution.json, caution.md and caution.png into the output directory.
@@ -29,7 +29,7 @@ from jaxlc.analysis.figures import plot_caution
 from jaxlc.config import is_change_margin
 from jaxlc.errors import RunError
 from jaxlc.evaluation import heldout as ev
-from jaxlc.evaluation.decisions import ENSEMBLE_RULES
+from jaxlc.evaluation.decisions import ENSEMBLE_RULES, ensemble_name
 from jaxlc.files import write_text
 from jaxlc.training.trained import arms, load_trained
 
@@ -57,9 +57,10 @@ def check_rules(rules) -> tuple[str, ...]:
 
 
 def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes: int | None = None,
-                  out_dir: str | None = None, ensemble_rules=()) -> dict:  # fmt: skip
+                  out_dir: str | None = None, ensemble_rules=(), split: str | None = None) -> dict:  # fmt: skip
     """Rates of each Q-network method at each margin; ``episodes`` per method and eval
-    seed, split over the run's seeds (default eval.episodes). With ``ensemble_rules``,
+    seed, split over the run's seeds (default eval.episodes). The scenarios: custom
+    ``eval_seeds``, or ``split``'s stream (default "tuning": a margin is chosen there). With ``ensemble_rules``,
     also each method's seed networks deciding together (``ensemble_argmax``)
     on the same scenarios, at the same margins: result["ensembles"][method][rule]."""
     margins = check_margins(margins)
@@ -78,9 +79,14 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
                        f"{available}")  # fmt: skip
     if len(set(methods)) != len(methods):
         raise RunError(f"--methods: {list(methods)} repeats a name")
+    if split is not None and eval_seeds is not None:
+        raise RunError("--split and --eval-seed: name one (--eval-seed gives custom scenario seeds)")
+    if split is not None and split not in ev.SPLITS:
+        raise RunError(f"--split {split}: expected one of {list(ev.SPLITS)}")
     if eval_seeds is None:
-        eval_seeds = (cfg.eval.seed,)
-        print(f"scenario seed: the run's held-out eval.seed {cfg.eval.seed} (choose a margin on other seeds)")
+        split = split or "tuning"
+        eval_seeds = (ev.SPLITS[split],)
+        print(f"scenario seed: the {split} split's {eval_seeds[0]}")
     eval_seeds = tuple(int(s) for s in eval_seeds)
     if not eval_seeds or len(set(eval_seeds)) != len(eval_seeds):
         raise RunError(f"--eval-seed: {list(eval_seeds)}: expected one or more distinct scenario seeds")
@@ -90,8 +96,9 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
     nets = jax.tree.map(lambda x: x[np.array(idx)], run.rl_params)
     keys = [jnp.stack([ev.eval_key(e, s) for _, s in members]) for e in eval_seeds]
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
-    result = {"run": os.path.abspath(run_dir), "eval_seeds": list(eval_seeds), "episodes_per_seed": per_seed,
-              "margins": list(margins), "methods": {m: [] for m in methods}, "timings_s": {}}  # fmt: skip
+    result = {"run": os.path.abspath(run_dir), "split": split or "custom", "eval_seeds": list(eval_seeds),
+              "episodes_per_seed": per_seed, "margins": list(margins), "methods": {m: [] for m in methods},
+              "timings_s": {}}  # fmt: skip
     rows_of = {method: np.array([i for i, (m, _) in enumerate(members) if m == method]) for method in methods}
     seeds_of = {method: [s for m, s in members if m == method] for method in methods}
     if ensemble_rules:
@@ -138,10 +145,6 @@ def _arms(result: dict):
         yield method, rows
         for rule, ens_rows in result.get("ensembles", {}).get(method, {}).items():
             yield ensemble_name(method, rule, len(rows[0]["seeds"])), ens_rows
-
-
-def ensemble_name(method: str, rule: str, members: int) -> str:
-    return f"{method}, {members} seeds together ({rule})"
 
 
 def _count(r: dict, key: str) -> str:

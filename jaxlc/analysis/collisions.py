@@ -184,7 +184,7 @@ def diagnose_collisions(run_dir: str, episodes: int | None = None, out_dir: str 
     run = load_trained(run_dir)
     cfg = run.cfg
     env, params = cfg.make_env(), cfg.env_params()
-    per_seed, eval_seed, margin = cfg.eval_episodes_per_seed, cfg.eval.seed, cfg.eval.change_margin
+    per_seed, eval_seed, margin = cfg.eval_episodes_per_seed, cfg.eval.scenario_seed, cfg.eval.change_margin
     eval_path = os.path.join(run_dir, "eval.json")
     if os.path.exists(eval_path):  # a re-evaluation may have changed them
         with open(eval_path) as f:

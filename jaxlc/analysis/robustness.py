@@ -53,11 +53,12 @@ def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: d
     check_out_dir(out_dir)
     conditions = CONDITIONS if conditions is None else conditions
     run = load_trained(run_dir)
-    result = {"episodes_per_seed": None, "eval_seed": run.cfg.eval.seed, "change_margin": run.cfg.eval.change_margin,
-              "conditions": {}, "timings_s": {}}  # fmt: skip
+    result = {"episodes_per_seed": None, "eval_seed": run.cfg.eval.scenario_seed,
+              "change_margin": run.cfg.eval.change_margin, "conditions": {}, "timings_s": {}}  # fmt: skip
     for name, overrides in conditions.items():
         cfg = condition_config(run_dir, overrides)
-        ev = dataclasses.replace(cfg.eval, baselines=("expert",), episodes=episodes or cfg.eval.episodes)
+        ev = dataclasses.replace(cfg.eval, baselines=("expert",), ensembles=(),
+                                 episodes=episodes or cfg.eval.episodes)
         cfg = dataclasses.replace(cfg, eval=ev)
         t0 = time.time()
         out = evaluate_run(cfg, run.rl_params, run.bc_params, cfg.eval_episodes_per_seed, run.members)

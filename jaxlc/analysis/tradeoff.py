@@ -2,7 +2,7 @@
 
 A *setting* is one trained policy family (a method of a run, or an arm of a study) and
 the evaluations of it to pool: its held-out eval.json and, say, a validation one from
-``jaxlc evaluate RUN --eval-seed S --out DIR``. Counts are pooled over the
+``jaxlc evaluate RUN --split validation --out DIR``. Counts are pooled over the
 evaluations (collisions and successes out of all their episodes), with 95 % Wilson
 intervals, so two settings compare on every episode they were judged on.
 """

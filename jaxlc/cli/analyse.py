@@ -7,7 +7,7 @@ import argparse
 import os
 import time
 
-from jaxlc.cli.common import add_episodes_flag, add_out_flag, comma_list, numbers
+from jaxlc.cli.common import SPLIT_NAMES, add_episodes_flag, add_out_flag, comma_list, numbers
 
 HELP = "analyses of trained runs: caution, collisions, robustness, tradeoff"
 EXAMPLES = """examples:
@@ -18,9 +18,9 @@ EXAMPLES = """examples:
 
 CAUTION = """Decision-time caution on a trained run: its Q-networks, without retraining, take a lane-change
 action only where its Q-value beats the best decision in lane by the margin (and that
-decision otherwise); every margin plays the same scenarios. Pick a margin on scenario seeds
-other than the held-out eval.seed (9000000 by default), then confirm it there (--eval-seed
-9000000) or with `jaxlc evaluate RUN_DIR --change-margin M --out DIR`. --ensemble mean,unanimous
+decision otherwise); every margin plays the same scenarios, by default the tuning split's
+(--split tuning, where settings are chosen). Pick a margin there, check it with --split
+validation, then report it on the test split with `jaxlc evaluate RUN_DIR --change-margin M --out DIR`. --ensemble mean,unanimous
 adds each method's seed networks deciding together, as one policy on the same scenarios: the
 argmax of their mean Q, with the margin on the mean ("mean"), or a lane change only where
 every network leads with it by the margin ("unanimous"). Writes caution.json, caution.md and
@@ -54,6 +54,16 @@ TRADEOFF_EXAMPLES = """examples:
 """
 
 
+FISHER = """One-sided Fisher exact test that policy A's event rate (collisions, say) exceeds policy B's,
+from counts K/N (events / episodes) of each, as docs/results.md quotes. The counts are taken as
+independent samples (two policies on the same scenarios are paired: then it is conservative
+in the usual case)."""
+FISHER_EXAMPLES = """examples:
+  jaxlc analyse fisher 12/2004 4/2004   # collisions of a method without and with a change margin
+  jaxlc analyse fisher 9/2004 0/4008
+"""
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("analyse", help=HELP, description=HELP, epilog=EXAMPLES)
     analyses = p.add_subparsers(dest="analysis", required=True, metavar="ANALYSIS")
@@ -61,6 +71,7 @@ def add_parser(sub) -> None:
     add_collisions(analyses)
     add_robustness(analyses)
     add_tradeoff(analyses)
+    add_fisher(analyses)
 
 
 def _run_dir(p: argparse.ArgumentParser) -> None:
@@ -75,7 +86,9 @@ def add_caution(sub) -> None:
     p.add_argument("--margins", required=True, type=numbers(float, "--margins"), metavar="M1,M2,...",
                    help="comma-separated change margins (Q-value units; 0 is the plain argmax)")  # fmt: skip
     p.add_argument("--eval-seed", default=None, type=numbers(int, "--eval-seed"), metavar="S1,S2,...",
-                   help="comma-separated scenario seeds, pooled (default: the run's held-out eval.seed)")  # fmt: skip
+                   help="comma-separated custom scenario seeds, pooled (instead of --split)")  # fmt: skip
+    p.add_argument("--split", default=None, choices=SPLIT_NAMES,
+                   help="the scenario stream (eval.split; default: tuning)")  # fmt: skip
     p.add_argument("--methods", default=None, metavar="a,b", help="Q-network methods (default: all of the run's)")
     add_episodes_flag(p, "episodes per method and scenario seed, split over its seeds (default: eval.episodes)")
     p.add_argument("--ensemble", default="", metavar="mean,unanimous",
@@ -89,7 +102,7 @@ def caution(args: argparse.Namespace) -> int:
 
     t0 = time.time()
     result = caution_curve(args.run_dir, args.margins, args.eval_seed, comma_list(args.methods), args.episodes,
-                           args.out, comma_list(args.ensemble))  # fmt: skip
+                           args.out, comma_list(args.ensemble), split=args.split)  # fmt: skip
     print(table(result))
     print(f"\n{time.time() - t0:.0f} s; report: {os.path.join(args.out or args.run_dir, 'caution.md')}")
     return 0
@@ -160,4 +173,31 @@ def tradeoff(args: argparse.Namespace) -> int:
     write_text(os.path.join(args.out, "tradeoff.md"), text + "\n")
     plot_tradeoff(settings, os.path.join(args.out, "tradeoff.png"), args.title)
     print(f"\ntable and figure: {os.path.join(args.out, 'tradeoff.md')}, {os.path.join(args.out, 'tradeoff.png')}")
+    return 0
+
+
+# --- fisher ----------------------------------------------------------------------------------
+def _count(text: str) -> tuple[int, int]:
+    try:
+        k, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected EVENTS/EPISODES, e.g. 12/2004") from None
+    if not 0 <= k <= n or n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 0 <= EVENTS <= EPISODES and EPISODES >= 1")
+    return k, n
+
+
+def add_fisher(sub) -> None:
+    p = sub.add_parser("fisher", help="one-sided Fisher exact test of two event counts",
+                       description=FISHER, epilog=FISHER_EXAMPLES)  # fmt: skip
+    p.add_argument("a", metavar="K_A/N_A", type=_count, help="policy A's events / episodes")
+    p.add_argument("b", metavar="K_B/N_B", type=_count, help="policy B's events / episodes")
+    p.set_defaults(func=fisher)
+
+
+def fisher(args: argparse.Namespace) -> int:
+    from jaxlc.evaluation.stats import fisher_one_sided
+
+    (ka, na), (kb, nb) = args.a, args.b
+    print(f"{ka}/{na} against {kb}/{nb}: one-sided Fisher p = {fisher_one_sided(ka, na, kb, nb):.2g}")
     return 0

@@ -15,6 +15,9 @@ import sys
 from jaxlc.errors import NonFiniteError, RunError
 from jaxlc.files import is_disk_full
 
+# eval.split's scenario streams (jaxlc.evaluation.heldout.SPLITS; named here so --help imports no JAX).
+SPLIT_NAMES = ("tuning", "validation", "test")
+
 
 class CliError(ValueError):
     """A command line that cannot be run as given; the message names the flag."""

@@ -6,7 +6,7 @@ import argparse
 import os
 import time
 
-from jaxlc.cli.common import add_episodes_flag, add_out_flag, add_set_flag
+from jaxlc.cli.common import SPLIT_NAMES, add_episodes_flag, add_out_flag, add_set_flag
 
 HELP = "evaluate a saved run again (in place, or into --out DIR)"
 DESCRIPTION = """Evaluate a saved run again: its config.toml, newest checkpoint and BC networks play the greedy
@@ -17,7 +17,7 @@ keeps the held-out eval.json that `jaxlc analyse collisions` replays. Only [eval
 the networks are trained."""
 EXAMPLES = """examples:
   jaxlc evaluate runs/default --episodes 200
-  jaxlc evaluate runs/default --eval-seed 8000000 --out validation   # other scenarios; runs/default unchanged
+  jaxlc evaluate runs/default --split validation --out validation   # other scenarios; runs/default unchanged
   jaxlc evaluate runs/default --change-margin 0.05 --set eval.baselines=[] --out cautious
 """
 
@@ -26,7 +26,10 @@ def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help=HELP, description=DESCRIPTION, epilog=EXAMPLES)
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (jaxlc train or jaxlc ablate)")
     add_episodes_flag(p, "held-out episodes per method, split over its seeds (eval.episodes)")
-    p.add_argument("--eval-seed", type=int, default=None, metavar="S", help="held-out scenario seed (eval.seed)")
+    p.add_argument("--split", default=None, choices=SPLIT_NAMES,
+                   help="the scenario stream (eval.split: tuning, validation or test; default: the run's)")  # fmt: skip
+    p.add_argument("--eval-seed", type=int, default=None, metavar="S",
+                   help="a custom held-out scenario seed instead (eval.seed, split \"custom\")")  # fmt: skip
     p.add_argument("--change-margin", type=float, default=None, metavar="M",
                    help="decision-time caution of the Q-network methods (eval.change_margin; "
                         "jaxlc analyse caution sweeps it)")  # fmt: skip
@@ -41,7 +44,7 @@ def main(args: argparse.Namespace) -> int:
 
     t0 = time.time()
     evaluation = reevaluate(args.run_dir, args.episodes, args.eval_seed, args.out, args.change_margin,
-                            overrides=args.overrides)  # fmt: skip
+                            overrides=args.overrides, split=args.split)  # fmt: skip
     print(table(evaluation))
     print(f"\nevaluated in {time.time() - t0:.1f} s; report: {os.path.join(args.out or args.run_dir, 'report.md')}")
     return 0

@@ -47,3 +47,8 @@ def ensemble_argmax(q: jax.Array, change_margin: jax.Array | float, rule: str) -
         return cautious_argmax(mean, change_margin)
     best = jnp.argmax(mean)
     return _hold_unless(mean, best, _lead(q, jnp.broadcast_to(best, q.shape[:1])).min(), change_margin)
+
+
+def ensemble_name(method: str, rule: str, members: int) -> str:
+    """An ensemble's label in tables: ``method``'s ``members`` seed networks deciding by ``rule``."""
+    return f"{method}, {members} seeds together ({rule})"

@@ -1,7 +1,7 @@
 """Held-out evaluation of trained greedy policies (the paper's Table 3, with more episodes).
 
 Seed s of every method (and every baseline) plays the same held-out scenarios, drawn
-from ``fold_in(PRNGKey(eval.seed), s)``: a paired comparison between methods, and
+from ``fold_in(PRNGKey(scenario seed), s)`` (the seed of ``eval.split``, ``SPLITS``): a paired comparison between methods, and
 independent episodes across seeds, so rates pooled over seeds have honest intervals.
 Training scenarios come from ``PRNGKey(seed)`` streams, independent of these.
 """
@@ -18,9 +18,13 @@ from jaxlc.agent import d3qn
 from jaxlc.env import LaneChangeEnv
 from jaxlc.evaluation.decisions import cautious_argmax, ensemble_argmax
 from jaxlc.evaluation.policies import Policy, make_policy
-from jaxlc.evaluation.rollout import EpisodeOutcomes, episode_outcomes
-from jaxlc.evaluation.stats import wilson
+from jaxlc.evaluation.rollout import SPEED_BIN, EpisodeOutcomes, episode_outcomes
+from jaxlc.evaluation.stats import seed_interval, wilson
 from jaxlc.sim.params import EnvParams
+
+# eval.split's scenario streams, each with one role: settings are chosen on "tuning" (the
+# held-out seed of earlier versions), checked on "validation", and "test" is reported.
+SPLITS = {"tuning": 9_000_000, "validation": 8_000_000, "test": 10_000_000}
 
 
 def eval_key(eval_seed: int, seed: int) -> jax.Array:
@@ -85,8 +89,10 @@ def evaluate_baseline(env: LaneChangeEnv, env_params: EnvParams, name: str, keys
     return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
 
 
-def summarize(outcomes: EpisodeOutcomes, seeds: list[int]) -> dict:
-    """Rates pooled over seeds (with 95 % Wilson intervals) and per seed; fields (S, E)."""
+def summarize(outcomes: EpisodeOutcomes, seeds: list[int], seed_ci: bool = True) -> dict:
+    """Rates pooled over seeds (with 95 % Wilson intervals) and per seed, with their range
+    over seeds; fields (S, E). With ``seed_ci`` also the success and collision rates' seed
+    bootstrap intervals (``stats.seed_interval``); an ensemble, one policy, has none."""
     o = jax.tree.map(np.asarray, outcomes)
     n = int(o.success.size)
 
@@ -109,6 +115,11 @@ def summarize(outcomes: EpisodeOutcomes, seeds: list[int]) -> dict:
         for i, s in enumerate(seeds)
     }
     seed_success = np.array([v["success_rate"] for v in per_seed.values()])
+    seed_collision = np.array([v["collision_rate"] for v in per_seed.values()])
+    seed_cis = {}
+    if seed_ci:
+        seed_cis = {"success_ci_seeds": list(seed_interval(o.success)),
+                    "collision_ci_seeds": list(seed_interval(o.collision))}  # fmt: skip
     return {
         "episodes": n,
         "seeds": list(seeds),
@@ -116,15 +127,34 @@ def summarize(outcomes: EpisodeOutcomes, seeds: list[int]) -> dict:
         "success_ci95": success_ci,
         "collision_rate": collision,
         "collision_ci95": collision_ci,
+        **seed_cis,
         "failure_rate": failure,
         "truncated_rate": truncated,
         "success_rate_seed_std": float(seed_success.std(ddof=1)) if len(seeds) > 1 else 0.0,
+        "success_rate_seed_range": [float(seed_success.min()), float(seed_success.max())],
+        "collision_rate_seed_range": [float(seed_collision.min()), float(seed_collision.max())],
         "traffic_speed_mean": float(speed.mean()),
         "traffic_speed_std": float(speed.std()),
         "return_mean": float(o.episode_return.mean()),
         "length_mean": float(o.length.mean()),
         "lateral_mean": float(o.lateral_position.mean()),
+        **driving(o),
         "per_seed": per_seed,
+    }
+
+
+def driving(o: EpisodeOutcomes) -> dict:
+    """How the ego drives, over all decisions of all episodes: its speed after a decision (mean,
+    and the 5th percentile to within half a SPEED_BIN: the middle of its histogram bin), the share
+    of decisions it is slower than the traffic's minimum desired speed, and decisions per episode."""
+    decisions = max(int(o.length.sum()), 1)
+    hist = np.asarray(o.ego_speed_hist).reshape(-1, o.ego_speed_hist.shape[-1]).sum(axis=0)
+    p5_bin = int(np.searchsorted(np.cumsum(hist), 0.05 * hist.sum()))
+    return {
+        "ego_speed_mean": float((o.ego_speed * o.length).sum() / decisions),
+        "ego_speed_p5": (p5_bin + 0.5) * SPEED_BIN,
+        "ego_slow_share": float(o.ego_slow.sum() / decisions),
+        "decisions_per_episode": float(o.length.mean()),
     }
 
 

@@ -16,6 +16,11 @@ from jaxlc.env import LaneChangeEnv
 from jaxlc.evaluation.policies import Policy
 from jaxlc.sim.params import EnvParams
 
+# The ego's speed per decision, kept as a histogram per episode (a static size, where the
+# decision count is traced): bins of SPEED_BIN m/s from 0, the last one open above.
+SPEED_BIN = 0.25  # m/s
+SPEED_BINS = 128  # 0 .. 32 m/s
+
 
 @struct.dataclass
 class EpisodeOutcomes:
@@ -28,6 +33,9 @@ class EpisodeOutcomes:
     lateral_position: jax.Array  # (E,) m at the end
     traffic_speed: jax.Array  # (E,) m/s, mean over the episode's decisions
     traffic_collision: jax.Array  # (E,) bool, two surrounding vehicles overlapped (never expected)
+    ego_speed: jax.Array  # (E,) m/s, the ego's speed after each decision, mean over the episode's decisions
+    ego_slow: jax.Array  # (E,) int32 decisions after which the ego was slower than params.traffic_speed_min
+    ego_speed_hist: jax.Array  # (E, SPEED_BINS) int32 decisions per SPEED_BIN-wide bin of the ego's speed
 
 
 def episode_outcomes(
@@ -43,7 +51,8 @@ def episode_outcomes(
     init = {
         "obs": obs, "state": state, "done": false, "success": false, "collision": false, "failure": false,
         "truncated": false, "return": zeros, "length": jnp.zeros(num_episodes, jnp.int32),
-        "lateral": zeros, "speed_sum": zeros, "traffic_collision": false,
+        "lateral": zeros, "speed_sum": zeros, "traffic_collision": false, "ego_speed_sum": zeros,
+        "ego_slow": jnp.zeros(num_episodes, jnp.int32), "ego_hist": jnp.zeros((num_episodes, SPEED_BINS), jnp.int32),
     }  # fmt: skip
 
     def body(c, k):
@@ -53,6 +62,9 @@ def episode_outcomes(
             jax.random.split(k_step, num_episodes), c["state"], action, params
         )
         live = ~c["done"]
+        ego = info["ego_speed"]
+        speed_bin = jnp.clip((ego / SPEED_BIN).astype(jnp.int32), 0, SPEED_BINS - 1)
+        in_bin = (jnp.arange(SPEED_BINS) == speed_bin[:, None]) & live[:, None]  # (E, SPEED_BINS)
         keep = lambda new, old: jax.tree.map(
             lambda n, o: jnp.where(live.reshape((-1,) + (1,) * (n.ndim - 1)), n, o), new, old
         )
@@ -69,6 +81,9 @@ def episode_outcomes(
             "lateral": jnp.where(live, info["lateral_position"], c["lateral"]),
             "speed_sum": c["speed_sum"] + jnp.where(live, info["traffic_speed"], 0.0),
             "traffic_collision": c["traffic_collision"] | (live & info["traffic_collision"]),
+            "ego_speed_sum": c["ego_speed_sum"] + jnp.where(live, ego, 0.0),
+            "ego_slow": c["ego_slow"] + (live & (ego < params.traffic_speed_min)).astype(jnp.int32),
+            "ego_hist": c["ego_hist"] + in_bin.astype(jnp.int32),
         }, None
 
     # max_steps is traced, so the loop length cannot be static: run chunks of 32
@@ -93,4 +108,7 @@ def episode_outcomes(
         lateral_position=final["lateral"],
         traffic_speed=final["speed_sum"] / jnp.maximum(final["length"], 1),
         traffic_collision=final["traffic_collision"],
+        ego_speed=final["ego_speed_sum"] / jnp.maximum(final["length"], 1),
+        ego_slow=final["ego_slow"],
+        ego_speed_hist=final["ego_hist"],
     )

@@ -8,6 +8,7 @@ import os
 import numpy as np
 
 from jaxlc.config import Config
+from jaxlc.evaluation.decisions import ensemble_name
 from jaxlc.files import atomic_write, write_text
 from jaxlc.training.metrics import curves
 
@@ -103,18 +104,59 @@ def _pct(rate: float, ci: list[float]) -> str:
     return f"{100 * rate:.1f} [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
 
 
+def _ci(ci: list[float] | None) -> str:
+    return "-" if ci is None else f"[{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
+
+
+def _rows(evaluation: dict):
+    """(label, summary) of every method, every seed ensemble and every reference policy, in table order."""
+    for name, r in evaluation.get("methods", {}).items():
+        yield LABELS.get(name, name), r
+        for rule, e in evaluation.get("ensembles", {}).get(name, {}).items():
+            yield ensemble_name(name, rule, len(e["seeds"])), e
+    for name, r in evaluation.get("baselines", {}).items():
+        yield f"{name} (reference)", r
+
+
 def table(evaluation: dict) -> str:
-    """Markdown table of methods and baselines: collision %, success %, traffic speed."""
-    lines = ["| policy | collision % [95 % CI] | success % [95 % CI] | traffic speed m/s | return | episodes x seeds |",
-             "| --- | --- | --- | --- | ---: | --- |"]  # fmt: skip
-    for group in ("methods", "baselines"):
-        for name, r in evaluation.get(group, {}).items():
-            label = LABELS.get(name, name if group == "methods" else f"{name} (reference)")
-            lines.append(
-                f"| {label} | {_pct(r['collision_rate'], r['collision_ci95'])} | {_pct(r['success_rate'], r['success_ci95'])} "
-                f"| {r['traffic_speed_mean']:.2f} +- {r['traffic_speed_std']:.2f} | {r['return_mean']:.2f} "
-                f"| {r['episodes'] // max(len(r['seeds']), 1)} x {len(r['seeds'])} |"
-            )
+    """Markdown table of methods, seed ensembles and baselines: collision %, success % (each with
+    its Wilson interval and its seed-bootstrap interval), traffic speed."""
+    lines = [("| policy | collision % [95 % CI] | seed CI | success % [95 % CI] | seed CI | traffic speed m/s "
+              "| return | episodes x seeds |"),
+             "| --- | --- | --- | --- | --- | --- | ---: | --- |"]  # fmt: skip
+    for label, r in _rows(evaluation):
+        lines.append(
+            f"| {label} | {_pct(r['collision_rate'], r['collision_ci95'])} | {_ci(r.get('collision_ci_seeds'))} "
+            f"| {_pct(r['success_rate'], r['success_ci95'])} | {_ci(r.get('success_ci_seeds'))} "
+            f"| {r['traffic_speed_mean']:.2f} +- {r['traffic_speed_std']:.2f} | {r['return_mean']:.2f} "
+            f"| {r['episodes'] // max(len(r['seeds']), 1)} x {len(r['seeds'])} |"
+        )
+    return "\n".join(lines)
+
+
+def driving_table(evaluation: dict) -> str:
+    """Markdown table of how every policy drives: the ego's speed after its decisions and decisions per episode."""
+    lines = [("| policy | ego speed m/s, mean | 5th percentile | decisions slower than the traffic's minimum desired "
+              "speed % | decisions per episode |"),
+             "| --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
+    for label, r in _rows(evaluation):
+        if "ego_speed_mean" in r:
+            lines.append(f"| {label} | {r['ego_speed_mean']:.2f} | {r['ego_speed_p5']:.2f} "
+                         f"| {100 * r['ego_slow_share']:.1f} | {r['decisions_per_episode']:.1f} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def per_seed_table(evaluation: dict) -> str:
+    """Markdown table of every method's success and collision rates per seed and their range over seeds."""
+    lines = ["| method | success % per seed | spread (max - min) | collision % per seed | spread (max - min) |",
+             "| --- | --- | ---: | --- | ---: |"]  # fmt: skip
+    for name, r in evaluation.get("methods", {}).items():
+        cells = []
+        for key in ("success_rate", "collision_rate"):
+            values = [v[key] for v in r["per_seed"].values()]
+            cells.append(", ".join(f"{s}: {100 * v:.1f}" for s, v in zip(r["per_seed"], values)))
+            cells.append(f"{100 * (max(values) - min(values)):.1f}")
+        lines.append(f"| {LABELS.get(name, name)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -140,14 +182,26 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
             + margin_note(evaluation.get("change_margin", 0.0))
         ),
         "",
+        (
+            f"\"seed CI\": {evaluation.get('ci_seeds', 'none')} (10,000 resamples): it counts the spread between "
+            "seeds, which the Wilson interval, treating every episode as independent, does not. \"S seeds "
+            "together\": the method's seed networks as one policy on the same scenarios (`eval.ensembles`): "
+            "\"mean\" takes the argmax of their mean Q-values, \"unanimous\" also lets any network veto a lane "
+            "change; one policy, so Wilson intervals only."
+        ),
+        "",
         table(evaluation),
         "",
-        "Per seed (success %):",
+        "Per seed: a method carried or sunk by one seed shows here.",
         "",
+        per_seed_table(evaluation),
+        "",
+        ("How they drive: the ego's speed after each decision, over all decisions of all episodes (the 5th "
+         "percentile to 0.125 m/s), the share of decisions it was slower than the traffic's slowest desired speed "
+         "(`traffic_speed_min`), and decisions per episode (0.5 s each)."),
+        "",
+        driving_table(evaluation),
     ]
-    for name, r in evaluation.get("methods", {}).items():
-        per = ", ".join(f"seed {s}: {100 * v['success_rate']:.1f}" for s, v in r["per_seed"].items())
-        lines.append(f"- {name}: {per}")
     lines += ["", "## Training curves (Fig. 3)", "", "![training curves](curves.png)", ""]
     if best is not None:
         lines += [

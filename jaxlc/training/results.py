@@ -2,7 +2,7 @@
 (eval.json, curves.png, trace.png, episode.gif, report.md), and the re-evaluation of a
 saved run (``jaxlc evaluate``).
 
-    evaluation = reevaluate("runs/default", eval_seed=8_000_000, out_dir="runs/default-val")
+    evaluation = reevaluate("runs/default", split="validation", out_dir="runs/default-val")
 """
 
 from __future__ import annotations
@@ -17,9 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlc import viz
-from jaxlc.config import Config, apply_overrides, is_change_margin, parse_override
+from jaxlc.config import Config, EvalSection, apply_overrides, is_change_margin, parse_override
 from jaxlc.errors import RunError
 from jaxlc.evaluation import heldout as ev
+from jaxlc.evaluation.stats import ci_seeds_method
 from jaxlc.files import write_text
 from jaxlc.training.report import plot_curves, plot_trace, write_report
 from jaxlc.training.rundir import check_out_dir
@@ -27,26 +28,42 @@ from jaxlc.training.trained import arms, bc_agent, load_trained
 
 
 def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> dict:
-    """eval.json's content: per method (pooled over seeds) and per reference policy;
-    ``episodes`` per seed."""
+    """eval.json's content: per method (pooled over seeds) and per reference policy, and
+    each Q-network method's seed networks deciding together (eval.ensembles, methods with
+    >= 2 seeds, on the same scenarios); ``episodes`` per seed."""
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
     seeds = list(cfg.seeds)
-    out = {"methods": {}, "baselines": {}, "eval_seed": cfg.eval.seed, "episodes_per_seed": episodes,
-           "change_margin": cfg.eval.change_margin}  # fmt: skip
+    out = {"methods": {}, "baselines": {}, "split": cfg.eval.split, "eval_seed": cfg.eval.scenario_seed,
+           "episodes_per_seed": episodes,
+           "change_margin": cfg.eval.change_margin, "ci_seeds": ci_seeds_method(len(seeds))}  # fmt: skip
     if rl_params is not None:
-        keys = jnp.stack([ev.eval_key(cfg.eval.seed, s) for _, s in members])
+        keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in members])
         outcomes = ev.evaluate_networks(env, params, agent, rl_params, keys, episodes, cfg.eval.change_margin)
         outcomes = jax.tree.map(np.asarray, outcomes)
         for method in arms(members):
             idx = [i for i, (m, _) in enumerate(members) if m == method]
             out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
     if bc_params is not None:
-        keys = ev.stack_keys(cfg.eval.seed, seeds)
+        keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
         outcomes = ev.evaluate_networks(env, params, bc_agent(cfg), bc_params, keys, episodes)
         out["methods"]["bc"] = ev.summarize(outcomes, seeds)
-    keys = ev.stack_keys(cfg.eval.seed, seeds)
+    keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
     for name in cfg.eval.baselines:
         out["baselines"][name] = ev.summarize(ev.evaluate_baseline(env, params, name, keys, episodes), seeds)
+    if rl_params is not None and cfg.eval.ensembles and len(seeds) >= 2:
+        out["ensembles"] = {}
+        keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in members])
+        for method in arms(members):
+            rows = np.array([i for i, (m, _) in enumerate(members) if m == method])
+            if rows.size < 2:
+                continue
+            nets = jax.tree.map(lambda x, rows=rows: x[rows], rl_params)
+            method_seeds = [members[i][1] for i in rows]
+            out["ensembles"][method] = {
+                rule: ev.summarize(ev.evaluate_ensemble(env, params, agent, nets, keys[rows], episodes,
+                                                        cfg.eval.change_margin, rule), method_seeds, seed_ci=False)
+                for rule in cfg.eval.ensembles
+            }  # fmt: skip
     return out
 
 
@@ -80,7 +97,7 @@ def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict],
         else:
             i = members.index((best, seed))
             net, agent, margin = jax.tree.map(lambda x: x[i], rl_params), cfg.agent_config(), cfg.eval.change_margin
-        key = jax.random.fold_in(ev.eval_key(cfg.eval.seed, seed), 10**6)
+        key = jax.random.fold_in(ev.eval_key(cfg.eval.scenario_seed, seed), 10**6)
         policy = ev.greedy_policy(net, agent, margin)
         frames = viz.run_episode(cfg.make_env(), policy, seed, cfg.env_params(), key=key)
         plot_trace(frames.hud, os.path.join(run_dir, "trace.png"),
@@ -99,22 +116,29 @@ def check_eval_overrides(overrides) -> None:
 
 
 def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None,
-               out_dir: str | None = None, change_margin: float | None = None, overrides=()) -> dict:  # fmt: skip
+               out_dir: str | None = None, change_margin: float | None = None, overrides=(),
+               split: str | None = None) -> dict:  # fmt: skip
     """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs, or
     write them to ``out_dir`` (a new or empty directory) and leave the run's untouched:
     a validation evaluation on other scenarios then keeps the held-out one. ``overrides``:
-    ``eval.key=value`` changes of the run's [eval] (``episodes``, ``eval_seed`` and
-    ``change_margin``, when given, are applied after them)."""
+    ``eval.key=value`` changes of the run's [eval] (``episodes``, ``split``, ``eval_seed`` (a
+    custom scenario seed: split "custom") and ``change_margin``, when given, are applied after them)."""
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     if change_margin is not None and not is_change_margin(change_margin):
         raise RunError(f"--change-margin must be a finite number >= 0, got {change_margin}")
+    if split is not None and eval_seed is not None:
+        raise RunError("--split and --eval-seed: name one (a custom --eval-seed is split \"custom\")")
+    if split is not None and split not in ev.SPLITS:
+        raise RunError(f"--split {split}: expected one of {list(ev.SPLITS)}")
     check_out_dir(out_dir)
     check_eval_overrides(overrides)
     run = load_trained(run_dir)
     cfg = apply_overrides(run.cfg, overrides) if overrides else run.cfg
+    if split is not None:
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, split=split, seed=EvalSection.seed))
     if eval_seed is not None:
-        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, seed=eval_seed))
+        cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, split="custom", seed=eval_seed))
     if episodes is not None:
         cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, episodes=episodes))
     if change_margin is not None:
