@@ -6,7 +6,7 @@ import argparse
 import os
 import time
 
-from jaxlc.cli.common import CliError, add_episodes_flag, add_out_flag, add_set_flag
+from jaxlc.cli.common import SPLIT_NAMES, CliError, add_episodes_flag, add_out_flag, add_set_flag
 
 HELP = "evaluate a saved run again (in place, or into --out DIR)"
 DESCRIPTION = """Evaluate a saved run again: its config.toml, newest checkpoint and BC networks play the greedy
@@ -22,7 +22,7 @@ the run's episodes per seed by default); prints its success and collision rates,
 writes DIR/eval_<method>_seed<seed>.json. No checkpoint or run directory is read."""
 EXAMPLES = """examples:
   jaxlc evaluate runs/default --episodes 200
-  jaxlc evaluate runs/default --eval-seed 8000000 --out validation   # other scenarios; runs/default unchanged
+  jaxlc evaluate runs/default --split validation --out validation   # other scenarios; runs/default unchanged
   jaxlc evaluate runs/default --change-margin 0.05 --set eval.baselines=[] --out cautious
   jaxlc evaluate --policy runs/default/policies/d3qn_demo_seed0.msgpack --episodes 500
 """
@@ -34,7 +34,10 @@ def add_parser(sub) -> None:
     p.add_argument("--policy", default=None, metavar="PATH",
                    help="evaluate one exported policy file instead of a run directory")  # fmt: skip
     add_episodes_flag(p, "held-out episodes per method, split over its seeds (eval.episodes)")
-    p.add_argument("--eval-seed", type=int, default=None, metavar="S", help="held-out scenario seed (eval.seed)")
+    p.add_argument("--split", default=None, choices=SPLIT_NAMES,
+                   help="the scenario stream (eval.split: tuning, validation or test; default: the run's)")  # fmt: skip
+    p.add_argument("--eval-seed", type=int, default=None, metavar="S",
+                   help="a custom held-out scenario seed instead (eval.seed, split \"custom\")")  # fmt: skip
     p.add_argument("--change-margin", type=float, default=None, metavar="M",
                    help="decision-time caution of the Q-network methods (eval.change_margin; "
                         "jaxlc analyse caution sweeps it)")  # fmt: skip
@@ -53,7 +56,7 @@ def main(args: argparse.Namespace) -> int:
         return evaluate_policy_file(args)
     t0 = time.time()
     evaluation = reevaluate(args.run_dir, args.episodes, args.eval_seed, args.out, args.change_margin,
-                            overrides=args.overrides)  # fmt: skip
+                            overrides=args.overrides, split=args.split)  # fmt: skip
     print(table(evaluation))
     print(f"\nevaluated in {time.time() - t0:.1f} s; report: {os.path.join(args.out or args.run_dir, 'report.md')}")
     return 0
