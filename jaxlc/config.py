@@ -40,6 +40,9 @@ from jaxlc.agent.networks import CONV_IMPLS
 from jaxlc.demos.expert import DEFAULTS as EXPERT
 from jaxlc.demos.expert import HUMAN_LIKE, ExpertParams
 from jaxlc.env import LaneChangeEnv
+from jaxlc.evaluation.decisions import ENSEMBLE_RULES
+from jaxlc.evaluation.heldout import SPLITS
+from jaxlc.evaluation.policies import POLICIES
 from jaxlc.files import write_text
 from jaxlc.replay import MODES
 from jaxlc.sim.params import EnvConfig, EnvParams
@@ -208,8 +211,6 @@ class EvalSection:
     @property
     def scenario_seed(self) -> int:
         """The held-out episodes' scenario seed: the split's, or eval.seed for "custom"."""
-        from jaxlc.evaluation.heldout import SPLITS
-
         return self.seed if self.split == "custom" else SPLITS[self.split]
 
 
@@ -410,17 +411,11 @@ def _validate(cfg: Config) -> None:
         _need(getattr(cfg.teacher, name) >= 0, f"teacher.{name}", ">= 0", getattr(cfg.teacher, name))
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
     _need(is_change_margin(e.change_margin), "eval.change_margin", "a finite number >= 0", e.change_margin)
-    from jaxlc.evaluation.policies import POLICIES
-
     for name in e.baselines:
         _need(name in POLICIES, "eval.baselines", f"names from {sorted(POLICIES)}", name)
-    from jaxlc.evaluation.decisions import ENSEMBLE_RULES
-
     for name in e.ensembles:
         _need(name in ENSEMBLE_RULES, "eval.ensembles", f"names from {list(ENSEMBLE_RULES)}", name)
     _need(len(set(e.ensembles)) == len(e.ensembles), "eval.ensembles", "no repeated rule", list(e.ensembles))
-    from jaxlc.evaluation.heldout import SPLITS
-
     _need(e.split in (*SPLITS, "custom"), "eval.split", f"one of {[*SPLITS, 'custom']}", e.split)
     _need(e.split == "custom" or e.seed == EvalSection.seed, "eval.seed",
           f"{EvalSection.seed} unless eval.split = \"custom\" (the splits have fixed seeds)", e.seed)  # fmt: skip

@@ -31,7 +31,6 @@ FACADE = {("jaxlc", "jaxlc.training.policy_file"): "load_policy"}
 # Where a jaxlc import may sit inside a function, and why.
 LAZY_ALLOWED = {
     "jaxlc.cli": "each command imports what it runs, so `jaxlc --help` and usage errors stay fast",
-    "jaxlc.config": "Config's demonstrator / baseline helpers (config.py's own choice; no cycle needs it)",
 }
 
 

@@ -17,7 +17,7 @@ keeps the held-out eval.json that `jaxlc analyse collisions` replays. Only [eval
 the networks are trained.
 
 With --policy PATH instead of RUN_DIR: one exported policy (RUN/policies/<method>_seed<seed>.msgpack)
-plays its seed's held-out scenarios (the run's eval.seed and change margin unless given; --episodes:
+plays its seed's held-out scenarios (the run's split and change margin unless given; --episodes:
 the run's episodes per seed by default); prints its success and collision rates, and with --out DIR
 writes DIR/eval_<method>_seed<seed>.json. No checkpoint or run directory is read."""
 EXAMPLES = """examples:
@@ -84,17 +84,25 @@ def evaluate_policy_file(args: argparse.Namespace) -> int:
     if out_path is not None and os.path.exists(out_path):
         raise CliError(f"--out {args.out}: {os.path.basename(out_path)} exists there; name another folder")
     episodes = loaded.cfg.eval_episodes_per_seed if args.episodes is None else args.episodes
-    eval_seed = loaded.cfg.eval.seed if args.eval_seed is None else args.eval_seed
+    if args.split is not None and args.eval_seed is not None:
+        raise CliError("--split and --eval-seed: give one of them")
+    from jaxlc.evaluation.heldout import SPLITS
+
+    split = args.split or ("custom" if args.eval_seed is not None else loaded.cfg.eval.split)
+    if split == "custom" and args.eval_seed is not None:
+        eval_seed = args.eval_seed
+    else:
+        eval_seed = SPLITS.get(split, loaded.cfg.eval.scenario_seed)
     margin = loaded.change_margin if args.change_margin is None else args.change_margin
     t0 = time.time()
-    print(f"evaluating {name} on {episodes} held-out episodes (eval seed {eval_seed})...", flush=True)
+    print(f"evaluating {name} on {episodes} held-out episodes ({split} split, scenario seed {eval_seed})...", flush=True)
     result = evaluate_policy(loaded, episodes, eval_seed, margin)
     print(table({"methods": {name: result}}))
     print(f"\n{name}: success {result['success_rate']:.3f}, collision {result['collision_rate']:.3f} over "
           f"{result['episodes']} episodes ({time.time() - t0:.1f} s)")  # fmt: skip
     if out_path is not None:
         record = {"policy": os.path.abspath(args.policy), "method": loaded.method, "seed": loaded.seed,
-                  "eval_seed": eval_seed, "episodes": episodes, "change_margin": margin, "result": result}  # fmt: skip
+                  "split": split, "eval_seed": eval_seed, "episodes": episodes, "change_margin": margin, "result": result}  # fmt: skip
         write_text(out_path, json.dumps(record, indent=2) + "\n")
         print(f"-> {out_path}")
     return 0
