@@ -75,7 +75,9 @@ def make_rollout(env: LaneChangeEnv, num_envs: int, steps: int):
         def body(state, k):
             k_act, k_step = jax.random.split(k)
             action = jax.random.randint(k_act, (num_envs,), 0, env.num_actions)
-            _, state, _reward, terminated, truncated, _ = step(jax.random.split(k_step, num_envs), state, action, params)
+            _, state, _reward, terminated, truncated, _ = step(
+                jax.random.split(k_step, num_envs), state, action, params
+            )
             return state, jnp.sum(terminated | truncated)
 
         state, episodes = jax.lax.scan(body, state, jax.random.split(key, steps))
@@ -97,8 +99,13 @@ def bench_env(env: LaneChangeEnv, num_envs: int, steps: int, repeats: int) -> di
         state, done = jax.block_until_ready(rollout(jax.random.key(2 + r), state))
         rates.append(num_envs * steps / (time.perf_counter() - t0))
         episodes += int(done)
-    return {"num_envs": num_envs, "steps": steps, "compile_s": compile_s, "episodes_ended": episodes,
-            "steps_per_s": summary(rates)}  # fmt: skip
+    return {
+        "num_envs": num_envs,
+        "steps": steps,
+        "compile_s": compile_s,
+        "episodes_ended": episodes,
+        "steps_per_s": summary(rates),
+    }
 
 
 def bench_render(env: LaneChangeEnv, num_envs: int, repeats: int) -> dict:
@@ -122,8 +129,10 @@ def markdown(results: dict) -> str:
     peer = {p["num_workers"]: p["steps_per_s_median"] for p in results["peer"]}
     base = peer.get(1)
     lines = [
-        (f"jaxlc env throughput on {results['machine']['device']} ({results['machine']['backend']}, "
-        f"{results['machine']['cpu_count']} CPUs, jax {results['machine']['jax']})"),
+        (
+            f"jaxlc env throughput on {results['machine']['device']} ({results['machine']['backend']}, "
+            f"{results['machine']['cpu_count']} CPUs, jax {results['machine']['jax']})"
+        ),
         "",
         "| setting | decision steps/s (median) | min | max | vs highway-env (1 env) |",
         "| --- | ---: | ---: | ---: | ---: |",
@@ -131,12 +140,16 @@ def markdown(results: dict) -> str:
     for r in results["env"]:
         s = r["steps_per_s"]
         ratio = f"{s['median'] / base:,.0f}x" if base else "n/a"
-        lines.append(f"| jaxlc, {r['num_envs']} envs | {s['median']:,.0f} | {s['min']:,.0f} | {s['max']:,.0f} | {ratio} |")
+        lines.append(
+            f"| jaxlc, {r['num_envs']} envs | {s['median']:,.0f} | {s['min']:,.0f} | {s['max']:,.0f} | {ratio} |"
+        )
     for w, rate in sorted(peer.items()):
         p = next(p for p in results["peer"] if p["num_workers"] == w)
         label = "1 env" if w == 1 else f"{w} async workers"
         ratio = f"{rate / base:.2f}x" if base else "n/a"
-        lines.append(f"| highway-env exit-v0, {label} | {rate:,.1f} | {p['steps_per_s_min']:,.1f} | {p['steps_per_s_max']:,.1f} | {ratio} |")
+        lines.append(
+            f"| highway-env exit-v0, {label} | {rate:,.1f} | {p['steps_per_s_min']:,.1f} | {p['steps_per_s_max']:,.1f} | {ratio} |"
+        )
     r = results["render"]
     lines += ["", f"BEV renderer alone, {r['num_envs']} envs: {r['frames_per_s']['median']:,.0f} frames/s (median)"]
     if not results["peer"]:
@@ -152,7 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--peer-steps", type=int, default=200)
     parser.add_argument("--no-peer", action="store_true", help="skip highway-env")
     parser.add_argument("--quick", action="store_true", help="tiny settings, for smoke tests")
-    parser.add_argument("--out", default=None, help="JSON path (default benchmarks/results/env_throughput_<backend>.json)")
+    parser.add_argument(
+        "--out", default=None, help="JSON path (default benchmarks/results/env_throughput_<backend>.json)"
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.envs, args.steps, args.repeats, args.peer_steps = "1,8", 3, 2, 10

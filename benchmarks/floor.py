@@ -87,10 +87,15 @@ def floor(cfg, repeats: int = 5, matmul_n: int = 1024, measure_chunks: int = 0) 
     members = len(cfg.rl_methods) * len(cfg.seeds)
     updates = cfg.num_updates * members
     result = {
-        "members": members, "member_updates": updates, "batch_size": cfg.train.batch_size,
-        "flops_per_update": flops["update"], "flops_per_act_step": flops["act"],
-        "matmul_flops_per_s": peak, "matmul_n": matmul_n, "floor_s": updates * flops["update"] / peak,
-    }  # fmt: skip
+        "members": members,
+        "member_updates": updates,
+        "batch_size": cfg.train.batch_size,
+        "flops_per_update": flops["update"],
+        "flops_per_act_step": flops["act"],
+        "matmul_flops_per_s": peak,
+        "matmul_n": matmul_n,
+        "floor_s": updates * flops["update"] / peak,
+    }
     if measure_chunks:
         rate = measured_updates_per_s(cfg, measure_chunks)
         result["measured_member_updates_per_s"] = rate
@@ -139,15 +144,20 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.floor", description=__doc__.splitlines()[0])
     p.add_argument("--config", default=None, help="a built-in config or a TOML file (default: default)")
     p.add_argument("--run", default=None, metavar="DIR", help="a finished run: its stages beside the floor")
-    p.add_argument("--measure", type=int, default=3, metavar="N",
-                   help="time N chunks of the training program (0: skip; default 3)")  # fmt: skip
+    p.add_argument(
+        "--measure", type=int, default=3, metavar="N", help="time N chunks of the training program (0: skip; default 3)"
+    )
     p.add_argument("--quick", action="store_true", help="the smoke config, tiny matmul (figures meaningless)")
     p.add_argument("--out", default=None, help="folder for floor_<backend>.json (default benchmarks/results)")
     args = p.parse_args(argv)
     name = "smoke" if args.quick else (args.config or "default")
     cfg = load_config(name)
-    result = floor(cfg, repeats=2 if args.quick else 5, matmul_n=128 if args.quick else 1024,
-                   measure_chunks=1 if args.quick and args.measure else args.measure)  # fmt: skip
+    result = floor(
+        cfg,
+        repeats=2 if args.quick else 5,
+        matmul_n=128 if args.quick else 1024,
+        measure_chunks=1 if args.quick and args.measure else args.measure,
+    )
     stages = run_stages(args.run) if args.run else None
     result |= {"config": name, "machine": machine_info(), "stages_s": stages}
     print(markdown(name, result, stages))

@@ -137,9 +137,7 @@ def _time_vector(steps: int, repeats: int, num_workers: int, seed: int) -> list[
         vec.close()
 
 
-def measure_highway_env(
-    steps: int = 200, repeats: int = 3, num_workers: int = 1, seed: int = 0
-) -> dict:
+def measure_highway_env(steps: int = 200, repeats: int = 3, num_workers: int = 1, seed: int = 0) -> dict:
     """Decision steps/s of highway-env exit-v0 with an 80x45x4 grayscale observation, random actions.
 
     num_workers == 1: a single gymnasium env; num_workers >= 2:

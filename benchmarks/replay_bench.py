@@ -42,7 +42,12 @@ def synthetic_demos(episodes: int, length: int, h: int, w: int, k: int, seed: in
         success=True,
         collision=False,
     )
-    metadata = {"format_version": 1, "source": "expert", "frame_stack": k, "env_config": {"obs_height": h, "obs_width": w}}
+    metadata = {
+        "format_version": 1,
+        "source": "expert",
+        "frame_stack": k,
+        "env_config": {"obs_height": h, "obs_width": w},
+    }
     return demo_format.DemoSet.from_episodes([episode() for _ in range(episodes)], metadata)
 
 
@@ -106,8 +111,13 @@ def _timed(fn, state, key, repeats: int, donate: bool):
     return compile_s, times, state
 
 
-def measure(quick: bool = False, num_envs: int = 16, capacity: int | None = None, batch_size: int = 64,
-            repeats: int | None = None) -> dict:  # fmt: skip
+def measure(
+    quick: bool = False,
+    num_envs: int = 16,
+    capacity: int | None = None,
+    batch_size: int = 64,
+    repeats: int | None = None,
+) -> dict:
     """Every replay figure (a full buffer, steady state) as a dict."""
     n, b = num_envs, batch_size
     capacity = capacity or (4_000 if quick else 100_000)
@@ -117,8 +127,10 @@ def measure(quick: bool = False, num_envs: int = 16, capacity: int | None = None
     config = R.ReplayConfig(capacity=capacity, num_envs=n, obs_height=h, obs_width=w, frame_stack=k)
     demoset = synthetic_demos(*((4, 20) if quick else (50, 60)), h, w, k)
     demos = R.demo_store_from(demoset, config)
-    results = {"machine": machine_info(), "config": {"capacity": capacity, "num_envs": n, "obs": [h, w, k],
-                                                     "batch_size": b}}  # fmt: skip
+    results = {
+        "machine": machine_info(),
+        "config": {"capacity": capacity, "num_envs": n, "obs": [h, w, k], "batch_size": b},
+    }
 
     sizes = []
     for cap, prio in ((1_000_000, True), (1_000_000, False), (capacity, True)):
@@ -145,8 +157,14 @@ def measure(quick: bool = False, num_envs: int = 16, capacity: int | None = None
         for n_step in (1,) if quick else (1, 3):
             sampler = make_sampler(demos, b, sample_steps, mode, n_step)
             compile_s, times, _ = _timed(sampler, state, key, repeats, donate=False)
-            rows.append({"mode": mode, "n_step": n_step, "compile_s": compile_s,
-                         "batches_per_s": summary([sample_steps / t for t in times])})  # fmt: skip
+            rows.append(
+                {
+                    "mode": mode,
+                    "n_step": n_step,
+                    "compile_s": compile_s,
+                    "batches_per_s": summary([sample_steps / t for t in times]),
+                }
+            )
     results["sample"] = rows
     updater = make_updater(b, sample_steps)
     compile_s, times, state = _timed(updater, state, key, repeats, donate=True)
@@ -157,17 +175,26 @@ def measure(quick: bool = False, num_envs: int = 16, capacity: int | None = None
 def markdown(results: dict) -> str:
     m, c = results["machine"], results["config"]
     n, b, (h, w, k) = c["num_envs"], c["batch_size"], c["obs"]
-    lines = [(f"jaxlc replay buffer on {m['backend']} ({m['device']}, {m['cpu_count']} CPUs, jax {m['jax']}); "
-             f"45x80x4 frames, {n} envs, {c['capacity']:,} agent transitions (full), "
-             f"{results['filled']['demos']:,} demo transitions"), "",
-             "| stored transition (45x80x4) | bytes |", "| --- | ---: |"]  # fmt: skip
+    lines = [
+        (
+            f"jaxlc replay buffer on {m['backend']} ({m['device']}, {m['cpu_count']} CPUs, jax {m['jax']}); "
+            f"45x80x4 frames, {n} envs, {c['capacity']:,} agent transitions (full), "
+            f"{results['filled']['demos']:,} demo transitions"
+        ),
+        "",
+        "| stored transition (45x80x4) | bytes |",
+        "| --- | ---: |",
+    ]
     for s in results["bytes_per_transition"]:
         tree = "with" if s["prioritized"] else "no"
         lines.append(f"| capacity {s['capacity']:,}, {s['num_envs']} envs, {tree} sum tree | {s['bytes']:,.0f} |")
     lines += ["", f"(a 45x80x4 stack is {h * w * k:,} bytes; an obs + next_obs pair {2 * h * w * k:,})", ""]
     fmt = lambda s: f"{s['median']:,.0f} | {s['min']:,.0f} | {s['max']:,.0f}"
-    lines += ["| operation | per second (median) | min | max |", "| --- | ---: | ---: | ---: |",
-              f"| add, {n} envs (transitions/s) | {fmt(results['add']['transitions_per_s'])} |"]  # fmt: skip
+    lines += [
+        "| operation | per second (median) | min | max |",
+        "| --- | ---: | ---: | ---: |",
+        f"| add, {n} envs (transitions/s) | {fmt(results['add']['transitions_per_s'])} |",
+    ]
     for r in results["sample"]:
         lines.append(f"| sample {r['mode']}, batch {b}, n_step {r['n_step']} (batches/s) | {fmt(r['batches_per_s'])} |")
     lines.append(f"| update_priorities, batch {b} (batches/s) | {fmt(results['update']['batches_per_s'])} |")

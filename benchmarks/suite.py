@@ -101,22 +101,33 @@ def _time_chunks(sweep, state, repeats: int):
 def bench_train(quick: bool, demos) -> dict:
     """The training program of the default config: one member, and the default sweep."""
     rows = []
-    settings = [("1 member (d3qn_demo, 1 seed)", ('run.methods=["d3qn_demo"]', "run.seeds=1")),
-                ("default sweep (2 methods x 3 seeds)", ('run.methods=["d3qn_demo", "d3qn"]',))]  # fmt: skip
+    settings = [
+        ("1 member (d3qn_demo, 1 seed)", ('run.methods=["d3qn_demo"]', "run.seeds=1")),
+        ("default sweep (2 methods x 3 seeds)", ('run.methods=["d3qn_demo", "d3qn"]',)),
+    ]
     for label, overrides in settings[:1] if quick else settings:
         cfg = _config("default", quick, overrides)
         sweep = build_sweep(cfg, demos)
         compile_s, times, _ = _time_chunks(sweep, sweep.init(), 2 if quick else 5)
         t = cfg.train
         steps = sweep.size * t.num_envs * t.chunk_steps
-        rows.append({
-            "setting": label, "members": sweep.size, "num_envs": t.num_envs, "chunk_steps": t.chunk_steps,
-            "batch_size": t.batch_size, "compile_s": compile_s,
-            "env_steps_per_s": summary([steps / x for x in times]),
-            "updates_per_s": summary([sweep.size * t.chunk_steps * t.updates_per_step / x for x in times]),
-        })  # fmt: skip
-        print(f"  train {label}: {rows[-1]['env_steps_per_s']['median']:,.0f} env steps/s, "
-              f"{rows[-1]['updates_per_s']['median']:,.1f} member-updates/s", flush=True)  # fmt: skip
+        rows.append(
+            {
+                "setting": label,
+                "members": sweep.size,
+                "num_envs": t.num_envs,
+                "chunk_steps": t.chunk_steps,
+                "batch_size": t.batch_size,
+                "compile_s": compile_s,
+                "env_steps_per_s": summary([steps / x for x in times]),
+                "updates_per_s": summary([sweep.size * t.chunk_steps * t.updates_per_step / x for x in times]),
+            }
+        )
+        print(
+            f"  train {label}: {rows[-1]['env_steps_per_s']['median']:,.0f} env steps/s, "
+            f"{rows[-1]['updates_per_s']['median']:,.1f} member-updates/s",
+            flush=True,
+        )
     return {"runs": rows}
 
 
@@ -126,8 +137,14 @@ def bench_scaling(quick: bool, demos, seeds=(1, 2, 4, 8)) -> dict:
         cfg = _config("default", quick, ('run.methods=["d3qn_demo"]', f"run.seeds={n}"))
         sweep = build_sweep(cfg, demos)
         compile_s, times, _ = _time_chunks(sweep, sweep.init(), 2 if quick else 3)
-        rows.append({"seeds": n, "compile_s": compile_s, "chunk_s": summary(times),
-                     "vector_steps_per_chunk": cfg.train.chunk_steps})  # fmt: skip
+        rows.append(
+            {
+                "seeds": n,
+                "compile_s": compile_s,
+                "chunk_s": summary(times),
+                "vector_steps_per_chunk": cfg.train.chunk_steps,
+            }
+        )
         print(f"  scaling {n} seeds: {rows[-1]['chunk_s']['median']:.2f} s per chunk", flush=True)
     base = rows[0]["chunk_s"]["median"]
     for r in rows:
@@ -158,14 +175,26 @@ def bench_time_to_result(quick: bool, demos, target: float = 0.8) -> dict:
         out = ev.evaluate_networks(env, params, agent, state.agent.params, keys, episodes)
         success = float(np.asarray(out.success).mean())
         env_steps = int(np.asarray(state.env_steps)[0])
-        history.append({"chunk": c + 1, "env_steps": env_steps, "wall_s": time.perf_counter() - t0, "success": success,
-                        "collision": float(np.asarray(out.collision).mean())})  # fmt: skip
+        history.append(
+            {
+                "chunk": c + 1,
+                "env_steps": env_steps,
+                "wall_s": time.perf_counter() - t0,
+                "success": success,
+                "collision": float(np.asarray(out.collision).mean()),
+            }
+        )
         print(f"  ttr: {env_steps} env steps, {history[-1]['wall_s']:.0f} s: success {success:.2f}", flush=True)
         if success >= target:
             reached = history[-1]
             break
-    return {"target_success": target, "eval_episodes": episodes, "reached": reached, "history": history,
-            "max_env_steps": cfg.train.env_steps}  # fmt: skip
+    return {
+        "target_success": target,
+        "eval_episodes": episodes,
+        "reached": reached,
+        "history": history,
+        "max_env_steps": cfg.train.env_steps,
+    }
 
 
 def bench_memory(quick: bool) -> dict:
@@ -176,21 +205,39 @@ def bench_memory(quick: bool) -> dict:
         sweep = build_sweep(cfg, _fake_demos(cfg))
         keys = jnp.stack([jax.random.PRNGKey(s) for _, s in sweep.members])
         state = jax.eval_shape(lambda k, sw=sweep: init_members(k, sw.env_params, sw.demos, sw.program), keys)
-        compiled = run_members.lower(state, sweep.hyper, sweep.env_params, sweep.demos, sweep.program, True,
-                                     sweep.program.chunk_steps).compile()  # fmt: skip
+        compiled = run_members.lower(
+            state, sweep.hyper, sweep.env_params, sweep.demos, sweep.program, True, sweep.program.chunk_steps
+        ).compile()
         analysis = compiled.memory_analysis()
-        row = {"config": name, "members": sweep.size, "state_bytes": tree_bytes(state),
-               "replay_bytes": tree_bytes(state.buffer), "demo_bytes": tree_bytes(sweep.demos)}  # fmt: skip
+        row = {
+            "config": name,
+            "members": sweep.size,
+            "state_bytes": tree_bytes(state),
+            "replay_bytes": tree_bytes(state.buffer),
+            "demo_bytes": tree_bytes(sweep.demos),
+        }
         if analysis is not None:
-            for field in ("argument_size_in_bytes", "output_size_in_bytes", "temp_size_in_bytes",
-                          "alias_size_in_bytes", "generated_code_size_in_bytes"):  # fmt: skip
+            for field in (
+                "argument_size_in_bytes",
+                "output_size_in_bytes",
+                "temp_size_in_bytes",
+                "alias_size_in_bytes",
+                "generated_code_size_in_bytes",
+            ):
                 row[field] = int(getattr(analysis, field, 0) or 0)
             # donated inputs alias outputs: peak ~ arguments + outputs - aliased + temporaries
-            row["peak_estimate_bytes"] = (row["argument_size_in_bytes"] + row["output_size_in_bytes"]
-                                          - row["alias_size_in_bytes"] + row["temp_size_in_bytes"])  # fmt: skip
+            row["peak_estimate_bytes"] = (
+                row["argument_size_in_bytes"]
+                + row["output_size_in_bytes"]
+                - row["alias_size_in_bytes"]
+                + row["temp_size_in_bytes"]
+            )
         rows.append(row)
-        print(f"  memory {name}: state {row['state_bytes'] / 2**30:.2f} GiB, peak estimate "
-              f"{row.get('peak_estimate_bytes', 0) / 2**30:.2f} GiB", flush=True)  # fmt: skip
+        print(
+            f"  memory {name}: state {row['state_bytes'] / 2**30:.2f} GiB, peak estimate "
+            f"{row.get('peak_estimate_bytes', 0) / 2**30:.2f} GiB",
+            flush=True,
+        )
     return {"runs": rows}
 
 
@@ -205,20 +252,31 @@ def _fake_demos(cfg: Config):
 # --- report ----------------------------------------------------------------------------------
 def markdown(results: dict) -> str:
     m = results["machine"]
-    lines = [(f"# jaxlc benchmark suite: {m['device']} ({m['backend']}), {m['cpu_count']} CPUs, jax {m['jax']}, "
-              f"{m['date']}"), ""]  # fmt: skip
+    lines = [
+        (
+            f"# jaxlc benchmark suite: {m['device']} ({m['backend']}), {m['cpu_count']} CPUs, jax {m['jax']}, "
+            f"{m['date']}"
+        ),
+        "",
+    ]
     fmt = lambda s, d=0: f"{s['median']:,.{d}f} | {s['min']:,.{d}f} | {s['max']:,.{d}f}"
     peer = {p["num_workers"]: p["steps_per_s_median"] for p in results.get("peer") or []}
     if "env" in results:
-        lines += ["## Environment", "", "| setting | decision steps/s (median) | min | max | vs highway-env (1 env) |",
-                  "| --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
+        lines += [
+            "## Environment",
+            "",
+            "| setting | decision steps/s (median) | min | max | vs highway-env (1 env) |",
+            "| --- | ---: | ---: | ---: | ---: |",
+        ]
         for r in results["env"]["env"]:
             ratio = f"{r['steps_per_s']['median'] / peer[1]:,.0f}x" if 1 in peer else "n/a"
             lines.append(f"| jaxlc, {r['num_envs']} envs | {fmt(r['steps_per_s'])} | {ratio} |")
         for p in results.get("peer") or []:
             label = "1 env" if p["num_workers"] == 1 else f"{p['num_workers']} async workers"
-            lines.append(f"| highway-env exit-v0, {label} | {p['steps_per_s_median']:,.1f} | {p['steps_per_s_min']:,.1f} "
-                         f"| {p['steps_per_s_max']:,.1f} | {p['steps_per_s_median'] / peer[1]:.2f}x |")  # fmt: skip
+            lines.append(
+                f"| highway-env exit-v0, {label} | {p['steps_per_s_median']:,.1f} | {p['steps_per_s_min']:,.1f} "
+                f"| {p['steps_per_s_max']:,.1f} | {p['steps_per_s_median'] / peer[1]:.2f}x |"
+            )
         r = results["env"]["render"]
         lines += [
             "",
@@ -231,22 +289,36 @@ def markdown(results: dict) -> str:
         lines += ["## Replay", "", replay_bench.markdown(results["replay"]), ""]
     if "update" in results:
         u = results["update"]
-        lines += ["## D3QN update (the CPU convolution trap)", "",
-                  (f"conv `{u['impl']}` (what `auto` picks here), batch {u['batch']}: alone "
-                   f"{u['alone_updates_per_s']:.1f} updates/s, inside lax.scan {u['scan_updates_per_s']:.1f} "
-                   f"({u['scan_updates_per_s'] / u['alone_updates_per_s']:.2f}x)"), ""]  # fmt: skip
+        lines += [
+            "## D3QN update (the CPU convolution trap)",
+            "",
+            (
+                f"conv `{u['impl']}` (what `auto` picks here), batch {u['batch']}: alone "
+                f"{u['alone_updates_per_s']:.1f} updates/s, inside lax.scan {u['scan_updates_per_s']:.1f} "
+                f"({u['scan_updates_per_s'] / u['alone_updates_per_s']:.2f}x)"
+            ),
+            "",
+        ]
     if "train" in results:
-        lines += ["## Training program (default config)", "",
-                  "| setting | env steps/s (median) | min | max | member-updates/s (median) | compile s |",
-                  "| --- | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+        lines += [
+            "## Training program (default config)",
+            "",
+            "| setting | env steps/s (median) | min | max | member-updates/s (median) | compile s |",
+            "| --- | ---: | ---: | ---: | ---: | ---: |",
+        ]
         for r in results["train"]["runs"]:
-            lines.append(f"| {r['setting']}, {r['num_envs']} envs, batch {r['batch_size']} | {fmt(r['env_steps_per_s'])} "
-                         f"| {r['updates_per_s']['median']:,.1f} | {r['compile_s']:.1f} |")  # fmt: skip
+            lines.append(
+                f"| {r['setting']}, {r['num_envs']} envs, batch {r['batch_size']} | {fmt(r['env_steps_per_s'])} "
+                f"| {r['updates_per_s']['median']:,.1f} | {r['compile_s']:.1f} |"
+            )
         lines.append("")
     if "scaling" in results:
-        lines += ["## Sweep scaling (one vmapped program)", "",
-                  "| seeds | s per chunk (median) | min | max | cost vs 1 seed | seeds per unit cost |",
-                  "| ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+        lines += [
+            "## Sweep scaling (one vmapped program)",
+            "",
+            "| seeds | s per chunk (median) | min | max | cost vs 1 seed | seeds per unit cost |",
+            "| ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
         for r in results["scaling"]["runs"]:
             lines.append(
                 f"| {r['seeds']} | {fmt(r['chunk_s'], 2)} | {r['cost_vs_1_seed']:.2f}x | {r['seeds_per_cost']:.2f} |"
@@ -256,19 +328,39 @@ def markdown(results: dict) -> str:
         t = results["ttr"]
         if t["reached"]:
             r = t["reached"]
-            lines += ["## Time to result", "", (f"d3qn_demo (1 seed, default config) first reached {100 * t['target_success']:.0f} % "
-                      f"success on {t['eval_episodes']} held-out episodes after {r['wall_s']:.0f} s "
-                      f"({r['env_steps']:,} env steps, compiling and evaluations included)."), ""]  # fmt: skip
+            lines += [
+                "## Time to result",
+                "",
+                (
+                    f"d3qn_demo (1 seed, default config) first reached {100 * t['target_success']:.0f} % "
+                    f"success on {t['eval_episodes']} held-out episodes after {r['wall_s']:.0f} s "
+                    f"({r['env_steps']:,} env steps, compiling and evaluations included)."
+                ),
+                "",
+            ]
         else:
-            lines += ["## Time to result", "", (f"d3qn_demo did not reach {100 * t['target_success']:.0f} % within "
-                      f"{t['max_env_steps']:,} env steps (best {max([h['success'] for h in t['history']] or [0]):.2f})."), ""]  # fmt: skip
+            lines += [
+                "## Time to result",
+                "",
+                (
+                    f"d3qn_demo did not reach {100 * t['target_success']:.0f} % within "
+                    f"{t['max_env_steps']:,} env steps (best {max([h['success'] for h in t['history']] or [0]):.2f})."
+                ),
+                "",
+            ]
     if "memory" in results:
-        lines += ["## Training program memory", "", "| config | members | state GiB | replay GiB | peak estimate GiB |",
-                  "| --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
+        lines += [
+            "## Training program memory",
+            "",
+            "| config | members | state GiB | replay GiB | peak estimate GiB |",
+            "| --- | ---: | ---: | ---: | ---: |",
+        ]
         g = lambda b: f"{b / 2**30:.2f}"
         for r in results["memory"]["runs"]:
-            lines.append(f"| {r['config']} | {r['members']} | {g(r['state_bytes'])} | {g(r['replay_bytes'])} "
-                         f"| {g(r.get('peak_estimate_bytes', 0))} |")  # fmt: skip
+            lines.append(
+                f"| {r['config']} | {r['members']} | {g(r['state_bytes'])} | {g(r['replay_bytes'])} "
+                f"| {g(r.get('peak_estimate_bytes', 0))} |"
+            )
         lines.append("")
     return "\n".join(lines)
 
@@ -313,8 +405,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.no_peer and "peer" in only:
         only.remove("peer")
     results = {"machine": machine_info(), "quick": args.quick, "sections": only}
-    print(f"jaxlc benchmark suite on {results['machine']['device']} ({results['machine']['backend']}), "
-          f"sections {', '.join(only)}{' (quick)' if args.quick else ''}", flush=True)  # fmt: skip
+    print(
+        f"jaxlc benchmark suite on {results['machine']['device']} ({results['machine']['backend']}), "
+        f"sections {', '.join(only)}{' (quick)' if args.quick else ''}",
+        flush=True,
+    )
     demos = None
     t_all = time.perf_counter()
     for section in only:

@@ -73,8 +73,15 @@ def measure(impl: str, batch: int, updates: int, repeats: int) -> dict:
 
     alone = [time_alone() for _ in range(repeats)]
     scan = [time_scan() for _ in range(repeats)]
-    return {"impl": impl, "batch": batch, "updates": updates, "alone_updates_per_s": statistics.median(alone),
-            "scan_updates_per_s": statistics.median(scan), "alone_samples": alone, "scan_samples": scan}  # fmt: skip
+    return {
+        "impl": impl,
+        "batch": batch,
+        "updates": updates,
+        "alone_updates_per_s": statistics.median(alone),
+        "scan_updates_per_s": statistics.median(scan),
+        "alone_samples": alone,
+        "scan_samples": scan,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,8 +95,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.quick:
         args.batch, args.updates, args.repeats = 4, 2, 1
-    results = {"backend": jax.default_backend(), "device": jax.devices()[0].device_kind, "cpu_count": os.cpu_count(),
-               "jax": jax.__version__, "auto_picks": resolve_conv_impl("auto"), "runs": []}  # fmt: skip
+    results = {
+        "backend": jax.default_backend(),
+        "device": jax.devices()[0].device_kind,
+        "cpu_count": os.cpu_count(),
+        "jax": jax.__version__,
+        "auto_picks": resolve_conv_impl("auto"),
+        "runs": [],
+    }
     print(f"D3QN update, batch {args.batch}, paper network, {results['device']} ({results['backend']})\n")
     print("| conv | alone (updates/s) | in lax.scan (updates/s) | scan / alone |")
     print("| --- | ---: | ---: | ---: |")
@@ -97,8 +110,11 @@ def main(argv: list[str] | None = None) -> int:
         r = measure(impl, args.batch, args.updates, args.repeats)
         results["runs"].append(r)
         mark = " (auto)" if impl == results["auto_picks"] else ""
-        print(f"| {impl}{mark} | {r['alone_updates_per_s']:.1f} | {r['scan_updates_per_s']:.1f} | "
-              f"{r['scan_updates_per_s'] / r['alone_updates_per_s']:.2f}x |", flush=True)  # fmt: skip
+        print(
+            f"| {impl}{mark} | {r['alone_updates_per_s']:.1f} | {r['scan_updates_per_s']:.1f} | "
+            f"{r['scan_updates_per_s'] / r['alone_updates_per_s']:.2f}x |",
+            flush=True,
+        )
     out = args.out or os.path.join(RESULTS_DIR, f"update_in_scan_{results['backend']}.json")
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with open(out + ".tmp", "w") as f:

@@ -20,6 +20,13 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "EnvConfig", "EnvParams", "EnvState", "IDMParams", "LaneChangeEnv", "VehicleState", "__version__", "actions",
+    "EnvConfig",
+    "EnvParams",
+    "EnvState",
+    "IDMParams",
+    "LaneChangeEnv",
+    "VehicleState",
+    "__version__",
+    "actions",
     "load_policy",
-]  # fmt: skip
+]

@@ -294,8 +294,9 @@ class Config:
         """The labelling expert: the noiseless demonstrator, watching ``demos.observe_steps``
         decisions first (and the far lane with ``demos.watch_far_lane``), with [teacher]'s gaps."""
         d = self.demos
-        return ExpertParams.default(observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane,
-                                    **dataclasses.asdict(self.teacher))  # fmt: skip
+        return ExpertParams.default(
+            observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane, **dataclasses.asdict(self.teacher)
+        )
 
     @property
     def rl_methods(self) -> tuple[str, ...]:
@@ -363,16 +364,31 @@ def _validate(cfg: Config) -> None:
     for name in ("hesitation", "speed_noise"):
         p = getattr(d, name)
         _need(0.0 <= p <= 1.0, f"demos.{name}", "a probability in [0, 1]", p)
-        _need(p == 0.0 or d.source == "expert", f"demos.{name}",
-              f'0 with demos.source = "human_like" (which fixes hesitation {HUMAN_LIKE["hesitation"]} and '
-              f'speed noise {HUMAN_LIKE["speed_noise"]}); '
-              'set it with demos.source = "expert"', p)  # fmt: skip
-    for name in ("num_envs", "env_steps", "batch_size", "updates_per_step", "chunk_steps", "checkpoint_every",
-                 "keep_checkpoints"):  # fmt: skip
+        _need(
+            p == 0.0 or d.source == "expert",
+            f"demos.{name}",
+            f'0 with demos.source = "human_like" (which fixes hesitation {HUMAN_LIKE["hesitation"]} and '
+            f"speed noise {HUMAN_LIKE['speed_noise']}); "
+            'set it with demos.source = "expert"',
+            p,
+        )
+    for name in (
+        "num_envs",
+        "env_steps",
+        "batch_size",
+        "updates_per_step",
+        "chunk_steps",
+        "checkpoint_every",
+        "keep_checkpoints",
+    ):
         _need(getattr(t, name) >= 1, f"train.{name}", "an integer >= 1", getattr(t, name))
     _need(t.learning_starts >= 0, "train.learning_starts", "an integer >= 0", t.learning_starts)
-    _need(t.learning_starts < t.env_steps, "train.learning_starts", f"fewer than train.env_steps = {t.env_steps}",
-          t.learning_starts)  # fmt: skip
+    _need(
+        t.learning_starts < t.env_steps,
+        "train.learning_starts",
+        f"fewer than train.env_steps = {t.env_steps}",
+        t.learning_starts,
+    )
     _need(all(f >= 1 for f in a.conv_features), "agent.conv_features", "positive integers", list(a.conv_features))
     _need(all(f >= 1 for f in a.hidden), "agent.hidden", "positive integers", list(a.hidden))
     _need(a.conv_impl in CONV_IMPLS, "agent.conv_impl", f"one of {CONV_IMPLS}", a.conv_impl)
@@ -382,13 +398,18 @@ def _validate(cfg: Config) -> None:
     _need(a.max_grad_norm > 0, "agent.max_grad_norm", "> 0", a.max_grad_norm)
     _need(0 < h.gamma < 1, "hyper.gamma", "in (0, 1)", h.gamma)
     _need(h.learning_rate > 0, "hyper.learning_rate", "> 0", h.learning_rate)
-    _need(h.lr_decay_fraction > 0, "hyper.lr_decay_fraction", "> 0 (a fraction of the run's updates)",
-          h.lr_decay_fraction)  # fmt: skip
+    _need(
+        h.lr_decay_fraction > 0, "hyper.lr_decay_fraction", "> 0 (a fraction of the run's updates)", h.lr_decay_fraction
+    )
     _need(0 <= h.lr_final_fraction <= 1, "hyper.lr_final_fraction", "in [0, 1]", h.lr_final_fraction)
     for name in ("epsilon_start", "epsilon_end"):
         _need(0 <= getattr(h, name) <= 1, f"hyper.{name}", "in [0, 1]", getattr(h, name))
-    _need(h.epsilon_decay_fraction > 0, "hyper.epsilon_decay_fraction", "> 0 (a fraction of train.env_steps)",
-          h.epsilon_decay_fraction)  # fmt: skip
+    _need(
+        h.epsilon_decay_fraction > 0,
+        "hyper.epsilon_decay_fraction",
+        "> 0 (a fraction of train.env_steps)",
+        h.epsilon_decay_fraction,
+    )
     _need(h.huber_delta > 0, "hyper.huber_delta", "> 0", h.huber_delta)
     _need(0 < h.polyak_tau <= 1, "hyper.polyak_tau", "in (0, 1]", h.polyak_tau)
     for name in ("margin", "margin_weight", "l2_weight", "teacher_margin_weight"):
@@ -396,17 +417,24 @@ def _validate(cfg: Config) -> None:
     _need(rp.mode in MODES, "replay.mode", f"one of {MODES}", rp.mode)
     _need(0 <= rp.demo_share <= 1, "replay.demo_share", "in [0, 1]", rp.demo_share)
     _need(rp.n_step >= 1, "replay.n_step", "an integer >= 1", rp.n_step)
-    _need(rp.capacity >= max(t.num_envs, t.batch_size), "replay.capacity",
-          f"at least train.num_envs = {t.num_envs} and train.batch_size = {t.batch_size}", rp.capacity)  # fmt: skip
+    _need(
+        rp.capacity >= max(t.num_envs, t.batch_size),
+        "replay.capacity",
+        f"at least train.num_envs = {t.num_envs} and train.batch_size = {t.batch_size}",
+        rp.capacity,
+    )
     _need(rp.alpha >= 0, "replay.alpha", ">= 0", rp.alpha)
     _need(0 <= rp.beta <= 1, "replay.beta", "in [0, 1]", rp.beta)
     _need(rp.eps_agent > 0 and rp.eps_demo > 0, "replay.eps_agent / eps_demo", "> 0", (rp.eps_agent, rp.eps_demo))
     _need(b.learning_rate > 0, "bc.learning_rate", "> 0", b.learning_rate)
     _need(b.batch_size >= 1, "bc.batch_size", "an integer >= 1", b.batch_size)
     _need(b.steps_per_env_step > 0, "bc.steps_per_env_step", "> 0", b.steps_per_env_step)
-    _need(cfg.bc_steps >= 1 or "bc" not in r.methods, "bc.steps_per_env_step",
-          f"at least one BC step: round(steps_per_env_step * train.env_steps = {t.env_steps}) >= 1",
-          b.steps_per_env_step)  # fmt: skip
+    _need(
+        cfg.bc_steps >= 1 or "bc" not in r.methods,
+        "bc.steps_per_env_step",
+        f"at least one BC step: round(steps_per_env_step * train.env_steps = {t.env_steps}) >= 1",
+        b.steps_per_env_step,
+    )
     for name in (f.name for f in dataclasses.fields(TeacherSection)):
         _need(getattr(cfg.teacher, name) >= 0, f"teacher.{name}", ">= 0", getattr(cfg.teacher, name))
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
@@ -417,8 +445,12 @@ def _validate(cfg: Config) -> None:
         _need(name in ENSEMBLE_RULES, "eval.ensembles", f"names from {list(ENSEMBLE_RULES)}", name)
     _need(len(set(e.ensembles)) == len(e.ensembles), "eval.ensembles", "no repeated rule", list(e.ensembles))
     _need(e.split in (*SPLITS, "custom"), "eval.split", f"one of {[*SPLITS, 'custom']}", e.split)
-    _need(e.split == "custom" or e.seed == EvalSection.seed, "eval.seed",
-          f"{EvalSection.seed} unless eval.split = \"custom\" (the splits have fixed seeds)", e.seed)  # fmt: skip
+    _need(
+        e.split == "custom" or e.seed == EvalSection.seed,
+        "eval.seed",
+        f'{EvalSection.seed} unless eval.split = "custom" (the splits have fixed seeds)',
+        e.seed,
+    )
     try:
         cfg.env.validate()
     except ValueError as err:
@@ -433,9 +465,12 @@ def _validate(cfg: Config) -> None:
     size = min(cfg.env.obs_height, cfg.env.obs_width)
     for _ in a.conv_features:
         size = (size - 3) // 2 + 1
-    _need(size >= 1, "agent.conv_features",
-          f"at most as many stride-2 layers as the {cfg.env.obs_height} x {cfg.env.obs_width} observation allows",
-          list(a.conv_features))  # fmt: skip
+    _need(
+        size >= 1,
+        "agent.conv_features",
+        f"at most as many stride-2 layers as the {cfg.env.obs_height} x {cfg.env.obs_width} observation allows",
+        list(a.conv_features),
+    )
 
 
 # --- reading -------------------------------------------------------------------------------
@@ -596,8 +631,10 @@ def apply_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Conf
 
 def to_dict(cfg: Config) -> dict:
     """The config as the nested dict TOML (and JSON) give: tuples as lists; ``from_dict`` reads it back."""
-    out = {name: {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(getattr(cfg, name)).items()}
-           for name in SECTIONS}  # fmt: skip
+    out = {
+        name: {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(getattr(cfg, name)).items()}
+        for name in SECTIONS
+    }
     out["scenario"] = dict(cfg.scenario)
     return out
 

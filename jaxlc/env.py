@@ -124,8 +124,9 @@ class LaneChangeEnv:
     @staticmethod
     def _episode_start(vehicles: VehicleState, frames: jax.Array) -> EnvState:
         zero = jnp.zeros((), jnp.int32)
-        return EnvState(vehicles=vehicles, pid_integral=jnp.zeros((), jnp.float32), frames=frames, step=zero,
-                        ego_lane_index=zero)  # fmt: skip
+        return EnvState(
+            vehicles=vehicles, pid_integral=jnp.zeros((), jnp.float32), frames=frames, step=zero, ego_lane_index=zero
+        )
 
     def step_env(
         self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams

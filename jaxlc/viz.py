@@ -64,7 +64,9 @@ def run_episode(
             "outcome": outcome,
         }
 
-    frames = EpisodeFrames([np.asarray(render(state, params, False))], [np.asarray(obs)], [hud_of(state, None, None, "")], "")  # fmt: skip
+    frames = EpisodeFrames(
+        [np.asarray(render(state, params, False))], [np.asarray(obs)], [hud_of(state, None, None, "")], ""
+    )
     outcome = "truncated"
     for _ in range(int(params.max_steps)):
         key, k_act, k_step = jax.random.split(key, 3)
@@ -113,6 +115,7 @@ def write_gif(frames: EpisodeFrames, path: str, fps: float = 2.0) -> None:
     """Write atomically: a temporary file in the target folder, then rename."""
     images = [compose_frame(s, o, h) for s, o, h in zip(frames.scenes, frames.observations, frames.hud)]
     images += [images[-1]] * 3  # hold the last frame
-    save = lambda f: images[0].save(f, format="GIF", save_all=True, append_images=images[1:],
-                                    duration=int(1000 / fps), loop=0)  # fmt: skip
+    save = lambda f: images[0].save(
+        f, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
+    )
     atomic_write(path, save, binary=True)

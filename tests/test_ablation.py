@@ -228,8 +228,10 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
         assert never["lateral_mean"] == pytest.approx(lane_0, abs=1e-3), arm  # no change ever begun
     # These untrained networks never leave lane 0, but one arm's lane actions there (which
     # only hold the speed) give way to its best decision in lane: the margin reaches the policy.
-    moved = [(r[0]["return_mean"], r[0]["length_mean"]) != (r[1]["return_mean"], r[1]["length_mean"])
-             for r in result["methods"].values()]  # fmt: skip
+    moved = [
+        (r[0]["return_mean"], r[0]["length_mean"]) != (r[1]["return_mean"], r[1]["length_mean"])
+        for r in result["methods"].values()
+    ]
     assert any(moved)
     compiled = ev.evaluate_networks._cache_size()
     again = caution_curve(study_run, (0.05, 0.1), methods=["3 episodes"], out_dir=out)
@@ -238,9 +240,13 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
     with open(os.path.join(out, "caution.md")) as f:
         assert "| 3 episodes | 0.1 |" in f.read()
     assert Image.open(os.path.join(out, "caution.png")).size[0] > 300
-    for margins, methods, match in [((), None, "at least one"), ((0.1, -1.0), None, r"\[-1.0\]"),
-                                    ((0.1, 0.1), None, "repeats"), ((0.1,), ["bc"], r"\['bc'\].*Q-network methods"),
-                                    ((0.1,), ["3 episodes"] * 2, "repeats a name")]:  # fmt: skip
+    for margins, methods, match in [
+        ((), None, "at least one"),
+        ((0.1, -1.0), None, r"\[-1.0\]"),
+        ((0.1, 0.1), None, "repeats"),
+        ((0.1,), ["bc"], r"\['bc'\].*Q-network methods"),
+        ((0.1,), ["3 episodes"] * 2, "repeats a name"),
+    ]:
         with pytest.raises(RunError, match=match):
             caution_curve(study_run, margins, methods=methods, out_dir=out)
     for seeds in ([], [5, 5]):  # --eval-seed
@@ -313,8 +319,9 @@ def test_an_ensemble_plays_the_scenarios_of_its_members_and_a_veto_keeps_it_in_l
 @pytest.mark.slow
 def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
     out = str(tmp_path / "together")
-    result = caution_curve(study_run, (0.0, 1e6), methods=["3 episodes"], out_dir=out,
-                           ensemble_rules=("mean", "unanimous"))  # fmt: skip
+    result = caution_curve(
+        study_run, (0.0, 1e6), methods=["3 episodes"], out_dir=out, ensemble_rules=("mean", "unanimous")
+    )
     rows = result["ensembles"]["3 episodes"]
     assert list(rows) == ["mean", "unanimous"]
     lane_0 = ego_start_lateral(study_run)
@@ -329,8 +336,9 @@ def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
     keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, run.members[i][1]) for i in arm])
     nets = jax.tree.map(lambda x: x[arm], run.rl_params)
     for rule in ("mean", "unanimous"):
-        direct = ev.evaluate_ensemble(cfg.make_env(), cfg.env_params(), cfg.agent_config(), nets, keys,
-                                      cfg.eval_episodes_per_seed, 0.0, rule)  # fmt: skip
+        direct = ev.evaluate_ensemble(
+            cfg.make_env(), cfg.env_params(), cfg.agent_config(), nets, keys, cfg.eval_episodes_per_seed, 0.0, rule
+        )
         assert rows[rule][0]["return_mean"] == pytest.approx(float(np.mean(direct.episode_return)), abs=1e-5), rule
         assert rows[rule][0]["length_mean"] == pytest.approx(float(np.mean(direct.length)), abs=1e-5), rule
     with open(os.path.join(out, "caution.md")) as f:

@@ -190,8 +190,12 @@ def test_epsilon_schedule_and_exploration():
     state = d3qn.init(jax.random.key(0), TINY, (7, 7, 1))
     obs = chain_batch().obs
     greedy = d3qn.greedy(state.params, obs, TINY)
-    np.testing.assert_array_equal(d3qn.epsilon_greedy(jax.random.key(1), state.params, obs, jnp.float32(0.0), TINY), greedy)
-    many = jax.vmap(lambda k: d3qn.epsilon_greedy(k, state.params, obs, jnp.float32(1.0), TINY))(jax.random.split(jax.random.key(2), 200))
+    np.testing.assert_array_equal(
+        d3qn.epsilon_greedy(jax.random.key(1), state.params, obs, jnp.float32(0.0), TINY), greedy
+    )
+    many = jax.vmap(lambda k: d3qn.epsilon_greedy(k, state.params, obs, jnp.float32(1.0), TINY))(
+        jax.random.split(jax.random.key(2), 200)
+    )
     assert set(np.unique(np.asarray(many))) == {0, 1}
 
 
@@ -217,7 +221,9 @@ def test_d3qn_learns_the_chain_from_the_replay_buffer():
     states = np.asarray(chain_batch().obs[:4, ..., 0])  # (4, 7, 7): one frame per state
     terminal = np.zeros((1, 7, 7), np.uint8)
     # Episode 0 walks the chain with action 0; episodes 1-4 quit at once from s0..s3.
-    walk = Episode(np.concatenate([states, terminal]), [0, 0, 0, 0], [0, 0, 0, 1], [False] * 3 + [True], [False] * 4, True, False)
+    walk = Episode(
+        np.concatenate([states, terminal]), [0, 0, 0, 0], [0, 0, 0, 1], [False] * 3 + [True], [False] * 4, True, False
+    )
     quits = [Episode(np.concatenate([s[None], terminal]), [1], [0], [True], [False], True, False) for s in states]
     metadata = make_metadata(EnvConfig(obs_height=7, obs_width=7, frame_stack=1), EnvParams.default(), "expert")
     demos = DemoSet.from_episodes([walk, *quits], metadata)

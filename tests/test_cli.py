@@ -52,8 +52,15 @@ def test_every_command_has_help_with_examples(path, capsys):
 def test_python_m_jaxlc_is_the_same_command_line():
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     for module, words in (("jaxlc", ["--help"]), ("jaxlc.train", ["--help"])):
-        done = subprocess.run([sys.executable, "-m", module, *words], cwd=ROOT, env=env, capture_output=True,
-                              text=True, check=False, timeout=120)  # fmt: skip
+        done = subprocess.run(
+            [sys.executable, "-m", module, *words],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=120,
+        )
         assert done.returncode == 0, done.stderr[-2000:]
         assert ("COMMAND" if module == "jaxlc" else "usage: jaxlc train") in done.stdout
 

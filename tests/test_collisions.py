@@ -18,8 +18,16 @@ def _trace(changing, collision, dx, traffic_changing=None, expert_go=None, exper
     tc = np.zeros(dx.shape, bool) if traffic_changing is None else np.asarray(traffic_changing, bool)[None]
     go = np.ones(changing.shape, bool) if expert_go is None else np.asarray(expert_go, bool)[None]
     fails = np.zeros(changing.shape + (6,), bool) if expert_fails is None else np.asarray(expert_fails, bool)[None]
-    return Trace(live=live, collision=collision, ego_changing=changing, dx=dx, dy=np.full(dx.shape, 2.0, np.float32),
-                 traffic_changing=tc, expert_go=go, expert_fails=fails)  # fmt: skip
+    return Trace(
+        live=live,
+        collision=collision,
+        ego_changing=changing,
+        dx=dx,
+        dy=np.full(dx.shape, 2.0, np.float32),
+        traffic_changing=tc,
+        expert_go=go,
+        expert_fails=fails,
+    )
 
 
 def test_classify_a_handmade_trace():
@@ -49,9 +57,13 @@ def test_classify_a_handmade_trace():
     fails[3, 1, 0] = True  # not a change start: not counted
     r = classify(_trace(changing, collision, dx, tc, go, fails))
     assert r["episodes"] == 3 and r["collisions"] == 2
-    assert r["kinds"] == {"during own lane change": 2, "hit a vehicle ahead": 1, "hit by / into a vehicle behind": 1,
-                          "other vehicle changing lanes": 1,
-                          "other vehicle already changing lanes when the ego began": 1}  # fmt: skip
+    assert r["kinds"] == {
+        "during own lane change": 2,
+        "hit a vehicle ahead": 1,
+        "hit by / into a vehicle behind": 1,
+        "other vehicle changing lanes": 1,
+        "other vehicle already changing lanes when the ego began": 1,
+    }
     assert r["changes_begun_at_first_decision"] == {"changes": 1, "collisions": 1, "collision_rate": 1.0}
     assert r["changes_begun_later"] == {"changes": 2, "collisions": 1, "collision_rate": 0.5}
     assert r["fatal_change_start_decisions"] == [0, 1]

@@ -102,9 +102,11 @@ def test_schedules_are_fractions_of_the_run(env_steps):
 
 
 def test_schedule_counts_of_earlier_versions_name_their_replacement():
-    for key, new in [("hyper.lr_decay_steps=14950", "hyper.lr_decay_fraction"),
-                     ("hyper.epsilon_decay_steps=10000", "hyper.epsilon_decay_fraction"),
-                     ("bc.num_steps=100", "bc.steps_per_env_step")]:  # fmt: skip
+    for key, new in [
+        ("hyper.lr_decay_steps=14950", "hyper.lr_decay_fraction"),
+        ("hyper.epsilon_decay_steps=10000", "hyper.epsilon_decay_fraction"),
+        ("bc.num_steps=100", "bc.steps_per_env_step"),
+    ]:
         with pytest.raises(ConfigError, match=new):
             load_config(None, [key])
     with pytest.raises(ConfigError, match="at least one BC step"):
@@ -161,8 +163,11 @@ def test_bad_values_name_the_key(tmp_path, text, words):
 def test_a_folder_or_a_binary_file_as_config_is_named(tmp_path):
     (tmp_path / "binary.toml").write_bytes(bytes(range(256)))
     (tmp_path / "child.toml").write_text('base = "."\n')
-    for path, words in [(tmp_path, "is a folder"), (tmp_path / "binary.toml", "not valid TOML"),
-                        (tmp_path / "child.toml", "cannot be read")]:  # fmt: skip
+    for path, words in [
+        (tmp_path, "is a folder"),
+        (tmp_path / "binary.toml", "not valid TOML"),
+        (tmp_path / "child.toml", "cannot be read"),
+    ]:
         with pytest.raises(ConfigError, match=words) as err:
             load_config(path)
         assert str(path) in str(err.value)
@@ -267,8 +272,11 @@ def _fields(cls) -> set[str]:
 
 
 # Where the run config is relative (fractions of the run) and the agent absolute (counts).
-AS_COUNTS = {"lr_decay_fraction": "lr_decay_steps", "epsilon_decay_fraction": "epsilon_decay_steps",
-             "steps_per_env_step": "num_steps"}  # fmt: skip
+AS_COUNTS = {
+    "lr_decay_fraction": "lr_decay_steps",
+    "epsilon_decay_fraction": "epsilon_decay_steps",
+    "steps_per_env_step": "num_steps",
+}
 
 
 @pytest.mark.parametrize(
@@ -282,8 +290,11 @@ AS_COUNTS = {"lr_decay_fraction": "lr_decay_steps", "epsilon_decay_fraction": "e
 def test_a_section_is_its_library_dataclass_field_for_field(section, library, derived):
     """A field added to one side only fails here; the library side has no defaults to disagree."""
     assert {AS_COUNTS.get(n, n) for n in _fields(section)} == _fields(library) - derived
-    defaulted = [f.name for f in dataclasses.fields(library)
-                 if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING]  # fmt: skip
+    defaulted = [
+        f.name
+        for f in dataclasses.fields(library)
+        if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+    ]
     assert defaulted == []
 
 
@@ -300,7 +311,10 @@ def test_the_library_dataclasses_carry_the_sections_values(name):
         assert getattr(hyper, AS_COUNTS.get(key, key)) == np.float32(want), key
     bc = cfg.bc_hyper()
     assert (float(bc.learning_rate), bc.batch_size, bc.num_steps) == (
-        np.float32(cfg.bc.learning_rate), cfg.bc.batch_size, cfg.bc_steps)  # fmt: skip
+        np.float32(cfg.bc.learning_rate),
+        cfg.bc.batch_size,
+        cfg.bc_steps,
+    )
 
 
 def test_the_factories_are_the_configs():
@@ -326,14 +340,19 @@ def test_the_teacher_and_the_demonstrator_are_the_scripted_experts_own():
     assert set(expert_lib.DEFAULTS) == _fields(expert)
     assert _fields(TeacherSection) <= _fields(expert)
     assert {n: getattr(TeacherSection(), n) for n in _fields(TeacherSection)} == {
-        n: expert_lib.DEFAULTS[n] for n in _fields(TeacherSection)}  # fmt: skip
+        n: expert_lib.DEFAULTS[n] for n in _fields(TeacherSection)
+    }
     assert set(DEMONSTRATOR_FIELDS) <= _fields(expert) & _fields(DemoSection)
     d = DemoSection()
     same = lambda a, b: jax.tree.all(jax.tree.map(lambda x, y: x.dtype == y.dtype and x == y, a, b))
-    assert same(Config().teacher_params(), expert.default(observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane))
+    assert same(
+        Config().teacher_params(), expert.default(observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane)
+    )
     assert same(Config().demonstrator_params(), expert.default(**{k: getattr(d, k) for k in DEMONSTRATOR_FIELDS}))
     human = expert.human_like(observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane)
-    assert same(apply_overrides(Config(), ["demos.source=human_like", "demos.speed_noise=0"]).demonstrator_params(), human)
+    assert same(
+        apply_overrides(Config(), ["demos.source=human_like", "demos.speed_noise=0"]).demonstrator_params(), human
+    )
     # The comment of [demos] names the human-like preset's noise: it must be the preset's.
     noise = f"{expert_lib.HUMAN_LIKE['hesitation']} and {expert_lib.HUMAN_LIKE['speed_noise']}"
     assert noise in " ".join(field_comments(DemoSection)["hesitation"][0])

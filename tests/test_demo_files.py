@@ -124,8 +124,13 @@ def test_scenario_mismatch_is_reported(demos, tmp_path, params):
 def test_a_parameter_the_file_predates_counts_as_its_default(demos, tmp_path, params):
     """A file written before EnvParams gained a field was recorded with that field's
     default: loading it for a config that sets the field otherwise must fail."""
-    old = dataclasses.replace(demos, metadata={**demos.metadata, "env_params": {
-        k: v for k, v in demos.metadata["env_params"].items() if k != ".bev_signal_width"}})  # fmt: skip
+    old = dataclasses.replace(
+        demos,
+        metadata={
+            **demos.metadata,
+            "env_params": {k: v for k, v in demos.metadata["env_params"].items() if k != ".bev_signal_width"},
+        },
+    )
     path = tmp_path / "d.npz"
     demo_format.save(old, path)
     demo_format.load(path, EnvConfig(), params)  # the default (no signal): accepted
@@ -157,7 +162,10 @@ def test_written_files_are_readable_by_others_as_the_umask_allows(demos, tmp_pat
     finally:
         os.umask(old)
     assert [oct(os.stat(tmp_path / n).st_mode & 0o777) for n in ("d.npz", "config.toml", "private.npz")] == [
-        "0o644", "0o644", "0o600"]  # fmt: skip
+        "0o644",
+        "0o644",
+        "0o600",
+    ]
 
 
 def test_merge_and_filter(demos):

@@ -14,9 +14,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def test_member_axis_sharded_over_two_devices_matches_one_device():
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""), JAX_PLATFORMS="cpu")
     out = subprocess.run(
-        [sys.executable, os.path.join(ROOT, "tests", "scripts", "sharded_sweep.py"), os.path.join(ROOT, "configs", "smoke.toml")],
-        capture_output=True, text=True, env=env, timeout=600, check=False,
-    )  # fmt: skip
+        [
+            sys.executable,
+            os.path.join(ROOT, "tests", "scripts", "sharded_sweep.py"),
+            os.path.join(ROOT, "configs", "smoke.toml"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+        check=False,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     r = json.loads(out.stdout.strip().splitlines()[-1])
     assert r["devices"] == 2
@@ -37,4 +45,3 @@ def test_members_that_do_not_divide_stay_on_one_device(capsys):
     assert "do not divide evenly" in capsys.readouterr().err
     assert member_shardings(4, enabled=False, devices=devices) == (None, None)
     assert member_shardings(4, devices=jax.devices()[:1]) == (None, None)
-

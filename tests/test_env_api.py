@@ -9,10 +9,22 @@ import pytest
 from jaxlc import LaneChangeEnv, actions
 
 INFO_KEYS = {
-    "collision", "success", "failure", "lateral_position", "distance", "ego_speed", "ego_lateral_speed",
-    "target_speed", "lane", "traffic_speed", "ttc_front", "ttc_rear", "traffic_collision", "episode_length",
+    "collision",
+    "success",
+    "failure",
+    "lateral_position",
+    "distance",
+    "ego_speed",
+    "ego_lateral_speed",
+    "target_speed",
+    "lane",
+    "traffic_speed",
+    "ttc_front",
+    "ttc_rear",
+    "traffic_collision",
+    "episode_length",
     "final_observation",
-}  # fmt: skip
+}
 
 
 def test_shapes_and_dtypes(env, params, reset, step):

@@ -48,7 +48,11 @@ def test_expert_is_vmappable_and_only_uses_env_actions(env, params):
 def test_no_lane_change_command_while_one_is_under_way(env, params):
     _, state = env.reset(jax.random.key(1), params)
     v = state.vehicles
-    changing = state.replace(vehicles=v.replace(target_lane=v.target_lane.at[0].set(1), lane_change_elapsed=v.lane_change_elapsed.at[0].set(0.0)))
+    changing = state.replace(
+        vehicles=v.replace(
+            target_lane=v.target_lane.at[0].set(1), lane_change_elapsed=v.lane_change_elapsed.at[0].set(0.0)
+        )
+    )
     far = changing.replace(vehicles=changing.vehicles.replace(x=changing.vehicles.x.at[1:].add(-1e4)))
     assert int(expert_action(far, params, env.config)) != actions.LANE_RIGHT
     # The same scene with the change finished and an empty road: it goes right at once.
@@ -79,7 +83,9 @@ def test_human_like_option_changes_decisions(env, params):
     keys = jax.random.split(jax.random.key(3), 256)
     _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     plain = jax.jit(jax.vmap(lambda s: expert_action(s, params, env.config)))(states)
-    human = jax.jit(jax.vmap(lambda s, k: expert_action(s, params, env.config, ExpertParams.human_like(), k)))(states, keys)
+    human = jax.jit(jax.vmap(lambda s, k: expert_action(s, params, env.config, ExpertParams.human_like(), k)))(
+        states, keys
+    )
     assert np.mean(np.asarray(plain) != np.asarray(human)) > 0.05
 
 
@@ -89,11 +95,14 @@ def test_speed_noise_alone_leaves_every_lane_change_decision_alone(env, params):
     keys = jax.random.split(jax.random.key(4), 256)
     _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
     v = states.vehicles  # past the first decision, at the cruise speed: "maintain" wherever no gap opens
-    states = states.replace(step=jnp.ones_like(states.step),
-                            vehicles=v.replace(desired_speed=v.desired_speed.at[:, 0].set(6.0)))  # fmt: skip
+    states = states.replace(
+        step=jnp.ones_like(states.step), vehicles=v.replace(desired_speed=v.desired_speed.at[:, 0].set(6.0))
+    )
     noisy_expert = ExpertParams.default().replace(speed_noise=jnp.float32(1.0))
     plain = np.asarray(jax.jit(jax.vmap(lambda s: expert_action(s, params, env.config)))(states))
-    noisy = np.asarray(jax.jit(jax.vmap(lambda s, k: expert_action(s, params, env.config, noisy_expert, k)))(states, keys))
+    noisy = np.asarray(
+        jax.jit(jax.vmap(lambda s, k: expert_action(s, params, env.config, noisy_expert, k)))(states, keys)
+    )
     assert (plain == actions.LANE_RIGHT).any() and (plain == actions.MAINTAIN).any()
     np.testing.assert_array_equal(noisy == actions.LANE_RIGHT, plain == actions.LANE_RIGHT)
     assert set(noisy[plain == actions.MAINTAIN]) <= {actions.ACCELERATE, actions.BRAKE}
@@ -115,8 +124,11 @@ def _two_lanes_over(env, params, changing: bool):
     state = place_vehicle(clear_traffic(state), 1, x=-4.0, lane=2, speed=float(state.vehicles.speed[0]) + 2.0)
     if changing:
         v = state.vehicles
-        state = state.replace(vehicles=v.replace(target_lane=v.target_lane.at[1].set(1),
-                                                 lane_change_elapsed=v.lane_change_elapsed.at[1].set(0.0)))  # fmt: skip
+        state = state.replace(
+            vehicles=v.replace(
+                target_lane=v.target_lane.at[1].set(1), lane_change_elapsed=v.lane_change_elapsed.at[1].set(0.0)
+            )
+        )
     return state
 
 

@@ -12,16 +12,28 @@ ROOT = pathlib.Path(__file__).resolve().parents[1] / "jaxlc"
 
 # Layer of each module, by its longest matching name prefix; lower layers never import higher ones.
 LAYERS = {
-    "jaxlc.sim": 0, "jaxlc.actions": 0, "jaxlc.files": 0, "jaxlc.errors": 0, "jaxlc.framestack": 0,
+    "jaxlc.sim": 0,
+    "jaxlc.actions": 0,
+    "jaxlc.files": 0,
+    "jaxlc.errors": 0,
+    "jaxlc.framestack": 0,
     "jaxlc.spaces": 0,
-    "jaxlc": 1, "jaxlc.env": 1, "jaxlc.render": 1,  # the package itself exports the env
-    "jaxlc.agent": 2, "jaxlc.replay": 2, "jaxlc.demos": 2, "jaxlc.interop": 2,
-    "jaxlc.evaluation": 3, "jaxlc.viz": 3,
+    "jaxlc": 1,
+    "jaxlc.env": 1,
+    "jaxlc.render": 1,  # the package itself exports the env
+    "jaxlc.agent": 2,
+    "jaxlc.replay": 2,
+    "jaxlc.demos": 2,
+    "jaxlc.interop": 2,
+    "jaxlc.evaluation": 3,
+    "jaxlc.viz": 3,
     "jaxlc.config": 4,
     "jaxlc.training": 5,
     "jaxlc.analysis": 6,
-    "jaxlc.cli": 7, "jaxlc.__main__": 7, "jaxlc.train": 7,
-}  # fmt: skip
+    "jaxlc.cli": 7,
+    "jaxlc.__main__": 7,
+    "jaxlc.train": 7,
+}
 LAYER_NAMES = ["base", "env", "agent/replay/demos", "evaluation", "config", "training", "analysis", "cli"]
 
 # The package's public attributes that live higher up, imported by its ``__getattr__`` on
@@ -61,7 +73,9 @@ def _imports(name: str, path: pathlib.Path) -> list[tuple[str, int, bool]]:
         for child in ast.iter_child_nodes(node):
             inner = in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
             if isinstance(child, ast.Import):
-                found.extend((a.name, child.lineno, in_function) for a in child.names if a.name.split(".")[0] == "jaxlc")
+                found.extend(
+                    (a.name, child.lineno, in_function) for a in child.names if a.name.split(".")[0] == "jaxlc"
+                )
             elif isinstance(child, ast.ImportFrom):
                 module = child.module or ""
                 if child.level:  # relative: from the file's package
@@ -118,8 +132,10 @@ def test_no_module_imports_a_higher_layer():
     for module, imports in GRAPH.items():
         for target, line, _ in imports:
             if _layer(target) > _layer(module):
-                bad.append(f"{_where(module, line)}: {module} ({LAYER_NAMES[_layer(module)]}) imports {target} "
-                           f"({LAYER_NAMES[_layer(target)]}, a higher layer)")  # fmt: skip
+                bad.append(
+                    f"{_where(module, line)}: {module} ({LAYER_NAMES[_layer(module)]}) imports {target} "
+                    f"({LAYER_NAMES[_layer(target)]}, a higher layer)"
+                )
     assert not bad, "\n".join(bad)
 
 
@@ -133,7 +149,7 @@ def test_no_import_cycle():
         for target, line in edges.get(module, []):
             stack.append((module, line, target))
             if state.get(target) == 1:
-                cycle = stack[[s[0] for s in stack].index(target):]
+                cycle = stack[[s[0] for s in stack].index(target) :]
                 pytest.fail("import cycle: " + " -> ".join(f"{m} ({_where(m, ln)}) imports {t}" for m, ln, t in cycle))
             if state.get(target) is None and target in MODULES:
                 visit(target)
@@ -147,7 +163,10 @@ def test_no_import_cycle():
 
 def test_imports_inside_functions_only_where_allowed():
     """A jaxlc import inside a function hides a dependency (or dodges a cycle): only LAZY_ALLOWED's."""
-    bad = [f"{_where(m, line)}: {m} imports {t} inside a function"
-           for m, imports in GRAPH.items() for t, line, lazy in imports
-           if lazy and not any(m == p or m.startswith(p + ".") for p in LAZY_ALLOWED)]  # fmt: skip
+    bad = [
+        f"{_where(m, line)}: {m} imports {t} inside a function"
+        for m, imports in GRAPH.items()
+        for t, line, lazy in imports
+        if lazy and not any(m == p or m.startswith(p + ".") for p in LAZY_ALLOWED)
+    ]
     assert not bad, "\n".join(bad)

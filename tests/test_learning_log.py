@@ -22,9 +22,13 @@ def fake_logs(steps=4, envs=2, first_env_steps=0, no_updates=0):
     return types.SimpleNamespace(
         done=np.zeros((m, steps, envs), bool),
         env_steps=np.broadcast_to(first_env_steps + envs * np.arange(1, steps + 1), (m, steps)).astype(np.int32),
-        loss=loss, q_mean=nan_like(-grid), td_error=nan_like(grid / 2), learning_rate=nan_like(np.full_like(grid, 1e-3)),
-        grad_norm=nan_like(grid + 1), epsilon=np.linspace(1.0, 0.5, m * steps, dtype=np.float32).reshape(m, steps),
-    )  # fmt: skip
+        loss=loss,
+        q_mean=nan_like(-grid),
+        td_error=nan_like(grid / 2),
+        learning_rate=nan_like(np.full_like(grid, 1e-3)),
+        grad_norm=nan_like(grid + 1),
+        epsilon=np.linspace(1.0, 0.5, m * steps, dtype=np.float32).reshape(m, steps),
+    )
 
 
 def test_chunk_rows_are_means_over_the_steps_with_updates():

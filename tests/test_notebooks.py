@@ -48,11 +48,17 @@ def test_runs_top_to_bottom(name, kernel_dir, monkeypatch):
     monkeypatch.setenv("JAXLC_NOTEBOOK_SMALL", "1")  # the kernel inherits the environment
     monkeypatch.setenv("MPLBACKEND", "Agg")  # as headless servers export it: the notebook must not rely on it
     book = nbformat.read(os.path.join(NOTEBOOKS_DIR, name), as_version=4)
-    client = NotebookClient(book, timeout=600, kernel_name="jaxlc-tests",
-                            resources={"metadata": {"path": NOTEBOOKS_DIR}})  # fmt: skip
+    client = NotebookClient(
+        book, timeout=600, kernel_name="jaxlc-tests", resources={"metadata": {"path": NOTEBOOKS_DIR}}
+    )
     client.execute()  # raises CellExecutionError naming the cell on any error
     errors = [o for c in book.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
     assert not errors
-    images = [o for c in book.cells if c.cell_type == "code" for o in c.outputs if "image/png" in o.get("data", {})
-              or "image/gif" in o.get("data", {})]  # fmt: skip
+    images = [
+        o
+        for c in book.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if "image/png" in o.get("data", {}) or "image/gif" in o.get("data", {})
+    ]
     assert images, f"{name} showed no figure"

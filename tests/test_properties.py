@@ -23,10 +23,16 @@ FLOAT = {"allow_nan": False, "allow_infinity": False, "width": 32}
 
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(
-    speed=st.floats(0.0, 30.0, **FLOAT), desired=st.floats(1.0, 30.0, **FLOAT), gap=st.floats(-5.0, 300.0, **FLOAT),
-    closing=st.floats(-20.0, 20.0, **FLOAT), a=st.floats(0.5, 3.0, **FLOAT), b=st.floats(1.0, 4.0, **FLOAT),
-    headway=st.floats(0.5, 2.5, **FLOAT), s0=st.floats(0.5, 4.0, **FLOAT), delta=st.sampled_from([2.0, 4.0]),
-)  # fmt: skip
+    speed=st.floats(0.0, 30.0, **FLOAT),
+    desired=st.floats(1.0, 30.0, **FLOAT),
+    gap=st.floats(-5.0, 300.0, **FLOAT),
+    closing=st.floats(-20.0, 20.0, **FLOAT),
+    a=st.floats(0.5, 3.0, **FLOAT),
+    b=st.floats(1.0, 4.0, **FLOAT),
+    headway=st.floats(0.5, 2.5, **FLOAT),
+    s0=st.floats(0.5, 4.0, **FLOAT),
+    delta=st.sampled_from([2.0, 4.0]),
+)
 def test_idm_stays_within_its_acceleration_limits(speed, desired, gap, closing, a, b, headway, s0, delta):
     p = IDMParams.default(max_accel=a, comfort_decel=b, time_headway=headway, min_gap=s0, delta=delta, max_decel=8.0)
     acc = float(_idm(jnp.float32(speed), jnp.float32(desired), jnp.float32(gap), jnp.float32(closing), p))
@@ -51,15 +57,24 @@ def _traffic_rollout(env, steps=150, n=16):
     def one(key, p):
         _, state = env.reset(key, p)
         v = state.vehicles  # park the ego far behind at a standstill: traffic alone on the road
-        state = state.replace(vehicles=v.replace(x=v.x.at[0].set(-5e3), speed=v.speed.at[0].set(0.0),
-                                                 desired_speed=v.desired_speed.at[0].set(0.0)))  # fmt: skip
+        state = state.replace(
+            vehicles=v.replace(
+                x=v.x.at[0].set(-5e3), speed=v.speed.at[0].set(0.0), desired_speed=v.desired_speed.at[0].set(0.0)
+            )
+        )
 
         def body(state, _):
             _, nxt, _, _, _, info = env.step_env(key, state, jnp.int32(actions.MAINTAIN), p)
             v, u = nxt.vehicles, state.vehicles
             accel = (v.speed[1:] - u.speed[1:]) / env.config.decision_period
-            stats = (info["traffic_collision"], jnp.min(v.y[1:]), jnp.max(v.y[1:]), jnp.min(v.speed[1:]),
-                     jnp.max(v.speed[1:] - v.desired_speed[1:]), jnp.max(accel))  # fmt: skip
+            stats = (
+                info["traffic_collision"],
+                jnp.min(v.y[1:]),
+                jnp.max(v.y[1:]),
+                jnp.min(v.speed[1:]),
+                jnp.max(v.speed[1:] - v.desired_speed[1:]),
+                jnp.max(accel),
+            )
             return nxt, stats
 
         return jax.lax.scan(body, state, None, length=steps)[1]
@@ -71,13 +86,18 @@ _ROLLOUTS = {}
 
 
 TRAFFIC_SCENARIOS = {
-    "seed": st.integers(0, 2**31 - 1), "speed_min": st.floats(15.0, 40.0), "speed_span": st.floats(5.0, 40.0),
-    "headway": st.floats(1.2, 2.0), "max_accel": st.floats(1.0, 2.0), "politeness": st.floats(0.0, 0.5),
+    "seed": st.integers(0, 2**31 - 1),
+    "speed_min": st.floats(15.0, 40.0),
+    "speed_span": st.floats(5.0, 40.0),
+    "headway": st.floats(1.2, 2.0),
+    "max_accel": st.floats(1.0, 2.0),
+    "politeness": st.floats(0.0, 0.5),
 }
 
 
-def traffic_alone_stays_safe_on_the_road_and_within_speed_bounds(env, params, seed, speed_min, speed_span, headway,
-                                                                 max_accel, politeness):  # fmt: skip
+def traffic_alone_stays_safe_on_the_road_and_within_speed_bounds(
+    env, params, seed, speed_min, speed_span, headway, max_accel, politeness
+):
     p = _scenario(params, speed_min, speed_span, headway, max_accel, politeness)
     p.validate(env.config)
     run = _ROLLOUTS.setdefault("traffic", _traffic_rollout(env))

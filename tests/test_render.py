@@ -43,6 +43,7 @@ def test_bev_turn_signal_widens_a_changing_vehicle_toward_its_target(env, params
     state = scene(reset, params)  # traffic vehicle 1 centred in lane 1: rows 26.7-29.6
     v = state.vehicles
     changing = v.replace(target_lane=v.target_lane.at[1].set(target))
+
     def render(v, width):
         return np.asarray(render_bev(v, params.replace(bev_signal_width=jnp.float32(width)), env.config), int)
 

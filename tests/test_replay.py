@@ -120,7 +120,12 @@ def make_demoset(lengths, seed=1, terminated_last=None) -> demo_format.DemoSet:
             )
         )
         frame_id += n + 1
-    metadata = {"format_version": 1, "source": "expert", "frame_stack": K, "env_config": {"obs_height": H, "obs_width": W}}
+    metadata = {
+        "format_version": 1,
+        "source": "expert",
+        "frame_stack": K,
+        "env_config": {"obs_height": H, "obs_width": W},
+    }
     return demo_format.DemoSet.from_episodes(episodes, metadata)
 
 
@@ -176,8 +181,15 @@ def test_stacks_rebuild_every_transition_and_repeat_the_first_frame(rec):
     # episode starts: every frame of the stack is the episode's first frame
     starts = [(e, t + 1) for e in range(3) for t in range(49) if rec["terminated"][t, e] | rec["truncated"][t, e]]
     assert len(starts) > 10
-    batch = GATHER(state, R.demo_store_from(None, state.config), np.zeros(len(starts), bool),
-                   np.array([s[0] for s in starts]), np.array([s[1] for s in starts]), 0.9, 1)
+    batch = GATHER(
+        state,
+        R.demo_store_from(None, state.config),
+        np.zeros(len(starts), bool),
+        np.array([s[0] for s in starts]),
+        np.array([s[1] for s in starts]),
+        0.9,
+        1,
+    )
     obs = np.asarray(batch.obs)
     assert all(np.array_equal(obs[..., k], obs[..., 0]) for k in range(K))
 
@@ -294,8 +306,14 @@ def test_teacher_labels_travel_with_their_transitions(rec, demos):
     state = R.init(c, jnp.asarray(rec["obs"][0]), demos)
     unlabelled = R.init(c, jnp.asarray(rec["obs"][0]), demos)
     for t in range(rec["obs"].shape[0]):
-        fields = (rec["action"][t], rec["reward"][t], rec["terminated"][t], rec["truncated"][t], rec["final"][t],
-                  rec["next"][t])  # fmt: skip
+        fields = (
+            rec["action"][t],
+            rec["reward"][t],
+            rec["terminated"][t],
+            rec["truncated"][t],
+            rec["final"][t],
+            rec["next"][t],
+        )
         state = ADD(state, *fields, jnp.asarray(labels[t], jnp.int32))
         unlabelled = ADD(unlabelled, *fields)
     chex.assert_shape(state.teacher_action, (3, 10))
@@ -349,8 +367,9 @@ def test_demo_limit_keeps_to_the_first_demos(rec, demos, mode):
     """demo_limit = 9 (the first three demo episodes: 3 + 1 + 5) never draws demo 9 or
     later, draws each of the nine; demo_limit = 0 draws no demo at all."""
     state = fill(cfg(capacity=30), rec, demos)
-    draw = jax.jit(jax.vmap(lambda k, lim: R.sample(k, state, demos, 64, mode, 0.5, 0.9, demo_limit=lim),
-                            in_axes=(0, None)))  # fmt: skip
+    draw = jax.jit(
+        jax.vmap(lambda k, lim: R.sample(k, state, demos, 64, mode, 0.5, 0.9, demo_limit=lim), in_axes=(0, None))
+    )
     b = draw(jax.random.split(jax.random.key(7), 200), 9)
     demo_idx = np.asarray(b.index)[np.asarray(b.is_demo)]
     assert set(demo_idx.tolist()) == set(range(9))
@@ -360,8 +379,15 @@ def test_demo_limit_keeps_to_the_first_demos(rec, demos, mode):
     b = draw(jax.random.split(jax.random.key(8), 20), 0)
     assert not bool(b.is_demo.any())
     with pytest.raises(ValueError, match="demo_limit is for modes"):
-        R.sample(jax.random.key(0), fill(cfg(capacity=30, prioritized=True), rec, demos), demos, 8, "prioritized",
-                 0.5, demo_limit=3)  # fmt: skip
+        R.sample(
+            jax.random.key(0),
+            fill(cfg(capacity=30, prioritized=True), rec, demos),
+            demos,
+            8,
+            "prioritized",
+            0.5,
+            demo_limit=3,
+        )
 
 
 def test_prioritized_sampling_follows_the_priorities(rec, demos):
@@ -371,8 +397,16 @@ def test_prioritized_sampling_follows_the_priorities(rec, demos):
     td_agent = rng.uniform(0.1, 3.0, 30).astype(np.float32)
     td_demo = rng.uniform(0.1, 3.0, 15).astype(np.float32)
     is_demo = np.r_[np.zeros(30, bool), np.ones(15, bool)]
-    state = UPDATE(state, is_demo, np.r_[envs.ravel(), np.zeros(15, int)], np.r_[ts.ravel(), np.arange(15)],
-                   np.r_[td_agent, td_demo], 0.7, 0.001, 1.0)
+    state = UPDATE(
+        state,
+        is_demo,
+        np.r_[envs.ravel(), np.zeros(15, int)],
+        np.r_[ts.ravel(), np.arange(15)],
+        np.r_[td_agent, td_demo],
+        0.7,
+        0.001,
+        1.0,
+    )
     share = 0.3
     b = sample_many(jax.random.key(9), state, demos, 400, 64, "prioritized", share)
     demo = np.asarray(b.is_demo).ravel()
@@ -395,8 +429,16 @@ def test_importance_weights_on_a_hand_example():
     demos = R.demo_store_from(demoset, c)
     rec = fake_rollout(1, 2, seed=3, p_end=0.0)
     state = fill(c, rec, demos)
-    state = UPDATE(state, np.array([True, True, False, False]), np.zeros(4, int), np.array([0, 1, 0, 1]),
-                   np.array([1.0, -3.0, 2.0, 2.0], np.float32), 1.0, 0.0, 0.0)
+    state = UPDATE(
+        state,
+        np.array([True, True, False, False]),
+        np.zeros(4, int),
+        np.array([0, 1, 0, 1]),
+        np.array([1.0, -3.0, 2.0, 2.0], np.float32),
+        1.0,
+        0.0,
+        0.0,
+    )
     np.testing.assert_allclose(R.natural_demo_share(state), 0.5)
     # share 0.5: P = 0.5 * [1/4, 3/4] for demos, 0.5 * [1/2, 1/2] for agent; M = 4
     prob = {(True, 0): 0.125, (True, 1): 0.375, (False, 0): 0.25, (False, 1): 0.25}
@@ -437,8 +479,16 @@ def test_zero_priority_items_are_never_sampled(rec, demos):
     envs, ts = np.meshgrid(np.arange(3), np.arange(40, 50), indexing="ij")
     td = np.where(np.arange(30) % 3 == 0, 1e7, 0.0).astype(np.float32)
     state = UPDATE(state, np.zeros(30, bool), envs.ravel(), ts.ravel(), td, 1.0, 0.0, 1.0)
-    state = UPDATE(state, np.ones(15, bool), np.zeros(15, int), np.arange(15),
-                   np.where(np.arange(15) < 2, 1e-6, 0.0).astype(np.float32), 1.0, 0.0, 0.0)
+    state = UPDATE(
+        state,
+        np.ones(15, bool),
+        np.zeros(15, int),
+        np.arange(15),
+        np.where(np.arange(15) < 2, 1e-6, 0.0).astype(np.float32),
+        1.0,
+        0.0,
+        0.0,
+    )
     b = sample_many(jax.random.key(11), state, demos, 400, 64, "prioritized", 0.5)
     demo, idx, env = np.asarray(b.is_demo).ravel(), np.asarray(b.index).ravel(), np.asarray(b.env).ravel()
     assert set(idx[demo]) <= {0, 1}
@@ -545,8 +595,10 @@ def test_shapes_and_dtypes(rec, demos):
         b = SAMPLE(jax.random.key(0), state, demos, 16, mode, 0.25, 0.99, 2, 0.4, True)
         chex.assert_shape([b.obs, b.next_obs, b.next_obs_1], (16, H, W, K))
         chex.assert_shape([b.action, b.reward, b.discount, b.is_demo, b.weight, b.env, b.index, b.steps], (16,))
-        chex.assert_type([b.obs, b.next_obs, b.action, b.reward, b.discount, b.is_demo, b.weight, b.index],
-                         [jnp.uint8, jnp.uint8, jnp.int32, jnp.float32, jnp.float32, jnp.bool_, jnp.float32, jnp.int32])
+        chex.assert_type(
+            [b.obs, b.next_obs, b.action, b.reward, b.discount, b.is_demo, b.weight, b.index],
+            [jnp.uint8, jnp.uint8, jnp.int32, jnp.float32, jnp.float32, jnp.bool_, jnp.float32, jnp.int32],
+        )
         chex.assert_tree_all_finite([b.reward, b.discount, b.weight])
 
 
@@ -591,11 +643,25 @@ def test_bad_config_and_inputs_name_the_field(rec, demoset):
         R.init(c, jnp.zeros((2, H, W, K), jnp.uint8))
     state = R.init(c, jnp.asarray(rec["obs"][0]))
     with pytest.raises(ValueError, match="final_obs"):
-        R.add(state, rec["action"][0], rec["reward"][0], rec["terminated"][0], rec["truncated"][0],
-              rec["final"][0][..., :2], rec["next"][0])
+        R.add(
+            state,
+            rec["action"][0],
+            rec["reward"][0],
+            rec["terminated"][0],
+            rec["truncated"][0],
+            rec["final"][0][..., :2],
+            rec["next"][0],
+        )
     with pytest.raises(ValueError, match="reward"):
-        R.add(state, rec["action"][0], rec["reward"][0][:2], rec["terminated"][0], rec["truncated"][0],
-              rec["final"][0], rec["next"][0])
+        R.add(
+            state,
+            rec["action"][0],
+            rec["reward"][0][:2],
+            rec["terminated"][0],
+            rec["truncated"][0],
+            rec["final"][0],
+            rec["next"][0],
+        )
     empty = R.demo_store_from(None, c)
     with pytest.raises(ValueError, match="mode"):
         R.sample(jax.random.key(0), state, empty, 8, "greedy")

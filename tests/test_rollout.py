@@ -24,8 +24,9 @@ def test_episode_outcomes_count_each_episode_once(env, params):
         np.testing.assert_array_equal(o.ego_speed_hist.sum(axis=1), o.length)
         assert np.all(o.ego_slow <= o.length)
         centres = (np.arange(SPEED_BINS) + 0.5) * SPEED_BIN
-        np.testing.assert_allclose((o.ego_speed_hist * centres).sum(axis=1) / o.length, o.ego_speed,
-                                   atol=SPEED_BIN / 2 + 1e-4)  # fmt: skip
+        np.testing.assert_allclose(
+            (o.ego_speed_hist * centres).sum(axis=1) / o.length, o.ego_speed, atol=SPEED_BIN / 2 + 1e-4
+        )
     d = driving(maintain)  # maintain holds its initial target, 30 km/h, unless a slower leader holds it up
     assert d["ego_speed_p5"] <= d["ego_speed_mean"] <= float(params.ego_initial_speed) + 0.1
     assert d["decisions_per_episode"] == maintain.length.mean()

@@ -93,10 +93,20 @@ def test_bootstrap_rejects_a_shape_without_seeds():
 def _outcomes(success, collision):
     success, collision = np.asarray(success, bool), np.asarray(collision, bool)
     zeros = np.zeros(success.shape)
-    return EpisodeOutcomes(success=success, collision=collision, failure=~(success | collision), truncated=zeros > 0,
-                           episode_return=zeros, length=zeros.astype(int) + 5, lateral_position=zeros,
-                           traffic_speed=zeros + 20.0, traffic_collision=zeros > 0, ego_speed=zeros + 8.0,
-                           ego_slow=zeros.astype(int) + 1, ego_speed_hist=np.zeros(success.shape + (128,), int))  # fmt: skip
+    return EpisodeOutcomes(
+        success=success,
+        collision=collision,
+        failure=~(success | collision),
+        truncated=zeros > 0,
+        episode_return=zeros,
+        length=zeros.astype(int) + 5,
+        lateral_position=zeros,
+        traffic_speed=zeros + 20.0,
+        traffic_collision=zeros > 0,
+        ego_speed=zeros + 8.0,
+        ego_slow=zeros.astype(int) + 1,
+        ego_speed_hist=np.zeros(success.shape + (128,), int),
+    )
 
 
 def test_summarize_reports_seed_intervals_and_ranges():
@@ -126,12 +136,20 @@ def test_scenario_streams_training_and_demo_keys_never_coincide():
     for split, scenario_seed in SPLITS.items():
         for s in cfg.seeds:
             key = eval_key(scenario_seed, s)
-            streams[f"{split}/{s}"] = [key, jax.random.fold_in(key, 10**6),
-                                       *_reset_keys(key, cfg.eval_episodes_per_seed)]  # fmt: skip
+            streams[f"{split}/{s}"] = [
+                key,
+                jax.random.fold_in(key, 10**6),
+                *_reset_keys(key, cfg.eval_episodes_per_seed),
+            ]
     for s in cfg.seeds:  # member_key(s) -> networks, environments, running key; BC's key
         k_net, k_env, k_run = jax.random.split(member_key(s), 3)
-        streams[f"train/{s}"] = [member_key(s), k_net, k_run, *jax.random.split(k_env, cfg.train.num_envs),
-                                 jax.random.fold_in(jax.random.PRNGKey(s), 1)]  # fmt: skip
+        streams[f"train/{s}"] = [
+            member_key(s),
+            k_net,
+            k_run,
+            *jax.random.split(k_env, cfg.train.num_envs),
+            jax.random.fold_in(jax.random.PRNGKey(s), 1),
+        ]
     chunk = min(256, cfg.demos.episodes)
     chunks = jax.random.split(jax.random.PRNGKey(cfg.demos.seed), -(-cfg.demos.episodes // chunk))
     streams["demos"] = [k for c in chunks for k in (c, *_reset_keys(c, chunk))]
@@ -160,12 +178,15 @@ def test_the_split_names_the_scenario_seed():
             apply_overrides(cfg, [f"eval.ensembles={bad}"])
 
 
-@pytest.mark.parametrize(("a", "b", "p"), [
-    ((9, 2004), (0, 4008), 5.019931011890214e-05),  # scipy.stats.fisher_exact(..., alternative="greater")
-    ((9, 2004), (2, 2004), 0.03253397664135898),
-    ((12, 4008), (0, 4008), 0.00024213587280305583),
-    ((0, 10), (5, 10), 1.0),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("a", "b", "p"),
+    [
+        ((9, 2004), (0, 4008), 5.019931011890214e-05),  # scipy.stats.fisher_exact(..., alternative="greater")
+        ((9, 2004), (2, 2004), 0.03253397664135898),
+        ((12, 4008), (0, 4008), 0.00024213587280305583),
+        ((0, 10), (5, 10), 1.0),
+    ],
+)
 def test_fisher_one_sided_matches_scipy(a, b, p):
     assert fisher_one_sided(*a, *b) == pytest.approx(p, rel=1e-9)
 

@@ -21,8 +21,10 @@ def demo_set():
 
 
 def smoke(methods: str, *extra: str):
-    return load_config(SMOKE, [f"run.methods={methods}", "run.seeds=1", "hyper.teacher_margin_weight=0.5",
-                               "demos.observe_steps=1", *extra])  # fmt: skip
+    return load_config(
+        SMOKE,
+        [f"run.methods={methods}", "run.seeds=1", "hyper.teacher_margin_weight=0.5", "demos.observe_steps=1", *extra],
+    )
 
 
 def test_only_d3qn_dagger_gets_the_teacher_loss(demo_set):
@@ -77,8 +79,11 @@ def test_a_checkpoint_from_before_the_labels_restores_with_none(demo_set, tmp_pa
     sweep = build_sweep(smoke('["d3qn_demo"]'), demo_set)
     state, _ = run_members(sweep.init(), sweep.hyper, sweep.env_params, sweep.demos, sweep.program, False, 3)
     b = state.buffer
-    old_layout = {f.name: getattr(b, f.name) for f in dataclasses.fields(b)
-                  if f.metadata.get("pytree_node", True) and f.name != "teacher_action"}  # fmt: skip
+    old_layout = {
+        f.name: getattr(b, f.name)
+        for f in dataclasses.fields(b)
+        if f.metadata.get("pytree_node", True) and f.name != "teacher_action"
+    }
     ckpts = Checkpoints(tmp_path / "ckpt")
     ckpts.save(1, state.replace(buffer=old_layout), {"chunk": 1})
     step, restored, meta = ckpts.restore_latest(sweep.init())

@@ -18,11 +18,13 @@ def _rates(episodes, collisions, successes):
 
 @pytest.fixture
 def runs(tmp_path):
-    run = _write(tmp_path / "run", "eval.json", "methods",
-                 {"d3qn_demo": _rates(1002, 3, 953), "bc": _rates(1002, 1, 830)})  # fmt: skip
+    run = _write(
+        tmp_path / "run", "eval.json", "methods", {"d3qn_demo": _rates(1002, 3, 953), "bc": _rates(1002, 1, 830)}
+    )
     val = _write(tmp_path / "val", "eval.json", "methods", {"d3qn_demo": _rates(1002, 6, 947)})
-    study = _write(tmp_path / "study", "ablation.json", "arms",
-                   {"config": _rates(1002, 2, 835), "m=3": _rates(1002, 1, 691)})  # fmt: skip
+    study = _write(
+        tmp_path / "study", "ablation.json", "arms", {"config": _rates(1002, 2, 835), "m=3": _rates(1002, 1, 691)}
+    )
     return run, val, study
 
 

@@ -15,7 +15,9 @@ def park_ego(state):
     """The ego far behind at a standstill: traffic alone on the road."""
     v = state.vehicles
     return state.replace(
-        vehicles=v.replace(x=v.x.at[0].set(-5e3), speed=v.speed.at[0].set(0.0), desired_speed=v.desired_speed.at[0].set(0.0))
+        vehicles=v.replace(
+            x=v.x.at[0].set(-5e3), speed=v.speed.at[0].set(0.0), desired_speed=v.desired_speed.at[0].set(0.0)
+        )
     )
 
 
@@ -46,7 +48,9 @@ def test_traffic_alone_never_collides_over_600_steps(env, params, n):
 
         return jax.lax.scan(body, state, None, length=steps)[1]
 
-    collided, done, started, y_min, y_max, v_min, over, accel = jax.jit(jax.vmap(run))(jax.random.split(jax.random.key(0), n))
+    collided, done, started, y_min, y_max, v_min, over, accel = jax.jit(jax.vmap(run))(
+        jax.random.split(jax.random.key(0), n)
+    )
     assert not np.any(np.asarray(done))  # the episode really ran 600 decisions
     assert int(np.sum(collided)) == 0
     assert int(np.sum(started)) > n  # MOBIL was exercised: more than one change per scene

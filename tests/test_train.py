@@ -74,16 +74,19 @@ def test_outputs_are_present_and_well_formed(smoke_run):
             lo, hi = r[f"{key}_ci_seeds"]
             spread = r[f"{key}_rate_seed_range"]
             assert 0 <= lo <= spread[0] <= spread[1] <= hi <= 1, name
-            assert spread == [min(v[f"{key}_rate"] for v in r["per_seed"].values()),
-                              max(v[f"{key}_rate"] for v in r["per_seed"].values())]  # fmt: skip
+            assert spread == [
+                min(v[f"{key}_rate"] for v in r["per_seed"].values()),
+                max(v[f"{key}_rate"] for v in r["per_seed"].values()),
+            ]
         assert 0 < r["ego_speed_p5"] and 0 < r["ego_speed_mean"] < 20 and 0 <= r["ego_slow_share"] <= 1
         assert r["decisions_per_episode"] == r["length_mean"] >= 1
     assert evaluation["baselines"]["maintain"]["success_rate"] == 0.0  # never changes lane
     assert evaluation["split"] == "test" and evaluation["eval_seed"] == 10_000_000
     assert evaluation["ci_seeds"].startswith("stratified bootstrap over seeds")
     # Each Q-network method's two seed networks deciding together, by each rule of eval.ensembles.
-    assert {m: list(e) for m, e in evaluation["ensembles"].items()} == {m: ["unanimous", "mean"]
-                                                                         for m in ("d3qn_demo", "d3qn")}  # fmt: skip
+    assert {m: list(e) for m, e in evaluation["ensembles"].items()} == {
+        m: ["unanimous", "mean"] for m in ("d3qn_demo", "d3qn")
+    }
     for rules in evaluation["ensembles"].values():
         for r in rules.values():
             assert r["episodes"] == cfg.eval_episodes_per_seed * 2 and r["seeds"] == [0, 1]
@@ -270,8 +273,9 @@ def test_no_room_for_the_first_checkpoint_is_refused_before_anything_runs(tmp_pa
     assert not out.exists()
 
 
-def test_a_full_disk_stops_the_run_with_its_last_checkpoint_and_resume_finishes_it(smoke_run, tmp_path, capsys,
-                                                                                   monkeypatch):
+def test_a_full_disk_stops_the_run_with_its_last_checkpoint_and_resume_finishes_it(
+    smoke_run, tmp_path, capsys, monkeypatch
+):
     """The newest checkpoint's save fails as orbax fails on a full disk (a tmpfs run is
     described in the robustness issue's note): one line with the --resume command, the
     older checkpoint intact, and that command then ends like the uninterrupted run."""
@@ -376,8 +380,9 @@ def test_a_killed_or_interrupted_run_resumes_like_an_uninterrupted_one(smoke_run
     # load the smoke run's compiled programs instead of compiling them again.
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "jaxlc", "train", "--config", SMOKE, *overrides]
-    proc = subprocess.Popen([*cmd, "--out", killed], cwd=root, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [*cmd, "--out", killed], cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     ckpt_dir = os.path.join(killed, "checkpoints")
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
@@ -392,8 +397,14 @@ def test_a_killed_or_interrupted_run_resumes_like_an_uninterrupted_one(smoke_run
         assert proc.returncode == 130 and "Traceback" not in err, err[-3000:]
         assert f"continue from the last checkpoint with: jaxlc train --resume {killed}" in err
     assert not os.path.exists(os.path.join(killed, "eval.json"))
-    resumed = subprocess.run([sys.executable, "-m", "jaxlc", "train", "--resume", killed], cwd=root, env=env,
-                             capture_output=True, text=True, check=False)  # fmt: skip
+    resumed = subprocess.run(
+        [sys.executable, "-m", "jaxlc", "train", "--resume", killed],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "resumed from checkpoint" in resumed.stdout
 
@@ -437,8 +448,10 @@ def test_a_damaged_checkpoint_is_reported_and_skipped(smoke_run, tmp_path, capsy
     assert ea["methods"] == eb["methods"]
 
 
-@pytest.mark.parametrize("edit", [(("hidden = [16]", "hidden = [32]"), "config.toml edited"),
-                                         (("gamma = 0.9", "gamma = 0.5"), "hyper.gamma")])  # fmt: skip
+@pytest.mark.parametrize(
+    "edit",
+    [(("hidden = [16]", "hidden = [32]"), "config.toml edited"), (("gamma = 0.9", "gamma = 0.5"), "hyper.gamma")],
+)
 def test_resume_refuses_a_changed_config_and_changes_nothing(smoke_run, tmp_path, capsys, edit):
     run_dir = tmp_path / "copy"
     shutil.copytree(smoke_run, run_dir)
@@ -473,12 +486,30 @@ def test_two_processes_train_like_one(smoke_run, tmp_path):
     port = _free_port()
     procs = [
         subprocess.Popen(
-            [sys.executable, "-m", "jaxlc", "train", "--config", SMOKE, "--out", multi,
-             "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
-            cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            [
+                sys.executable,
+                "-m",
+                "jaxlc",
+                "train",
+                "--config",
+                SMOKE,
+                "--out",
+                multi,
+                "--coordinator",
+                f"localhost:{port}",
+                "--num-processes",
+                "2",
+                "--process-id",
+                str(i),
+            ],
+            cwd=root,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
         )
         for i in range(2)
-    ]  # fmt: skip
+    ]
     outs = [p.communicate(timeout=600)[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], "\n".join(o[-3000:] for o in outs)
     assert "process 1 of 2" in outs[1] and "process 0 evaluates" in outs[1]
@@ -518,7 +549,11 @@ def test_learning_metrics_have_a_row_per_member_and_chunk(smoke_run):
 
 
 def _size(path) -> int:
-    return sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file()) if os.path.isdir(path) else os.path.getsize(path)
+    return (
+        sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file())
+        if os.path.isdir(path)
+        else os.path.getsize(path)
+    )
 
 
 def test_exported_policies_are_small_and_act_like_the_trained_networks(smoke_run):
@@ -580,8 +615,11 @@ def test_a_damaged_policy_file_is_one_line_naming_it(smoke_run, tmp_path, capsys
     from jaxlc.training.policy_file import PolicyFileError, load_policy
 
     good = Path(smoke_run, "policies", "d3qn_seed0.msgpack").read_bytes()
-    cases = {"truncated.msgpack": good[: len(good) // 2], "garbage.msgpack": b"not a policy at all",
-             "other.msgpack": serialization.msgpack_serialize({"format": "something else"})}  # fmt: skip
+    cases = {
+        "truncated.msgpack": good[: len(good) // 2],
+        "garbage.msgpack": b"not a policy at all",
+        "other.msgpack": serialization.msgpack_serialize({"format": "something else"}),
+    }
     for name, data in cases.items():
         (tmp_path / name).write_bytes(data)
     for name in [*cases, "missing.msgpack"]:

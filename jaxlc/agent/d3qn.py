@@ -64,7 +64,6 @@ class D3QNConfig:
     max_grad_norm: float
     teacher_margin: bool  # the method's: the margin loss on labelled agent transitions too (needs Batch.teacher_action)
 
-
     def validate(self) -> D3QNConfig:
         if self.loss not in LOSSES:
             raise ValueError(f"D3QNConfig.loss must be one of {LOSSES}, got {self.loss!r}")
@@ -138,8 +137,9 @@ def init(key: jax.Array, config: D3QNConfig, obs_shape: tuple[int, int, int]) ->
         params = (net.init(k1, dummy), net.init(k2, dummy))
     else:
         params = net.init(key, dummy)
-    return TrainState(params=params, target_params=params, opt_state=_optimizer(config).init(params),
-                      step=jnp.zeros((), jnp.int32))  # fmt: skip
+    return TrainState(
+        params=params, target_params=params, opt_state=_optimizer(config).init(params), step=jnp.zeros((), jnp.int32)
+    )
 
 
 def learning_rate(step: jax.Array, hyper: D3QNHyper) -> jax.Array:
@@ -174,7 +174,11 @@ def large_margin(q: jax.Array, expert_action: jax.Array, margin: jax.Array) -> j
 
 
 def _l2(params) -> jax.Array:
-    return sum(jnp.sum(w**2) for path, w in jax.tree_util.tree_flatten_with_path(params)[0] if "kernel" in jax.tree_util.keystr(path))
+    return sum(
+        jnp.sum(w**2)
+        for path, w in jax.tree_util.tree_flatten_with_path(params)[0]
+        if "kernel" in jax.tree_util.keystr(path)
+    )
 
 
 def _single_loss(params, online_next_params, target_next_params, batch: Batch, hyper: D3QNHyper, config: D3QNConfig):

@@ -104,8 +104,10 @@ def parse_arms(arms) -> tuple[tuple[str, ...], ...]:
     ``section.key=value`` overrides of [hyper] or [teacher]; ``["config"]`` is the empty arm
     (the config's own values)."""
     if not arms:
-        raise RunError("the hyper study has no default arms: give each with --arm SECTION.KEY=VALUE [...] "
-                       "(--arm config: the config's own values)")  # fmt: skip
+        raise RunError(
+            "the hyper study has no default arms: give each with --arm SECTION.KEY=VALUE [...] "
+            "(--arm config: the config's own values)"
+        )
     out = []
     for tokens in arms:
         if list(tokens) == ["config"]:
@@ -128,8 +130,10 @@ def _arm_token(token: str) -> str:
     """One ``--arm`` override, checked (a key of a traced section) and without spaces around "=" and the key."""
     section, key, _ = parse_override(token)  # a ConfigError unless section.key=value
     if section not in TRACED_SECTIONS:
-        raise RunError(f"--arm {token}: only [hyper] and [teacher] keys can differ from arm to arm (they are "
-                       f"traced, and every arm runs in one program); set {section}.{key} for all arms with --set")  # fmt: skip
+        raise RunError(
+            f"--arm {token}: only [hyper] and [teacher] keys can differ from arm to arm (they are "
+            f"traced, and every arm runs in one program); set {section}.{key} for all arms with --set"
+        )
     return f"{section}.{key}={token.split('=', 1)[1].strip()}"
 
 
@@ -151,15 +155,22 @@ def study_config(cfg: Config, study: str, values: tuple) -> Config:
         replay = dataclasses.replace(replay, mode="prioritized")
     if study == "demo_episodes":
         if replay.mode == "prioritized":
-            raise RunError("the demo_episodes study needs replay.mode 'ratio' or 'uniform' (the prioritized sum tree "
-                           "holds every demo)")  # fmt: skip
+            raise RunError(
+                "the demo_episodes study needs replay.mode 'ratio' or 'uniform' (the prioritized sum tree "
+                "holds every demo)"
+            )
         if demos.files:
             raise RunError("the demo_episodes study uses generated demonstrations; leave demos.files empty")
         demos = dataclasses.replace(demos, episodes=max(demos.episodes, max(values)))
     # An ablation chooses settings: on the tuning split unless another (not test) is named.
     split = "tuning" if cfg.eval.split == "test" else cfg.eval.split
-    return dataclasses.replace(cfg, run=run, replay=replay, demos=demos,
-                               eval=dataclasses.replace(cfg.eval, baselines=(), ensembles=(), split=split))  # fmt: skip
+    return dataclasses.replace(
+        cfg,
+        run=run,
+        replay=replay,
+        demos=demos,
+        eval=dataclasses.replace(cfg.eval, baselines=(), ensembles=(), split=split),
+    )
 
 
 def _check_study(run_dir: str, study: dict, resume: bool) -> None:
@@ -173,8 +184,9 @@ def _check_study(run_dir: str, study: dict, resume: bool) -> None:
         write_text(path, json.dumps(study, indent=2) + "\n")
 
 
-def run_ablation(cfg: Config | None, study: str, run_dir: str, values: tuple | None = None,
-                 resume: bool = False) -> dict:  # fmt: skip
+def run_ablation(
+    cfg: Config | None, study: str, run_dir: str, values: tuple | None = None, resume: bool = False
+) -> dict:
     """Train every arm x seed of ``study`` in one sweep, evaluate, write the outputs."""
     if resume and cfg is None:
         with open(os.path.join(run_dir, STUDY_FILE)) as f:
@@ -202,8 +214,11 @@ def run_ablation(cfg: Config | None, study: str, run_dir: str, values: tuple | N
     sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume, arms)
     t1 = time.time()
     evaluation = evaluate_run(cfg, state.agent.params, None, cfg.eval_episodes_per_seed, sweep.members)
-    timings = {"demonstrations": demo_seconds, "D3QN sweep (this and earlier sessions)": seconds,
-               "evaluation": time.time() - t1}  # fmt: skip
+    timings = {
+        "demonstrations": demo_seconds,
+        "D3QN sweep (this and earlier sessions)": seconds,
+        "evaluation": time.time() - t1,
+    }
     return write_study_outputs(run_dir, cfg, study, values, evaluation["methods"], rows, timings)
 
 
@@ -218,8 +233,15 @@ def rewrite_outputs(run_dir: str) -> dict:
         study = json.load(f)
     with open(paths[2]) as f:
         old = json.load(f)
-    return write_study_outputs(run_dir, load_config(paths[0]), study["study"], study["values"], old["arms"],
-                               read_csv(paths[3]), old["timings_s"])  # fmt: skip
+    return write_study_outputs(
+        run_dir,
+        load_config(paths[0]),
+        study["study"],
+        study["values"],
+        old["arms"],
+        read_csv(paths[3]),
+        old["timings_s"],
+    )
 
 
 def learning_summary(rows: list[dict], arms: list[str], seeds: list[int]) -> dict:
@@ -236,14 +258,20 @@ def learning_summary(rows: list[dict], arms: list[str], seeds: list[int]) -> dic
             for part, sub in (("all", eps), ("first_quarter", eps[: max(len(eps) // 4, 1)])):
                 for k in ("success", "collision"):
                     per_seed[f"{k}_{part}"].append(float(np.mean([r[k] for r in sub])))
-        out[arm] = {k: {"mean": float(np.mean(v)) if v else float("nan"),
-                        "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0, "per_seed": v}
-                    for k, v in per_seed.items()}  # fmt: skip
+        out[arm] = {
+            k: {
+                "mean": float(np.mean(v)) if v else float("nan"),
+                "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,
+                "per_seed": v,
+            }
+            for k, v in per_seed.items()
+        }
     return out
 
 
-def write_study_outputs(run_dir: str, cfg: Config, study: str, values, arm_results: dict, rows: list[dict],
-                        timings: dict) -> dict:  # fmt: skip
+def write_study_outputs(
+    run_dir: str, cfg: Config, study: str, values, arm_results: dict, rows: list[dict], timings: dict
+) -> dict:
     """ablation.json, curves.png, ablation.png and report.md (train_metrics.csv is
     written by the training loop at its checkpoints)."""
     names = list(arm_results)
@@ -262,9 +290,12 @@ def write_study_outputs(run_dir: str, cfg: Config, study: str, values, arm_resul
     }
     write_text(os.path.join(run_dir, "ablation.json"), json.dumps(result, indent=2) + "\n")
     plot_curves(rows, names, list(cfg.seeds), os.path.join(run_dir, "curves.png"))
-    plot_rates(arm_results, os.path.join(run_dir, "ablation.png"),
-               f"ablation of {study}: d3qn_demo, {len(cfg.seeds)} seeds, {cfg.train.env_steps} env steps, "
-               f"{cfg.eval.episodes} held-out episodes per arm")  # fmt: skip
+    plot_rates(
+        arm_results,
+        os.path.join(run_dir, "ablation.png"),
+        f"ablation of {study}: d3qn_demo, {len(cfg.seeds)} seeds, {cfg.train.env_steps} env steps, "
+        f"{cfg.eval.episodes} held-out episodes per arm",
+    )
     _write_report(run_dir, cfg, result)
     return result
 
@@ -283,34 +314,47 @@ def _write_report(run_dir: str, cfg: Config, result: dict) -> None:
     lines = [
         f"# Ablation `{result['study']}`: {', '.join(_value_labels(result['study'], result['values']))}",
         "",
-        (f"d3qn_demo, seeds {list(cfg.seeds)}, {cfg.train.env_steps} env steps per member, replay mode "
-         f"`{cfg.replay.mode}`, all arms in one vmapped sweep (arms of one seed share their initial weights and "
-         f"scenarios). Held-out: {result['episodes_per_seed']} greedy episodes per seed and arm."
-         + margin_note(result.get("change_margin", 0.0))),
+        (
+            f"d3qn_demo, seeds {list(cfg.seeds)}, {cfg.train.env_steps} env steps per member, replay mode "
+            f"`{cfg.replay.mode}`, all arms in one vmapped sweep (arms of one seed share their initial weights and "
+            f"scenarios). Held-out: {result['episodes_per_seed']} greedy episodes per seed and arm."
+            + margin_note(result.get("change_margin", 0.0))
+        ),
         "",
         table({"methods": result["arms"]}),
         "",
-        (f"Spread over the arms: success {100 * result['spread_success']:.1f} points, collisions "
-         f"{100 * result['spread_collision']:.1f} points."),
+        (
+            f"Spread over the arms: success {100 * result['spread_success']:.1f} points, collisions "
+            f"{100 * result['spread_collision']:.1f} points."
+        ),
         "",
         "Per seed, held-out success % (collision %):",
         "",
-    ]  # fmt: skip
+    ]
     for arm, r in result["arms"].items():
-        lines.append(f"- {arm}: " + ", ".join(f"seed {s}: {100 * v['success_rate']:.1f} ({100 * v['collision_rate']:.1f})"
-                                              for s, v in r["per_seed"].items()))  # fmt: skip
+        lines.append(
+            f"- {arm}: "
+            + ", ".join(
+                f"seed {s}: {100 * v['success_rate']:.1f} ({100 * v['collision_rate']:.1f})"
+                for s, v in r["per_seed"].items()
+            )
+        )
     lines += [
         "",
-        ("Training episodes (epsilon-greedy), mean +- std over seeds: success and collision rates over the first "
-         "quarter of each seed's episodes (learning speed) and over all of them:"),
+        (
+            "Training episodes (epsilon-greedy), mean +- std over seeds: success and collision rates over the first "
+            "quarter of each seed's episodes (learning speed) and over all of them:"
+        ),
         "",
         "| arm | success, first quarter | collisions, first quarter | success, all | collisions, all |",
         "| --- | --- | --- | --- | --- |",
-    ]  # fmt: skip
+    ]
     pm = lambda d: f"{100 * d['mean']:.1f} +- {100 * d['std']:.1f}"
     for arm, t in result["training"].items():
-        lines.append(f"| {arm} | {pm(t['success_first_quarter'])} | {pm(t['collision_first_quarter'])} "
-                     f"| {pm(t['success_all'])} | {pm(t['collision_all'])} |")  # fmt: skip
+        lines.append(
+            f"| {arm} | {pm(t['success_first_quarter'])} | {pm(t['collision_first_quarter'])} "
+            f"| {pm(t['success_all'])} | {pm(t['collision_all'])} |"
+        )
     lines += [
         "",
         "![held-out rates](ablation.png)",

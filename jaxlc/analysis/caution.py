@@ -56,8 +56,16 @@ def check_rules(rules) -> tuple[str, ...]:
     return rules
 
 
-def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes: int | None = None,
-                  out_dir: str | None = None, ensemble_rules=(), split: str | None = None) -> dict:  # fmt: skip
+def caution_curve(
+    run_dir: str,
+    margins,
+    eval_seeds=None,
+    methods=None,
+    episodes: int | None = None,
+    out_dir: str | None = None,
+    ensemble_rules=(),
+    split: str | None = None,
+) -> dict:
     """Rates of each Q-network method at each margin; ``episodes`` per method and eval
     seed, split over the run's seeds (default eval.episodes). The scenarios: custom
     ``eval_seeds``, or ``split``'s stream (default "tuning": a margin is chosen there). With ``ensemble_rules``,
@@ -75,8 +83,9 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
     methods = tuple(available if methods is None else methods)
     unknown = [m for m in methods if m not in available]
     if unknown or not methods:
-        raise RunError(f"--methods: {unknown or 'none named'}: expected names from this run's Q-network methods "
-                       f"{available}")  # fmt: skip
+        raise RunError(
+            f"--methods: {unknown or 'none named'}: expected names from this run's Q-network methods {available}"
+        )
     if len(set(methods)) != len(methods):
         raise RunError(f"--methods: {list(methods)} repeats a name")
     if split is not None and eval_seeds is not None:
@@ -96,9 +105,15 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
     nets = jax.tree.map(lambda x: x[np.array(idx)], run.rl_params)
     keys = [jnp.stack([ev.eval_key(e, s) for _, s in members]) for e in eval_seeds]
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
-    result = {"run": os.path.abspath(run_dir), "split": split or "custom", "eval_seeds": list(eval_seeds),
-              "episodes_per_seed": per_seed, "margins": list(margins), "methods": {m: [] for m in methods},
-              "timings_s": {}}  # fmt: skip
+    result = {
+        "run": os.path.abspath(run_dir),
+        "split": split or "custom",
+        "eval_seeds": list(eval_seeds),
+        "episodes_per_seed": per_seed,
+        "margins": list(margins),
+        "methods": {m: [] for m in methods},
+        "timings_s": {},
+    }
     rows_of = {method: np.array([i for i, (m, _) in enumerate(members) if m == method]) for method in methods}
     seeds_of = {method: [s for m, s in members if m == method] for method in methods}
     if ensemble_rules:
@@ -115,14 +130,21 @@ def caution_curve(run_dir: str, margins, eval_seeds=None, methods=None, episodes
             summary = ev.summarize(jax.tree.map(lambda x, rows=rows: x[rows], outcomes), seeds)
             result["methods"][method].append({"change_margin": margin, **summary})
             for rule in ensemble_rules:
-                parts = [ev.evaluate_ensemble(env, params, agent, together[method], k[rows], per_seed, margin, rule)
-                         for k in keys]  # fmt: skip
+                parts = [
+                    ev.evaluate_ensemble(env, params, agent, together[method], k[rows], per_seed, margin, rule)
+                    for k in keys
+                ]
                 result["ensembles"][method][rule].append({"change_margin": margin, **ev.summarize(_pool(parts), seeds)})
         result["timings_s"][str(margin)] = time.time() - t0
-        print(f"margin {margin:g}: " + ", ".join(
-            f"{name} {_count(r[-1], 'collision')} collisions, {100 * r[-1]['success_rate']:.1f} % success"
-            for name, r in _arms(result)
-        ) + f" ({time.time() - t0:.0f} s)", flush=True)  # fmt: skip
+        print(
+            f"margin {margin:g}: "
+            + ", ".join(
+                f"{name} {_count(r[-1], 'collision')} collisions, {100 * r[-1]['success_rate']:.1f} % success"
+                for name, r in _arms(result)
+            )
+            + f" ({time.time() - t0:.0f} s)",
+            flush=True,
+        )
     out_dir = out_dir or run_dir
     os.makedirs(out_dir, exist_ok=True)
     if os.path.exists(os.path.join(out_dir, "caution.json")):
@@ -152,8 +174,10 @@ def _count(r: dict, key: str) -> str:
 
 
 def table(result: dict) -> str:
-    header = ("| method | change margin | collisions | collision % [95 % CI] | success % [95 % CI] | "
-              "failure (240 m passed) % | decisions per episode |")  # fmt: skip
+    header = (
+        "| method | change margin | collisions | collision % [95 % CI] | success % [95 % CI] | "
+        "failure (240 m passed) % | decisions per episode |"
+    )
     lines = [header, "| --- | --- | --- | --- | --- | --- | --- |"]
     for name, rows in _arms(result):
         for r in rows:
@@ -167,19 +191,26 @@ def table(result: dict) -> str:
 
 
 def report(result: dict) -> str:
-    return "\n".join([
-        "# Decision-time caution: change margins without retraining",
-        "",
-        (f"`{result['run']}`; scenario seeds {result['eval_seeds']}, {result['episodes_per_seed']} episodes per "
-         "network and scenario seed, pooled over seeds (95 % Wilson intervals). A lane-change action is taken "
-         "only where its Q-value beats the best decision in lane by the margin (that decision otherwise); "
-         "margin 0 is the plain argmax."
-         + (" \"S seeds together\": the method's seed networks as one policy on the same scenarios, choosing "
-            "the argmax of their mean Q; \"mean\" applies the margin to the mean, \"unanimous\" takes a lane "
-            "change only where every network's own Q for it leads its best decision in lane by the margin."
-            if result.get("ensembles") else "")),
-        "",
-        table(result),
-        "",
-        "![caution](caution.png)",
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            "# Decision-time caution: change margins without retraining",
+            "",
+            (
+                f"`{result['run']}`; scenario seeds {result['eval_seeds']}, {result['episodes_per_seed']} episodes per "
+                "network and scenario seed, pooled over seeds (95 % Wilson intervals). A lane-change action is taken "
+                "only where its Q-value beats the best decision in lane by the margin (that decision otherwise); "
+                "margin 0 is the plain argmax."
+                + (
+                    ' "S seeds together": the method\'s seed networks as one policy on the same scenarios, choosing '
+                    'the argmax of their mean Q; "mean" applies the margin to the mean, "unanimous" takes a lane '
+                    "change only where every network's own Q for it leads its best decision in lane by the margin."
+                    if result.get("ensembles")
+                    else ""
+                )
+            ),
+            "",
+            table(result),
+            "",
+            "![caution](caution.png)",
+        ]
+    )

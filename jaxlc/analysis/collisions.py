@@ -62,8 +62,15 @@ class Trace:
     expert_fails: jax.Array  # (T, E, 6) bool, which of its GAP_CHECKS fail in that state
 
 
-def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: EnvParams, num_episodes: int,
-                   num_steps: int, expert: ExpertParams) -> Trace:  # fmt: skip
+def trace_episodes(
+    env: LaneChangeEnv,
+    policy: Policy,
+    key: jax.Array,
+    params: EnvParams,
+    num_episodes: int,
+    num_steps: int,
+    expert: ExpertParams,
+) -> Trace:
     """``num_steps`` decisions (at least params.max_steps) of one episode per env; the
     scenarios are those of ``rollout.episode_outcomes`` for the same key. ``expert`` is
     the demonstrator whose verdict on each state is recorded."""
@@ -82,10 +89,15 @@ def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: E
         v = state2.vehicles
         live = ~done
         record = Trace(
-            live=live, collision=live & info["collision"], ego_changing=v.changing[:, EGO],
-            dx=v.x[:, 1:] - v.x[:, EGO, None], dy=v.y[:, 1:] - v.y[:, EGO, None], traffic_changing=v.changing[:, 1:],
-            expert_go=expert_go(state), expert_fails=expert_fails(state),
-        )  # fmt: skip
+            live=live,
+            collision=live & info["collision"],
+            ego_changing=v.changing[:, EGO],
+            dx=v.x[:, 1:] - v.x[:, EGO, None],
+            dy=v.y[:, 1:] - v.y[:, EGO, None],
+            traffic_changing=v.changing[:, 1:],
+            expert_go=expert_go(state),
+            expert_fails=expert_fails(state),
+        )
         keep = lambda n, o: jnp.where(live.reshape((-1,) + (1,) * (n.ndim - 1)), n, o)
         return (keep(obs2, obs), jax.tree.map(keep, state2, state), done | terminated | truncated), record
 
@@ -95,8 +107,17 @@ def trace_episodes(env: LaneChangeEnv, policy: Policy, key: jax.Array, params: E
 
 
 @functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes", "num_steps"))
-def trace_networks(env, params, agent_config, stacked_params, keys, episodes: int, num_steps: int,
-                   expert: ExpertParams, change_margin: jax.Array | float = 0.0) -> Trace:  # fmt: skip
+def trace_networks(
+    env,
+    params,
+    agent_config,
+    stacked_params,
+    keys,
+    episodes: int,
+    num_steps: int,
+    expert: ExpertParams,
+    change_margin: jax.Array | float = 0.0,
+) -> Trace:
     """Traces of M greedy networks (cautious by ``change_margin``), network i on ``keys[i]``'s
     scenarios: (M, T, E, ...)."""
 
@@ -124,9 +145,13 @@ def classify(trace: Trace) -> dict:
     current_start = np.maximum.accumulate(start_step, axis=1)
     first = {"changes": 0, "collisions": 0}
     later = {"changes": 0, "collisions": 0}
-    kinds = {"during own lane change": 0, "hit a vehicle ahead": 0, "hit by / into a vehicle behind": 0,
-             "other vehicle changing lanes": 0,
-             "other vehicle already changing lanes when the ego began": 0}  # fmt: skip
+    kinds = {
+        "during own lane change": 0,
+        "hit a vehicle ahead": 0,
+        "hit by / into a vehicle behind": 0,
+        "other vehicle changing lanes": 0,
+        "other vehicle already changing lanes when the ego began": 0,
+    }
     fatal_start, fatal_refused = [], 0
     failed_checks = {name: {"changes": 0, "collisions": 0} for name in GAP_CHECKS}
     refused_starts = starts & ~expert_go
@@ -145,7 +170,8 @@ def classify(trace: Trace) -> dict:
             # The state the ego's change was decided on is the record before its start (a
             # fresh scene at decision 1, where nobody is changing lanes).
             kinds["other vehicle already changing lanes when the ego began"] += bool(
-                start >= 1 and t.traffic_changing[s, start - 1, e, j])  # fmt: skip
+                start >= 1 and t.traffic_changing[s, start - 1, e, j]
+            )
             fatal_start.append(start)
             refused = start >= 0 and not expert_go[s, start, e]
             fatal_refused += int(refused)
@@ -217,10 +243,12 @@ def diagnose_collisions(run_dir: str, episodes: int | None = None, out_dir: str 
 def collision_table(result: dict) -> str:
     pct = lambda k, n: f"{k} ({100 * k / n:.1f} %)" if n else "0"
     lines = [
-        ("| policy | collisions / episodes | during own lane change | of those, change begun at decision 1 "
-         "| changes begun at decision 1: collided | changes begun later: collided |"),
+        (
+            "| policy | collisions / episodes | during own lane change | of those, change begun at decision 1 "
+            "| changes begun at decision 1: collided | changes begun later: collided |"
+        ),
         "| --- | --- | --- | --- | --- | --- |",
-    ]  # fmt: skip
+    ]
     for name, r in result["policies"].items():
         first, later = r["changes_begun_at_first_decision"], r["changes_begun_later"]
         own = r["kinds"]["during own lane change"]
@@ -240,8 +268,9 @@ def expert_table(result: dict) -> str:
         "| --- | --- | --- |",
     ]
     for name, r in result["policies"].items():
-        lines.append(f"| {name} | {pct(r['changes_the_expert_would_refuse'])} "
-                     f"| {pct(r['changes_the_expert_would_begin'])} |")  # fmt: skip
+        lines.append(
+            f"| {name} | {pct(r['changes_the_expert_would_refuse'])} | {pct(r['changes_the_expert_would_begin'])} |"
+        )
     return "\n".join(lines)
 
 
@@ -251,8 +280,9 @@ def failed_check_table(result: dict) -> str:
     for name, r in result["policies"].items():
         by = r.get("refused_changes_by_failed_check")
         if by:
-            lines.append(f"| {name} | " + " | ".join(f"{by[c]['changes']} ({by[c]['collisions']})" for c in GAP_CHECKS)
-                         + " |")  # fmt: skip
+            lines.append(
+                f"| {name} | " + " | ".join(f"{by[c]['changes']} ({by[c]['collisions']})" for c in GAP_CHECKS) + " |"
+            )
     return "\n".join(lines)
 
 
@@ -260,32 +290,42 @@ def collision_report(result: dict) -> str:
     lines = [
         "# Where the collisions come from",
         "",
-        (f"{result['episodes_per_seed']} held-out episodes per seed (the scenarios of eval.json). A lane change "
-         "begun at decision 1 was chosen on the episode's first observation, one frame repeated: the speeds of "
-         "the vehicles in the target lane cannot be seen in it." + margin_note(result.get("change_margin", 0.0))),
+        (
+            f"{result['episodes_per_seed']} held-out episodes per seed (the scenarios of eval.json). A lane change "
+            "begun at decision 1 was chosen on the episode's first observation, one frame repeated: the speeds of "
+            "the vehicles in the target lane cannot be seen in it." + margin_note(result.get("change_margin", 0.0))
+        ),
         "",
         collision_table(result),
         "",
-        ("| policy | hit a vehicle ahead | into / by a vehicle behind | that vehicle was changing lanes at the "
-         "collision | that vehicle was changing lanes when the ego's change began |"),
+        (
+            "| policy | hit a vehicle ahead | into / by a vehicle behind | that vehicle was changing lanes at the "
+            "collision | that vehicle was changing lanes when the ego's change began |"
+        ),
         "| --- | --- | --- | --- | --- |",
-    ]  # fmt: skip
+    ]
     for name, r in result["policies"].items():
         k = r["kinds"]
-        lines.append(f"| {name} | {k['hit a vehicle ahead']} | {k['hit by / into a vehicle behind']} "
-                     f"| {k['other vehicle changing lanes']} "
-                     f"| {k['other vehicle already changing lanes when the ego began']} |")  # fmt: skip
+        lines.append(
+            f"| {name} | {k['hit a vehicle ahead']} | {k['hit by / into a vehicle behind']} "
+            f"| {k['other vehicle changing lanes']} "
+            f"| {k['other vehicle already changing lanes when the ego began']} |"
+        )
     lines += [
         "",
-        ("The expert's verdict on the state each lane change began in (its gap acceptance on the simulator's "
-         "exact positions and speeds; no observe wait):"),
+        (
+            "The expert's verdict on the state each lane change began in (its gap acceptance on the simulator's "
+            "exact positions and speeds; no observe wait):"
+        ),
         "",
         expert_table(result),
         "",
-        ("The checks that failed in the refused changes, changes (of them collided); a change may fail several "
-         "(the gaps to the target lane's front and rear vehicles now and over the change at constant speeds, "
-         "the TTCs):"),
+        (
+            "The checks that failed in the refused changes, changes (of them collided); a change may fail several "
+            "(the gaps to the target lane's front and rear vehicles now and over the change at constant speeds, "
+            "the TTCs):"
+        ),
         "",
         failed_check_table(result),
-    ]  # fmt: skip
+    ]
     return "\n".join(lines)

@@ -49,8 +49,16 @@ def plot_tradeoff(settings: list, path: str, title: str) -> None:
         c_lo, c_hi = wilson(s.collisions, s.episodes)
         s_lo, s_hi = wilson(s.successes, s.episodes)
         x, y = 100 * s.collision_rate, 100 * s.success_rate
-        ax.errorbar(x, y, xerr=[[x - 100 * c_lo], [100 * c_hi - x]], yerr=[[y - 100 * s_lo], [100 * s_hi - y]],
-                    fmt=marker, color=colour, capsize=3, label=f"{s.label} ({s.collisions}/{s.episodes})")  # fmt: skip
+        ax.errorbar(
+            x,
+            y,
+            xerr=[[x - 100 * c_lo], [100 * c_hi - x]],
+            yerr=[[y - 100 * s_lo], [100 * s_hi - y]],
+            fmt=marker,
+            color=colour,
+            capsize=3,
+            label=f"{s.label} ({s.collisions}/{s.episodes})",
+        )
     ax.set_xlabel("collision % (pooled episodes, 95 % Wilson interval)")
     ax.set_ylabel("success %")
     ax.set_xlim(left=-0.05)
@@ -75,8 +83,15 @@ def plot_robustness(result: dict, path: str) -> None:
             rate = np.array([100 * r[f"{key}_rate"] for r in rows])
             ci = np.array([[100 * v for v in r[f"{key}_ci95"]] for r in rows])
             x = np.arange(len(conditions)) + (j - (len(policies) - 1) / 2) * width
-            ax.bar(x, rate, width, yerr=np.stack([rate - ci[:, 0], ci[:, 1] - rate]), capsize=3,
-                   color=policy_colour(p, j), label=LABELS.get(p, p))  # fmt: skip
+            ax.bar(
+                x,
+                rate,
+                width,
+                yerr=np.stack([rate - ci[:, 0], ci[:, 1] - rate]),
+                capsize=3,
+                color=policy_colour(p, j),
+                label=LABELS.get(p, p),
+            )
         ax.set_xticks(np.arange(len(conditions)), conditions, rotation=12, ha="right")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3, axis="y")
@@ -121,10 +136,14 @@ def plot_caution(result: dict, path: str) -> None:
 def robustness_table(result: dict) -> str:
     conditions = list(result["conditions"])
     policies = [k for k in result["conditions"][conditions[0]] if k != "overrides"]
-    lines = ["| condition | " + " | ".join(f"{p} collision % / success %" for p in policies) + " |",
-             "| --- |" + " --- |" * len(policies)]  # fmt: skip
+    lines = [
+        "| condition | " + " | ".join(f"{p} collision % / success %" for p in policies) + " |",
+        "| --- |" + " --- |" * len(policies),
+    ]
     for c in conditions:
-        cells = [f"{100 * r['collision_rate']:.1f} / {100 * r['success_rate']:.1f}"
-                 for r in (result["conditions"][c][p] for p in policies)]  # fmt: skip
+        cells = [
+            f"{100 * r['collision_rate']:.1f} / {100 * r['success_rate']:.1f}"
+            for r in (result["conditions"][c][p] for p in policies)
+        ]
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -43,8 +43,9 @@ def condition_config(run_dir: str, overrides: tuple[str, ...]):
         raise RunError(f"robustness condition {list(overrides)}: {err}") from None
 
 
-def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: dict | None = None,
-                        out_dir: str | None = None) -> dict:  # fmt: skip
+def evaluate_robustness(
+    run_dir: str, episodes: int | None = None, conditions: dict | None = None, out_dir: str | None = None
+) -> dict:
     """Every policy of the run under every condition; ``episodes`` per policy (split
     over the seeds, default eval.episodes). The outputs go to ``out_dir`` (a new or
     empty directory) when given, else into the run directory."""
@@ -53,22 +54,30 @@ def evaluate_robustness(run_dir: str, episodes: int | None = None, conditions: d
     check_out_dir(out_dir)
     conditions = CONDITIONS if conditions is None else conditions
     run = load_trained(run_dir)
-    result = {"episodes_per_seed": None, "eval_seed": run.cfg.eval.scenario_seed,
-              "change_margin": run.cfg.eval.change_margin, "conditions": {}, "timings_s": {}}  # fmt: skip
+    result = {
+        "episodes_per_seed": None,
+        "eval_seed": run.cfg.eval.scenario_seed,
+        "change_margin": run.cfg.eval.change_margin,
+        "conditions": {},
+        "timings_s": {},
+    }
     for name, overrides in conditions.items():
         cfg = condition_config(run_dir, overrides)
-        ev = dataclasses.replace(cfg.eval, baselines=("expert",), ensembles=(),
-                                 episodes=episodes or cfg.eval.episodes)
+        ev = dataclasses.replace(cfg.eval, baselines=("expert",), ensembles=(), episodes=episodes or cfg.eval.episodes)
         cfg = dataclasses.replace(cfg, eval=ev)
         t0 = time.time()
         out = evaluate_run(cfg, run.rl_params, run.bc_params, cfg.eval_episodes_per_seed, run.members)
         result["conditions"][name] = {"overrides": list(overrides), **out["methods"], **out["baselines"]}
         result["episodes_per_seed"] = cfg.eval_episodes_per_seed
         result["timings_s"][name] = time.time() - t0
-        print(f"{name}: " + ", ".join(
-            f"{m} {100 * r['success_rate']:.1f} % success / {100 * r['collision_rate']:.1f} % collisions"
-            for m, r in {**out["methods"], **out["baselines"]}.items()
-        ), flush=True)  # fmt: skip
+        print(
+            f"{name}: "
+            + ", ".join(
+                f"{m} {100 * r['success_rate']:.1f} % success / {100 * r['collision_rate']:.1f} % collisions"
+                for m, r in {**out["methods"], **out["baselines"]}.items()
+            ),
+            flush=True,
+        )
     out_dir = out_dir or run_dir
     write_text(os.path.join(out_dir, "robustness.json"), json.dumps(result, indent=2) + "\n")
     plot_robustness(result, os.path.join(out_dir, "robustness.png"))
@@ -80,12 +89,14 @@ def _write_report(run_dir: str, result: dict) -> None:
     lines = [
         "# Robustness: the trained policies on scenarios they were not trained on",
         "",
-        (f"{result['episodes_per_seed']} held-out episodes per seed, policy and condition (the same scenarios for "
-         "every policy of a condition); rates pooled over seeds, 95 % Wilson intervals."
-         + margin_note(result.get("change_margin", 0.0))),
+        (
+            f"{result['episodes_per_seed']} held-out episodes per seed, policy and condition (the same scenarios for "
+            "every policy of a condition); rates pooled over seeds, 95 % Wilson intervals."
+            + margin_note(result.get("change_margin", 0.0))
+        ),
         "",
         robustness_table(result),
         "",
         "![robustness](robustness.png)",
-    ]  # fmt: skip
+    ]
     write_text(os.path.join(run_dir, "robustness.md"), "\n".join(lines) + "\n")

@@ -76,24 +76,28 @@ def read_setting(label: str, sources) -> Setting:
         if not key:
             key = "d3qn_demo" if "d3qn_demo" in entries else (next(iter(entries)) if len(entries) == 1 else "")
         if key not in entries:
-            raise TradeoffError(f"{run_dir!r}: no policy {key!r} to read; it has {sorted(entries)} "
-                                "(name one as RUN_DIR:METHOD)")  # fmt: skip
+            raise TradeoffError(
+                f"{run_dir!r}: no policy {key!r} to read; it has {sorted(entries)} (name one as RUN_DIR:METHOD)"
+            )
         e = entries[key]
         try:
             n = int(e["episodes"])
             collisions += round(float(e["collision_rate"]) * n)
             successes += round(float(e["success_rate"]) * n)
         except (KeyError, TypeError, ValueError) as err:
-            raise TradeoffError(f"{run_dir!r}: {key!r} lacks a number for {err} (episodes, collision_rate, "
-                                "success_rate)") from None  # fmt: skip
+            raise TradeoffError(
+                f"{run_dir!r}: {key!r} lacks a number for {err} (episodes, collision_rate, success_rate)"
+            ) from None
         episodes += n
         used.append(f"{run_dir}:{key}")
     return Setting(label.strip(), tuple(used), episodes, collisions, successes)
 
 
 def table(settings: list[Setting]) -> str:
-    rows = ["| setting | collisions / episodes | collision % [95 % CI] | success % [95 % CI] | pooled |",
-            "| --- | --- | --- | --- | --- |"]  # fmt: skip
+    rows = [
+        "| setting | collisions / episodes | collision % [95 % CI] | success % [95 % CI] | pooled |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for s in settings:
         c_lo, c_hi = wilson(s.collisions, s.episodes)
         s_lo, s_hi = wilson(s.successes, s.episodes)

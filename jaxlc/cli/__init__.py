@@ -16,8 +16,11 @@ COMMANDS = (train, evaluate, ablate, analyse, demos, viz, config)
 
 
 def build_parser() -> common.Parser:
-    p = common.Parser(prog="jaxlc", description="jaxlc: lane-change decisions with demonstration-aided D3QN, in JAX.",
-                      epilog="`jaxlc COMMAND --help` shows a command's flags and examples.")  # fmt: skip
+    p = common.Parser(
+        prog="jaxlc",
+        description="jaxlc: lane-change decisions with demonstration-aided D3QN, in JAX.",
+        epilog="`jaxlc COMMAND --help` shows a command's flags and examples.",
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
         command.add_parser(sub)

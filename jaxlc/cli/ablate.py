@@ -36,11 +36,21 @@ EXAMPLES = """examples:
 def add_parser(sub) -> None:
     p = sub.add_parser("ablate", help=HELP, description=DESCRIPTION, epilog=EXAMPLES)
     p.add_argument("study", nargs="?", metavar="STUDY", help="demo_share, demo_episodes, sampling or hyper")
-    p.add_argument("--values", default=None, metavar="V1,V2,...",
-                   help="comma-separated arm values of demo_share, demo_episodes or sampling (default: the study's)")  # fmt: skip
-    p.add_argument("--arm", action="append", nargs="+", default=None, metavar="SECTION.KEY=VALUE",
-                   help="one arm of the hyper study: [hyper] and [teacher] overrides (repeatable; "
-                        "--arm config: the config's own values)")  # fmt: skip
+    p.add_argument(
+        "--values",
+        default=None,
+        metavar="V1,V2,...",
+        help="comma-separated arm values of demo_share, demo_episodes or sampling (default: the study's)",
+    )
+    p.add_argument(
+        "--arm",
+        action="append",
+        nargs="+",
+        default=None,
+        metavar="SECTION.KEY=VALUE",
+        help="one arm of the hyper study: [hyper] and [teacher] overrides (repeatable; "
+        "--arm config: the config's own values)",
+    )
     add_config_flags(p)
     p.add_argument("--seeds", type=int, default=None, metavar="N", help="training seeds per arm (run.seeds)")
     add_out_flag(p, "the study", default_text="runs/ablate-<study>")
@@ -71,9 +81,19 @@ def saved_study(args: argparse.Namespace) -> str:
     if args.resume and args.report:
         raise CliError("--resume and --report: give one of them")
     flag = "--resume" if args.resume else "--report"
-    given = [name for name, value in (("STUDY", args.study), ("--values", args.values), ("--arm", args.arm),
-             ("--config", args.config), ("--set", args.overrides), ("--seeds", args.seeds), ("--out", args.out))
-             if value not in (None, [])]  # fmt: skip
+    given = [
+        name
+        for name, value in (
+            ("STUDY", args.study),
+            ("--values", args.values),
+            ("--arm", args.arm),
+            ("--config", args.config),
+            ("--set", args.overrides),
+            ("--seeds", args.seeds),
+            ("--out", args.out),
+        )
+        if value not in (None, [])
+    ]
     if given:
         raise CliError(f"{flag} DIR takes no {', '.join(given)}: the study and its config are read from DIR")
     return args.resume or args.report
@@ -116,7 +136,9 @@ def main(args: argparse.Namespace) -> int:
     if isinstance(result, int):
         return result
     print(table({"methods": result["arms"]}))
-    print(f"\n{result['study']}: success spread {100 * result['spread_success']:.1f} points, collision spread "
-          f"{100 * result['spread_collision']:.1f} points; {time.time() - t0:.0f} s; report: "
-          f"{os.path.join(run_dir, 'report.md')}")  # fmt: skip
+    print(
+        f"\n{result['study']}: success spread {100 * result['spread_success']:.1f} points, collision spread "
+        f"{100 * result['spread_collision']:.1f} points; {time.time() - t0:.0f} s; report: "
+        f"{os.path.join(run_dir, 'report.md')}"
+    )
     return 0

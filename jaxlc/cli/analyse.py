@@ -80,19 +80,38 @@ def _run_dir(p: argparse.ArgumentParser) -> None:
 
 # --- caution ---------------------------------------------------------------------------------
 def add_caution(sub) -> None:
-    p = sub.add_parser("caution", help="a run's Q-networks under several decision-time change margins",
-                       description=CAUTION, epilog=CAUTION_EXAMPLES)  # fmt: skip
+    p = sub.add_parser(
+        "caution",
+        help="a run's Q-networks under several decision-time change margins",
+        description=CAUTION,
+        epilog=CAUTION_EXAMPLES,
+    )
     _run_dir(p)
-    p.add_argument("--margins", required=True, type=numbers(float, "--margins"), metavar="M1,M2,...",
-                   help="comma-separated change margins (Q-value units; 0 is the plain argmax)")  # fmt: skip
-    p.add_argument("--eval-seed", default=None, type=numbers(int, "--eval-seed"), metavar="S1,S2,...",
-                   help="comma-separated custom scenario seeds, pooled (instead of --split)")  # fmt: skip
-    p.add_argument("--split", default=None, choices=SPLIT_NAMES,
-                   help="the scenario stream (eval.split; default: tuning)")  # fmt: skip
+    p.add_argument(
+        "--margins",
+        required=True,
+        type=numbers(float, "--margins"),
+        metavar="M1,M2,...",
+        help="comma-separated change margins (Q-value units; 0 is the plain argmax)",
+    )
+    p.add_argument(
+        "--eval-seed",
+        default=None,
+        type=numbers(int, "--eval-seed"),
+        metavar="S1,S2,...",
+        help="comma-separated custom scenario seeds, pooled (instead of --split)",
+    )
+    p.add_argument(
+        "--split", default=None, choices=SPLIT_NAMES, help="the scenario stream (eval.split; default: tuning)"
+    )
     p.add_argument("--methods", default=None, metavar="a,b", help="Q-network methods (default: all of the run's)")
     add_episodes_flag(p, "episodes per method and scenario seed, split over its seeds (default: eval.episodes)")
-    p.add_argument("--ensemble", default="", metavar="mean,unanimous",
-                   help="comma-separated rules: also each method's seed networks deciding together")  # fmt: skip
+    p.add_argument(
+        "--ensemble",
+        default="",
+        metavar="mean,unanimous",
+        help="comma-separated rules: also each method's seed networks deciding together",
+    )
     add_out_flag(p, "caution.json, caution.md and caution.png", default_text="RUN_DIR")
     p.set_defaults(func=caution)
 
@@ -101,8 +120,16 @@ def caution(args: argparse.Namespace) -> int:
     from jaxlc.analysis.caution import caution_curve, table
 
     t0 = time.time()
-    result = caution_curve(args.run_dir, args.margins, args.eval_seed, comma_list(args.methods), args.episodes,
-                           args.out, comma_list(args.ensemble), split=args.split)  # fmt: skip
+    result = caution_curve(
+        args.run_dir,
+        args.margins,
+        args.eval_seed,
+        comma_list(args.methods),
+        args.episodes,
+        args.out,
+        comma_list(args.ensemble),
+        split=args.split,
+    )
     print(table(result))
     print(f"\n{time.time() - t0:.0f} s; report: {os.path.join(args.out or args.run_dir, 'caution.md')}")
     return 0
@@ -110,8 +137,9 @@ def caution(args: argparse.Namespace) -> int:
 
 # --- collisions ------------------------------------------------------------------------------
 def add_collisions(sub) -> None:
-    p = sub.add_parser("collisions", help="classify a run's held-out collisions", description=COLLISIONS,
-                       epilog=COLLISIONS_EXAMPLES)  # fmt: skip
+    p = sub.add_parser(
+        "collisions", help="classify a run's held-out collisions", description=COLLISIONS, epilog=COLLISIONS_EXAMPLES
+    )
     _run_dir(p)
     add_episodes_flag(p, "held-out episodes per policy, split over its seeds (default: those of eval.json)")
     add_out_flag(p, "collisions.json and collisions.md, a new or empty one", default_text="RUN_DIR")
@@ -130,8 +158,12 @@ def collisions(args: argparse.Namespace) -> int:
 
 # --- robustness ------------------------------------------------------------------------------
 def add_robustness(sub) -> None:
-    p = sub.add_parser("robustness", help="a run's policies in denser, slower and faster traffic",
-                       description=ROBUSTNESS, epilog=ROBUSTNESS_EXAMPLES)  # fmt: skip
+    p = sub.add_parser(
+        "robustness",
+        help="a run's policies in denser, slower and faster traffic",
+        description=ROBUSTNESS,
+        epilog=ROBUSTNESS_EXAMPLES,
+    )
     _run_dir(p)
     add_episodes_flag(p, "held-out episodes per policy and condition, split over its seeds (default: eval.episodes)")
     add_out_flag(p, "robustness.json, robustness.png and robustness.md, a new or empty one", default_text="RUN_DIR")
@@ -151,11 +183,21 @@ def robustness(args: argparse.Namespace) -> int:
 
 # --- tradeoff --------------------------------------------------------------------------------
 def add_tradeoff(sub) -> None:
-    p = sub.add_parser("tradeoff", help="several runs' settings on the safety / success plane",
-                       description=TRADEOFF, epilog=TRADEOFF_EXAMPLES)  # fmt: skip
-    p.add_argument("--setting", dest="settings", action="append", nargs="+", required=True,
-                   metavar=("LABEL", "RUN_DIR[:METHOD]"),
-                   help="a label, then the evaluations to pool (repeatable: one per setting)")  # fmt: skip
+    p = sub.add_parser(
+        "tradeoff",
+        help="several runs' settings on the safety / success plane",
+        description=TRADEOFF,
+        epilog=TRADEOFF_EXAMPLES,
+    )
+    p.add_argument(
+        "--setting",
+        dest="settings",
+        action="append",
+        nargs="+",
+        required=True,
+        metavar=("LABEL", "RUN_DIR[:METHOD]"),
+        help="a label, then the evaluations to pool (repeatable: one per setting)",
+    )
     add_out_flag(p, "tradeoff.png and tradeoff.md", default=".")
     p.add_argument("--title", default="held-out collision and success rates", metavar="T", help="the figure's title")
     p.set_defaults(func=tradeoff)
@@ -188,8 +230,9 @@ def _count(text: str) -> tuple[int, int]:
 
 
 def add_fisher(sub) -> None:
-    p = sub.add_parser("fisher", help="one-sided Fisher exact test of two event counts",
-                       description=FISHER, epilog=FISHER_EXAMPLES)  # fmt: skip
+    p = sub.add_parser(
+        "fisher", help="one-sided Fisher exact test of two event counts", description=FISHER, epilog=FISHER_EXAMPLES
+    )
     p.add_argument("a", metavar="K_A/N_A", type=_count, help="policy A's events / episodes")
     p.add_argument("b", metavar="K_B/N_B", type=_count, help="policy B's events / episodes")
     p.set_defaults(func=fisher)

@@ -78,23 +78,34 @@ def run(command, args: argparse.Namespace) -> int:
 
 # --- flags -----------------------------------------------------------------------------------
 def add_set_flag(p: argparse.ArgumentParser, what: str = "config value", example: str = "train.env_steps=4000") -> None:
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help=f"override one {what} (repeatable), e.g. --set {example}")  # fmt: skip
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help=f"override one {what} (repeatable), e.g. --set {example}",
+    )
 
 
 def add_config_flags(p: argparse.ArgumentParser, example: str = "train.env_steps=4000") -> None:
     """--config NAME|FILE and --set SECTION.KEY=VALUE: every command that reads a config."""
     from jaxlc.config import builtin_configs
 
-    p.add_argument("--config", default=None, metavar="NAME|FILE",
-                   help=f"a built-in config ({', '.join(builtin_configs())}) or a TOML file (default: default)")  # fmt: skip
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="NAME|FILE",
+        help=f"a built-in config ({', '.join(builtin_configs())}) or a TOML file (default: default)",
+    )
     add_set_flag(p, example=example)
 
 
 def add_out_flag(p: argparse.ArgumentParser, what: str, default: str | None = None, default_text: str = "") -> None:
     """--out DIR: always a directory, on every command that writes."""
-    p.add_argument("--out", default=default, metavar="DIR",
-                   help=f"directory for {what} (default: {default_text or default})")  # fmt: skip
+    p.add_argument(
+        "--out", default=default, metavar="DIR", help=f"directory for {what} (default: {default_text or default})"
+    )
 
 
 def add_episodes_flag(p: argparse.ArgumentParser, help: str) -> None:

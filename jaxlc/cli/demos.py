@@ -37,23 +37,34 @@ RECORD_EXAMPLES = """examples:
 def add_parser(sub) -> None:
     p = sub.add_parser("demos", help=HELP, description=HELP, epilog=EXAMPLES)
     commands = p.add_subparsers(dest="demos_command", required=True, metavar="COMMAND")
-    gen = commands.add_parser("generate", help="scripted demonstrations of a config's [demos]", description=GENERATE,
-                              epilog=GENERATE_EXAMPLES)  # fmt: skip
+    gen = commands.add_parser(
+        "generate", help="scripted demonstrations of a config's [demos]", description=GENERATE, epilog=GENERATE_EXAMPLES
+    )
     add_config_flags(gen, example="demos.seed=1")
     add_episodes_flag(gen, "episodes to generate (demos.episodes)")
     add_out_flag(gen, "<demos.source>.npz", default="demos")
     gen.set_defaults(func=generate)
-    info = commands.add_parser("info", help="summarise demo files (and their merge)", description="Summarise demo "
-                               "files, and with several, their merge.", epilog=INFO_EXAMPLES)  # fmt: skip
+    info = commands.add_parser(
+        "info",
+        help="summarise demo files (and their merge)",
+        description="Summarise demo files, and with several, their merge.",
+        epilog=INFO_EXAMPLES,
+    )
     info.add_argument("files", nargs="+", metavar="FILE")
     info.set_defaults(func=show_info)
-    rec = commands.add_parser("record", help="drive yourself with the keyboard", description=RECORD,
-                              epilog=RECORD_EXAMPLES)  # fmt: skip
+    rec = commands.add_parser(
+        "record", help="drive yourself with the keyboard", description=RECORD, epilog=RECORD_EXAMPLES
+    )
     add_out_flag(rec, "human.npz", default="demos")
     rec.add_argument("--append", action="store_true", help="add to DIR/human.npz instead of replacing it")
     rec.add_argument("--turn-based", action="store_true", help="wait for a key at each decision")
-    rec.add_argument("--scenario-seed", type=int, default=None, metavar="S",
-                     help="the first episode's scenario seed (default: time-based)")  # fmt: skip
+    rec.add_argument(
+        "--scenario-seed",
+        type=int,
+        default=None,
+        metavar="S",
+        help="the first episode's scenario seed (default: time-based)",
+    )
     rec.add_argument("--scale", type=int, default=4, metavar="K", help="BEV zoom in the window (default: 4)")
     rec.set_defaults(func=record)
 
@@ -69,14 +80,20 @@ def summary(demos, name: str) -> str:
     hist = "  ".join(f"{actions.ACTION_NAMES[a]} {c} ({100 * c / total:.0f} %)" for a, c in enumerate(counts))
     meta = demos.metadata
     lines = [
-        (f"{name}: {meta['source']} demos, format v{meta['format_version']}, jaxlc {meta.get('jaxlc_version')}, "
-         f"created {meta.get('created')}"),
-        (f"  episodes {demos.num_episodes}, transitions {demos.num_transitions}, frames {demos.frames.shape[0]} "
-         f"of {demos.frames.shape[1]}x{demos.frames.shape[2]}"),
-        (f"  success {int(demos.success.sum())}, collisions {int(demos.collision.sum())}, "
-         f"mean length {demos.lengths.mean():.1f} decisions"),
+        (
+            f"{name}: {meta['source']} demos, format v{meta['format_version']}, jaxlc {meta.get('jaxlc_version')}, "
+            f"created {meta.get('created')}"
+        ),
+        (
+            f"  episodes {demos.num_episodes}, transitions {demos.num_transitions}, frames {demos.frames.shape[0]} "
+            f"of {demos.frames.shape[1]}x{demos.frames.shape[2]}"
+        ),
+        (
+            f"  success {int(demos.success.sum())}, collisions {int(demos.collision.sum())}, "
+            f"mean length {demos.lengths.mean():.1f} decisions"
+        ),
         f"  actions: {hist}",
-    ]  # fmt: skip
+    ]
     return "\n".join(lines)
 
 
@@ -95,8 +112,15 @@ def generate(args: argparse.Namespace) -> int:
         print(f"  {done}/{d.episodes} episodes ({time.perf_counter() - t0:.1f} s)", flush=True)
 
     # As jaxlc.training.pipeline.prepare_demos generates them: the same key, demonstrator and scenario.
-    demos = generate_demos(env, params, jax.random.PRNGKey(d.seed), d.episodes, expert=cfg.demonstrator_params(),
-                           human_like=d.source == "human_like", progress=progress)  # fmt: skip
+    demos = generate_demos(
+        env,
+        params,
+        jax.random.PRNGKey(d.seed),
+        d.episodes,
+        expert=cfg.demonstrator_params(),
+        human_like=d.source == "human_like",
+        progress=progress,
+    )
     demo_format.save(demos, path)
     print(summary(demos, path))
     return 0

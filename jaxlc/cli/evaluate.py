@@ -31,16 +31,30 @@ EXAMPLES = """examples:
 def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help=HELP, description=DESCRIPTION, epilog=EXAMPLES)
     p.add_argument("run_dir", metavar="RUN_DIR", nargs="?", help="a run directory (jaxlc train or jaxlc ablate)")
-    p.add_argument("--policy", default=None, metavar="PATH",
-                   help="evaluate one exported policy file instead of a run directory")  # fmt: skip
+    p.add_argument(
+        "--policy", default=None, metavar="PATH", help="evaluate one exported policy file instead of a run directory"
+    )
     add_episodes_flag(p, "held-out episodes per method, split over its seeds (eval.episodes)")
-    p.add_argument("--split", default=None, choices=SPLIT_NAMES,
-                   help="the scenario stream (eval.split: tuning, validation or test; default: the run's)")  # fmt: skip
-    p.add_argument("--eval-seed", type=int, default=None, metavar="S",
-                   help="a custom held-out scenario seed instead (eval.seed, split \"custom\")")  # fmt: skip
-    p.add_argument("--change-margin", type=float, default=None, metavar="M",
-                   help="decision-time caution of the Q-network methods (eval.change_margin; "
-                        "jaxlc analyse caution sweeps it)")  # fmt: skip
+    p.add_argument(
+        "--split",
+        default=None,
+        choices=SPLIT_NAMES,
+        help="the scenario stream (eval.split: tuning, validation or test; default: the run's)",
+    )
+    p.add_argument(
+        "--eval-seed",
+        type=int,
+        default=None,
+        metavar="S",
+        help='a custom held-out scenario seed instead (eval.seed, split "custom")',
+    )
+    p.add_argument(
+        "--change-margin",
+        type=float,
+        default=None,
+        metavar="M",
+        help="decision-time caution of the Q-network methods (eval.change_margin; jaxlc analyse caution sweeps it)",
+    )
     add_set_flag(p, "eval.* value of the run's config", "eval.baselines=[]")
     add_out_flag(p, "eval.json, report.md and the figures, a new or empty one", default_text="RUN_DIR, rewritten")
     p.set_defaults(func=main)
@@ -55,8 +69,15 @@ def main(args: argparse.Namespace) -> int:
     if args.policy is not None:
         return evaluate_policy_file(args)
     t0 = time.time()
-    evaluation = reevaluate(args.run_dir, args.episodes, args.eval_seed, args.out, args.change_margin,
-                            overrides=args.overrides, split=args.split)  # fmt: skip
+    evaluation = reevaluate(
+        args.run_dir,
+        args.episodes,
+        args.eval_seed,
+        args.out,
+        args.change_margin,
+        overrides=args.overrides,
+        split=args.split,
+    )
     print(table(evaluation))
     print(f"\nevaluated in {time.time() - t0:.1f} s; report: {os.path.join(args.out or args.run_dir, 'report.md')}")
     return 0
@@ -95,14 +116,26 @@ def evaluate_policy_file(args: argparse.Namespace) -> int:
         eval_seed = SPLITS.get(split, loaded.cfg.eval.scenario_seed)
     margin = loaded.change_margin if args.change_margin is None else args.change_margin
     t0 = time.time()
-    print(f"evaluating {name} on {episodes} held-out episodes ({split} split, scenario seed {eval_seed})...", flush=True)
+    print(
+        f"evaluating {name} on {episodes} held-out episodes ({split} split, scenario seed {eval_seed})...", flush=True
+    )
     result = evaluate_policy(loaded, episodes, eval_seed, margin)
     print(table({"methods": {name: result}}))
-    print(f"\n{name}: success {result['success_rate']:.3f}, collision {result['collision_rate']:.3f} over "
-          f"{result['episodes']} episodes ({time.time() - t0:.1f} s)")  # fmt: skip
+    print(
+        f"\n{name}: success {result['success_rate']:.3f}, collision {result['collision_rate']:.3f} over "
+        f"{result['episodes']} episodes ({time.time() - t0:.1f} s)"
+    )
     if out_path is not None:
-        record = {"policy": os.path.abspath(args.policy), "method": loaded.method, "seed": loaded.seed,
-                  "split": split, "eval_seed": eval_seed, "episodes": episodes, "change_margin": margin, "result": result}  # fmt: skip
+        record = {
+            "policy": os.path.abspath(args.policy),
+            "method": loaded.method,
+            "seed": loaded.seed,
+            "split": split,
+            "eval_seed": eval_seed,
+            "episodes": episodes,
+            "change_margin": margin,
+            "result": result,
+        }
         write_text(out_path, json.dumps(record, indent=2) + "\n")
         print(f"-> {out_path}")
     return 0

@@ -38,10 +38,18 @@ def add_parser(sub) -> None:
     p = sub.add_parser("train", help=HELP, description=DESCRIPTION, epilog=EXAMPLES)
     add_config_flags(p)
     p.add_argument("--seeds", type=int, default=None, metavar="N", help="training seeds per method (run.seeds)")
-    p.add_argument("--methods", default=None, metavar="a,b",
-                   help="comma-separated, from d3qn_demo,d3qn,bc,d3qn_dagger (run.methods)")  # fmt: skip
-    p.add_argument("--demos", default=None, metavar="F1,F2",
-                   help="comma-separated demonstration files, human or expert (demos.files; default: generated)")  # fmt: skip
+    p.add_argument(
+        "--methods",
+        default=None,
+        metavar="a,b",
+        help="comma-separated, from d3qn_demo,d3qn,bc,d3qn_dagger (run.methods)",
+    )
+    p.add_argument(
+        "--demos",
+        default=None,
+        metavar="F1,F2",
+        help="comma-separated demonstration files, human or expert (demos.files; default: generated)",
+    )
     add_out_flag(p, "the run", default_text="runs/<run.name>")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     add_print_config_flag(p, "the resolved config (with --resume, the run's)")
@@ -69,8 +77,10 @@ def resumed_config(args: argparse.Namespace):
     """With --resume: the run's saved config, with --set applied on top (run_experiment
     refuses a change of what it trains); None when nothing is given."""
     if args.config is not None or args.seeds is not None or args.methods or args.demos:
-        raise CliError("--resume DIR continues the run with its own config: --config, --seeds, --methods and "
-                       "--demos are for a new run (--set may change eval.* and the checkpoint keys)")  # fmt: skip
+        raise CliError(
+            "--resume DIR continues the run with its own config: --config, --seeds, --methods and "
+            "--demos are for a new run (--set may change eval.* and the checkpoint keys)"
+        )
     if not args.overrides and not args.print_config:
         return None
     from jaxlc.config import apply_overrides
@@ -109,8 +119,11 @@ def main(args: argparse.Namespace) -> int:
     import jax
 
     where = f", process {jax.process_index()} of {jax.process_count()}" if jax.process_count() > 1 else ""
-    print(f"jaxlc train: run directory {run_dir}; JAX {jax.__version__} on {jax.default_backend()} "
-          f"({', '.join(str(d) for d in jax.devices())}){where}", flush=True)  # fmt: skip
+    print(
+        f"jaxlc train: run directory {run_dir}; JAX {jax.__version__} on {jax.default_backend()} "
+        f"({', '.join(str(d) for d in jax.devices())}){where}",
+        flush=True,
+    )
     t0 = time.time()
     try:
         evaluation = run_experiment(cfg, run_dir, resume=args.resume is not None)  # a NonFiniteError exits with 3

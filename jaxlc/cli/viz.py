@@ -24,8 +24,12 @@ def add_parser(sub) -> None:
     from jaxlc.evaluation.policies import POLICIES
 
     p = sub.add_parser("viz", help=HELP, description=DESCRIPTION, epilog=EXAMPLES)
-    p.add_argument("--policy", default="random", metavar="P|PATH",
-                   help=f"one of {', '.join(sorted(POLICIES))}, or an exported policy file (default: random)")  # fmt: skip
+    p.add_argument(
+        "--policy",
+        default="random",
+        metavar="P|PATH",
+        help=f"one of {', '.join(sorted(POLICIES))}, or an exported policy file (default: random)",
+    )
     p.add_argument("--scenario-seed", type=int, default=0, metavar="S", help="the episode's scenario seed (default: 0)")
     p.add_argument("--fps", type=float, default=2.0, metavar="F", help="frames per second (default: 2, real time)")
     add_out_flag(p, "the GIF", default=".")
@@ -55,11 +59,15 @@ def main(args: argparse.Namespace) -> int:
         loaded = load_policy_arg(args.policy)
         name, env, policy, params = f"{loaded.method}_seed{loaded.seed}", loaded.env, loaded.policy, loaded.env_params
     else:
-        raise CliError(f"--policy {args.policy}: expected one of {', '.join(sorted(POLICIES))} or an exported "
-                       f"policy file (RUN/policies/<method>_seed<seed>.msgpack)")  # fmt: skip
+        raise CliError(
+            f"--policy {args.policy}: expected one of {', '.join(sorted(POLICIES))} or an exported "
+            f"policy file (RUN/policies/<method>_seed<seed>.msgpack)"
+        )
     path = os.path.join(args.out, f"episode_{name}_{args.scenario_seed}.gif")
     frames = viz.run_episode(env, policy, args.scenario_seed, params)
     viz.write_gif(frames, path, args.fps)
-    print(f"{name} policy, scenario seed {args.scenario_seed}: {frames.outcome} after "
-          f"{len(frames.scenes) - 1} decisions -> {path}")  # fmt: skip
+    print(
+        f"{name} policy, scenario seed {args.scenario_seed}: {frames.outcome} after "
+        f"{len(frames.scenes) - 1} decisions -> {path}"
+    )
     return 0

@@ -48,11 +48,23 @@ from jaxlc.sim.traffic import footprint_lanes, occupancy
 
 # The scripted demonstrator's behaviour (SI units), the one copy: ExpertParams.default() is
 # these, and the run config's [teacher] gaps default to them (jaxlc.config reads this dict).
-DEFAULTS = MappingProxyType({
-    "front_margin": 2.0, "rear_margin": 3.0, "headway": 0.3, "min_ttc": 3.0, "cruise_speed": 6.0,
-    "min_speed": 12.0 * KMH, "max_speed": 46.0 * KMH, "deadline_margin": 20.0, "hesitation": 0.0,
-    "speed_noise": 0.0, "observe_steps": 0, "watch_far_lane": 0.0, "reads_intent": 1.0,
-})  # fmt: skip
+DEFAULTS = MappingProxyType(
+    {
+        "front_margin": 2.0,
+        "rear_margin": 3.0,
+        "headway": 0.3,
+        "min_ttc": 3.0,
+        "cruise_speed": 6.0,
+        "min_speed": 12.0 * KMH,
+        "max_speed": 46.0 * KMH,
+        "deadline_margin": 20.0,
+        "hesitation": 0.0,
+        "speed_noise": 0.0,
+        "observe_steps": 0,
+        "watch_far_lane": 0.0,
+        "reads_intent": 1.0,
+    }
+)
 # What ExpertParams.human_like() changes: slower to react (a mean delay of 1 s once a gap is
 # acceptable) and less consistent.
 HUMAN_LIKE = MappingProxyType({"hesitation": 0.5, "speed_noise": 0.1})
@@ -113,17 +125,21 @@ def target_lane_gaps(state: EnvState, config: EnvConfig, lanes_over: int = 1, re
     i_rear = jnp.argmax(jnp.where(rear, dx, -jnp.inf))
     speed = v.speed[1:]
     return (
-        dx[i_front] - config.vehicle_length, speed[i_front], jnp.any(front),
-        -dx[i_rear] - config.vehicle_length, speed[i_rear], jnp.any(rear),
-    )  # fmt: skip
+        dx[i_front] - config.vehicle_length,
+        speed[i_front],
+        jnp.any(front),
+        -dx[i_rear] - config.vehicle_length,
+        speed[i_rear],
+        jnp.any(rear),
+    )
 
 
-GAP_CHECKS = ("front gap", "front gap over the change", "front TTC", "rear gap", "rear gap over the change",
-              "rear TTC")  # fmt: skip
+GAP_CHECKS = ("front gap", "front gap over the change", "front TTC", "rear gap", "rear gap over the change", "rear TTC")
 
 
-def gap_checks(state: EnvState, params: EnvParams, config: EnvConfig, expert: ExpertParams,
-               lanes_over: int = 1) -> jax.Array:  # fmt: skip
+def gap_checks(
+    state: EnvState, params: EnvParams, config: EnvConfig, expert: ExpertParams, lanes_over: int = 1
+) -> jax.Array:
     """(6,) bool, which gap-acceptance checks (``GAP_CHECKS``) fail in the lane to the right
     (or, with ``lanes_over`` = 2, against the vehicles of the lane beyond it).
 
@@ -143,16 +159,20 @@ def _gaps_and_checks(state: EnvState, params: EnvParams, config: EnvConfig, expe
     worst_front = front_gap + jnp.minimum(0.0, (front_speed - speed) * horizon)
     worst_rear = rear_gap + jnp.minimum(0.0, (speed - rear_speed) * horizon)
     ttc_ok = lambda gap, closing: (closing <= 0) | (gap > expert.min_ttc * closing)
-    front_ok = jnp.stack([
-        front_gap > expert.front_margin,
-        worst_front > expert.front_margin + expert.headway * speed,
-        ttc_ok(front_gap, speed - front_speed),
-    ])  # fmt: skip
-    rear_ok = jnp.stack([
-        rear_gap > expert.rear_margin,
-        worst_rear > expert.rear_margin + expert.headway * rear_speed,
-        ttc_ok(rear_gap, rear_speed - speed),
-    ])  # fmt: skip
+    front_ok = jnp.stack(
+        [
+            front_gap > expert.front_margin,
+            worst_front > expert.front_margin + expert.headway * speed,
+            ttc_ok(front_gap, speed - front_speed),
+        ]
+    )
+    rear_ok = jnp.stack(
+        [
+            rear_gap > expert.rear_margin,
+            worst_rear > expert.rear_margin + expert.headway * rear_speed,
+            ttc_ok(rear_gap, rear_speed - speed),
+        ]
+    )
     return gaps, jnp.concatenate([has_front & ~front_ok, has_rear & ~rear_ok])
 
 

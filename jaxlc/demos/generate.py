@@ -12,7 +12,9 @@ from jaxlc.env import LaneChangeEnv
 from jaxlc.sim.params import EnvParams
 
 
-def _record_chunk(env: LaneChangeEnv, params: EnvParams, expert: ExpertParams, stochastic: bool, key, num: int, steps: int):
+def _record_chunk(
+    env: LaneChangeEnv, params: EnvParams, expert: ExpertParams, stochastic: bool, key, num: int, steps: int
+):
     """One episode per env for ``steps`` decisions (finished envs frozen), on device.
 
     Returns the first frames (num, H, W), per step (steps, num, ...) frames, actions,
@@ -80,8 +82,12 @@ def generate_demos(
             episodes.append(
                 Episode(
                     frames=np.concatenate([first[e][None], frames[:n, e]]),
-                    actions=act[:n, e], rewards=rew[:n, e], terminated=term[:n, e], truncated=trunc[:n, e],
-                    success=bool(succ[n - 1, e]), collision=bool(coll[n - 1, e]),
+                    actions=act[:n, e],
+                    rewards=rew[:n, e],
+                    terminated=term[:n, e],
+                    truncated=trunc[:n, e],
+                    success=bool(succ[n - 1, e]),
+                    collision=bool(coll[n - 1, e]),
                 )
             )
         if progress is not None:

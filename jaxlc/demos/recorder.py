@@ -29,8 +29,13 @@ from jaxlc.env import LaneChangeEnv
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EGO
 
-KEY_NAMES = {"w": actions.ACCELERATE, "s": actions.BRAKE, "a": actions.LANE_LEFT, "d": actions.LANE_RIGHT,
-             "space": actions.MAINTAIN}  # fmt: skip
+KEY_NAMES = {
+    "w": actions.ACCELERATE,
+    "s": actions.BRAKE,
+    "a": actions.LANE_LEFT,
+    "d": actions.LANE_RIGHT,
+    "space": actions.MAINTAIN,
+}
 
 
 def key_actions(pygame) -> dict[int, int]:
@@ -55,8 +60,15 @@ class _Recording:
         truncated = np.asarray(self.truncated, bool).copy()
         if cut_off:
             truncated[-1] = True
-        return demo_format.Episode(np.stack(self.frames), np.asarray(self.actions), np.asarray(self.rewards),
-                                   np.asarray(self.terminated, bool), truncated, self.success, self.collision)  # fmt: skip
+        return demo_format.Episode(
+            np.stack(self.frames),
+            np.asarray(self.actions),
+            np.asarray(self.rewards),
+            np.asarray(self.terminated, bool),
+            truncated,
+            self.success,
+            self.collision,
+        )
 
 
 class Session:
@@ -80,7 +92,9 @@ class Session:
 
     def act(self, action: int) -> bool:
         """Take one decision; returns True when it ended the episode (a new one starts)."""
-        self.obs, self.state, reward, terminated, truncated, info = self._step(self.key, self.state, action, self.params)  # fmt: skip
+        self.obs, self.state, reward, terminated, truncated, info = self._step(
+            self.key, self.state, action, self.params
+        )
         self.last_final_obs = self.obs  # the observation this decision led to (before any reset)
         ep = self.current
         ep.frames.append(np.asarray(self.obs[..., -1]))
@@ -202,7 +216,11 @@ def record(
                     continue
                 next_decision += period
                 held = pygame.key.get_pressed()
-                action = pressed if pressed is not None else next((a for k, a in mapping.items() if held[k]), actions.MAINTAIN)  # fmt: skip
+                action = (
+                    pressed
+                    if pressed is not None
+                    else next((a for k, a in mapping.items() if held[k]), actions.MAINTAIN)
+                )
             session.act(action)
             _draw(pygame, screen, font, session, scale)
             pressed = None

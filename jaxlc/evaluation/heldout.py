@@ -42,8 +42,9 @@ def greedy_policy(net_params, agent_config: d3qn.D3QNConfig, change_margin: jax.
     return policy
 
 
-def ensemble_policy(stacked_params, agent_config: d3qn.D3QNConfig, change_margin: jax.Array | float,
-                    rule: str) -> Policy:  # fmt: skip
+def ensemble_policy(
+    stacked_params, agent_config: d3qn.D3QNConfig, change_margin: jax.Array | float, rule: str
+) -> Policy:
     """M networks (params stacked on a leading axis) deciding together (``ensemble_argmax``)."""
 
     def policy(key, obs, state, params):
@@ -56,9 +57,14 @@ def ensemble_policy(stacked_params, agent_config: d3qn.D3QNConfig, change_margin
 
 @functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes"))
 def evaluate_networks(
-    env: LaneChangeEnv, env_params: EnvParams, agent_config: d3qn.D3QNConfig, stacked_params, keys: jax.Array,
-    episodes: int, change_margin: jax.Array | float = 0.0,
-) -> EpisodeOutcomes:  # fmt: skip
+    env: LaneChangeEnv,
+    env_params: EnvParams,
+    agent_config: d3qn.D3QNConfig,
+    stacked_params,
+    keys: jax.Array,
+    episodes: int,
+    change_margin: jax.Array | float = 0.0,
+) -> EpisodeOutcomes:
     """Greedy outcomes of M networks (params stacked on a leading axis), network i on
     ``keys[i]``'s scenarios: fields (M, episodes). One compiled program, shared by
     every call with the same env, network and episode count; ``change_margin`` is
@@ -72,9 +78,15 @@ def evaluate_networks(
 
 @functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes", "rule"))
 def evaluate_ensemble(
-    env: LaneChangeEnv, env_params: EnvParams, agent_config: d3qn.D3QNConfig, stacked_params, keys: jax.Array,
-    episodes: int, change_margin: jax.Array | float, rule: str,
-) -> EpisodeOutcomes:  # fmt: skip
+    env: LaneChangeEnv,
+    env_params: EnvParams,
+    agent_config: d3qn.D3QNConfig,
+    stacked_params,
+    keys: jax.Array,
+    episodes: int,
+    change_margin: jax.Array | float,
+    rule: str,
+) -> EpisodeOutcomes:
     """Greedy outcomes of one ensemble of M networks on each of ``keys``' scenario sets:
     fields (len(keys), episodes). With a method's S seed networks and their S held-out
     keys it plays exactly the scenarios of ``evaluate_networks`` on them, pooled."""
@@ -118,8 +130,10 @@ def summarize(outcomes: EpisodeOutcomes, seeds: list[int], seed_ci: bool = True)
     seed_collision = np.array([v["collision_rate"] for v in per_seed.values()])
     seed_cis = {}
     if seed_ci:
-        seed_cis = {"success_ci_seeds": list(seed_interval(o.success)),
-                    "collision_ci_seeds": list(seed_interval(o.collision))}  # fmt: skip
+        seed_cis = {
+            "success_ci_seeds": list(seed_interval(o.success)),
+            "collision_ci_seeds": list(seed_interval(o.collision)),
+        }
     return {
         "episodes": n,
         "seeds": list(seeds),

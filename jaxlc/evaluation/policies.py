@@ -39,8 +39,9 @@ def always_right_policy(key, obs, state, params):
     return jnp.full(state.step.shape, actions.LANE_RIGHT, jnp.int32)
 
 
-def expert_policy(env: LaneChangeEnv, human_like: bool = False, watch_far_lane: bool = False,
-                  reads_intent: bool = True) -> Policy:  # fmt: skip
+def expert_policy(
+    env: LaneChangeEnv, human_like: bool = False, watch_far_lane: bool = False, reads_intent: bool = True
+) -> Policy:
     """The rule-based expert of ``jaxlc.demos.expert`` as a policy."""
     preset = ExpertParams.human_like if human_like else ExpertParams.default
     expert = preset(watch_far_lane=watch_far_lane, reads_intent=reads_intent)

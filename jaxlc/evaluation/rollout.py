@@ -49,11 +49,22 @@ def episode_outcomes(
     zeros = jnp.zeros(num_episodes)
     false = jnp.zeros(num_episodes, bool)
     init = {
-        "obs": obs, "state": state, "done": false, "success": false, "collision": false, "failure": false,
-        "truncated": false, "return": zeros, "length": jnp.zeros(num_episodes, jnp.int32),
-        "lateral": zeros, "speed_sum": zeros, "traffic_collision": false, "ego_speed_sum": zeros,
-        "ego_slow": jnp.zeros(num_episodes, jnp.int32), "ego_hist": jnp.zeros((num_episodes, SPEED_BINS), jnp.int32),
-    }  # fmt: skip
+        "obs": obs,
+        "state": state,
+        "done": false,
+        "success": false,
+        "collision": false,
+        "failure": false,
+        "truncated": false,
+        "return": zeros,
+        "length": jnp.zeros(num_episodes, jnp.int32),
+        "lateral": zeros,
+        "speed_sum": zeros,
+        "traffic_collision": false,
+        "ego_speed_sum": zeros,
+        "ego_slow": jnp.zeros(num_episodes, jnp.int32),
+        "ego_hist": jnp.zeros((num_episodes, SPEED_BINS), jnp.int32),
+    }
 
     def body(c, k):
         k_act, k_step = jax.random.split(k)

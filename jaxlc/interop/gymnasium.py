@@ -67,8 +67,9 @@ class LaneChangeGymEnv(gymnasium.Env):
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 2}
 
-    def __init__(self, config: EnvConfig | None = None, params: EnvParams | None = None,
-                 render_mode: str | None = None):  # fmt: skip
+    def __init__(
+        self, config: EnvConfig | None = None, params: EnvParams | None = None, render_mode: str | None = None
+    ):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.env = LaneChangeEnv(config or EnvConfig())
@@ -94,7 +95,10 @@ class LaneChangeGymEnv(gymnasium.Env):
         if not self.action_space.contains(action):
             raise ValueError(f"action must be in {self.action_space}, got {action!r}")
         obs, self._state, reward, terminated, truncated, info = self._step(
-            jax.random.key(0), self._state, jnp.int32(action), self.params  # the decision is deterministic
+            jax.random.key(0),
+            self._state,
+            jnp.int32(action),
+            self.params,  # the decision is deterministic
         )
         info = _host_info(info)
         self._collided = bool(info["collision"])
@@ -146,8 +150,9 @@ class LaneChangeVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,) or not self.action_space.contains(actions.astype(np.int64)):
-            raise ValueError(f"actions must be {self.num_envs} integers in [0, {self.single_action_space.n}), "
-                             f"got {actions!r}")  # fmt: skip
+            raise ValueError(
+                f"actions must be {self.num_envs} integers in [0, {self.single_action_space.n}), got {actions!r}"
+            )
         self._key, (obs, self._state, reward, terminated, truncated, info) = self._step(
             self._key, self._state, jnp.asarray(actions, jnp.int32), self.params
         )

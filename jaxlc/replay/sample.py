@@ -296,9 +296,7 @@ def sample(
             prob = jnp.maximum(jnp.where(is_demo, p_demo, p_agent), 1e-30)
             w = jnp.power((a + d).astype(jnp.float32) * prob, -jnp.asarray(beta, jnp.float32))
             weight = w / jnp.max(w)
-    batch = gather(
-        state, demos, is_demo, env, jnp.where(is_demo, demo_i, index), gamma, n_step, one_step_too
-    )
+    batch = gather(state, demos, is_demo, env, jnp.where(is_demo, demo_i, index), gamma, n_step, one_step_too)
     return batch.replace(weight=weight)
 
 
@@ -326,9 +324,7 @@ def update_priorities(
     eps = jnp.where(is_demo, jnp.asarray(eps_demo, jnp.float32), jnp.asarray(eps_agent, jnp.float32))
     prio = jnp.power(jnp.abs(td_error.astype(jnp.float32)) + eps, jnp.asarray(alpha, jnp.float32))
     env_c = jnp.clip(env, 0, cfg.num_envs - 1)
-    agent_ok = (
-        ~is_demo & (env >= 0) & (env < cfg.num_envs) & (index >= state.valid_from[env_c]) & (index < state.count)
-    )
+    agent_ok = ~is_demo & (env >= 0) & (env < cfg.num_envs) & (index >= state.valid_from[env_c]) & (index < state.count)
     demo_ok = is_demo & (index >= 0) & (index < state.num_demos)
     t_cap = cfg.transitions_per_env
     agent_tree = tree_set(state.agent_tree, env_c * t_cap + jnp.maximum(index, 0) % t_cap, prio, agent_ok)

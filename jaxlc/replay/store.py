@@ -223,8 +223,13 @@ def add(
     _check_obs(cfg, "next_obs", next_obs, (n,))
     if teacher_action is None:
         teacher_action = jnp.full((n,), -1, jnp.int32)
-    fields = (("action", action), ("teacher_action", teacher_action), ("reward", reward), ("terminated", terminated),
-              ("truncated", truncated))  # fmt: skip
+    fields = (
+        ("action", action),
+        ("teacher_action", teacher_action),
+        ("reward", reward),
+        ("terminated", terminated),
+        ("truncated", truncated),
+    )
     for name, arr in fields:
         if tuple(jnp.shape(arr)) != (n,):
             raise ValueError(f"{name} must have shape (num_envs,) = ({n},), got {tuple(jnp.shape(arr))}")

@@ -43,9 +43,7 @@ def apply_ego_action(v: VehicleState, action: jax.Array, params: EnvParams, conf
     return v.replace(
         desired_speed=v.desired_speed.at[EGO].set(target_speed),
         target_lane=v.target_lane.at[EGO].set(jnp.where(start, new_lane, v.target_lane[EGO])),
-        lane_change_elapsed=v.lane_change_elapsed.at[EGO].set(
-            jnp.where(start, 0.0, v.lane_change_elapsed[EGO])
-        ),
+        lane_change_elapsed=v.lane_change_elapsed.at[EGO].set(jnp.where(start, 0.0, v.lane_change_elapsed[EGO])),
     )
 
 
@@ -76,9 +74,17 @@ def integrate_decision(
             v.lane.astype(jnp.float32) * lane_w, v.target_lane.astype(jnp.float32) * lane_w, elapsed, duration
         )
         ego_ay = pid_lateral_accel(
-            v.y[EGO], v.lateral_speed[EGO], integral, y_ref[EGO], vy_ref[EGO], ay_ref[EGO],
-            params.pid_kp, params.pid_ki, params.pid_kd, params.max_lateral_accel,
-        )  # fmt: skip
+            v.y[EGO],
+            v.lateral_speed[EGO],
+            integral,
+            y_ref[EGO],
+            vy_ref[EGO],
+            ay_ref[EGO],
+            params.pid_kp,
+            params.pid_ki,
+            params.pid_kd,
+            params.max_lateral_accel,
+        )
         ego_vy = v.lateral_speed[EGO] + ego_ay * dt
         ego_y = v.y[EGO] + ego_vy * dt
         integral = integral + (y_ref[EGO] - ego_y) * dt
@@ -102,9 +108,13 @@ def traffic_collisions(v: VehicleState, config: EnvConfig) -> jax.Array:
     centres = jnp.stack([v.x, v.y], axis=-1)[1:]
     direction = v.direction[1:]
     overlap = boxes_overlap(
-        centres[:, None], direction[:, None], centres[None, :], direction[None, :],
-        0.5 * config.vehicle_length, 0.5 * config.vehicle_width,
-    )  # fmt: skip
+        centres[:, None],
+        direction[:, None],
+        centres[None, :],
+        direction[None, :],
+        0.5 * config.vehicle_length,
+        0.5 * config.vehicle_width,
+    )
     n = centres.shape[0]
     return jnp.any(overlap & ~jnp.eye(n, dtype=bool))
 
@@ -114,5 +124,10 @@ def ego_collisions(v: VehicleState, config: EnvConfig) -> jax.Array:
     centres = jnp.stack([v.x, v.y], axis=-1)
     direction = v.direction
     return boxes_overlap(
-        centres[EGO], direction[EGO], centres[1:], direction[1:], 0.5 * config.vehicle_length, 0.5 * config.vehicle_width
+        centres[EGO],
+        direction[EGO],
+        centres[1:],
+        direction[1:],
+        0.5 * config.vehicle_length,
+        0.5 * config.vehicle_width,
     )

@@ -280,8 +280,11 @@ class EnvParams:
             check(name, getattr(self, name) > 0, "> 0")
         check("pid_ki", self.pid_ki >= 0, ">= 0")
         check("max_steps", self.max_steps >= 1, ">= 1")
-        check("bev_signal_width", (self.bev_signal_width >= 0) & (self.bev_signal_width <= config.lane_width),
-              f"in [0, lane_width = {config.lane_width}] m")  # fmt: skip
+        check(
+            "bev_signal_width",
+            (self.bev_signal_width >= 0) & (self.bev_signal_width <= config.lane_width),
+            f"in [0, lane_width = {config.lane_width}] m",
+        )
         return self
 
     def peak_ego_lateral_speed(self, config: EnvConfig) -> jax.Array:

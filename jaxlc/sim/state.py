@@ -65,5 +65,7 @@ class EnvState:
             if arr.shape[-1:] != (v,) or arr.dtype != jnp.int32:
                 raise ValueError(f"EnvState.vehicles.{name} must be int32 (..., {v}), got {arr.dtype} {arr.shape}")
         if self.frames.shape[-3:] != obs_shape or self.frames.dtype != jnp.uint8:
-            raise ValueError(f"EnvState.frames must be uint8 (..., {obs_shape}), got {self.frames.dtype} {self.frames.shape}")
+            raise ValueError(
+                f"EnvState.frames must be uint8 (..., {obs_shape}), got {self.frames.dtype} {self.frames.shape}"
+            )
         return self

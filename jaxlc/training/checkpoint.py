@@ -66,7 +66,9 @@ class Checkpoints:
             self.manager.wait_until_finished()
         except Exception as err:
             if is_disk_full(err):
-                raise DiskFullError(f"no space left on the device to write checkpoint {step} in {self.directory}") from None
+                raise DiskFullError(
+                    f"no space left on the device to write checkpoint {step} in {self.directory}"
+                ) from None
             raise
 
     def steps(self) -> list[int]:
@@ -89,8 +91,11 @@ class Checkpoints:
                 state, meta = self._restore(step, older)
             except Exception:  # noqa: BLE001 (orbax raises many kinds; report the first)
                 raise err from None
-            print(f"note: checkpoint {step} in {self.directory} predates the replay fields "
-                  f"{', '.join(ADDED_BUFFER_FIELDS)}; they start fresh", file=sys.stderr)  # fmt: skip
+            print(
+                f"note: checkpoint {step} in {self.directory} predates the replay fields "
+                f"{', '.join(ADDED_BUFFER_FIELDS)}; they start fresh",
+                file=sys.stderr,
+            )
             return state.replace(buffer=like.buffer.replace(**state.buffer)), meta
 
     def restore_latest(self, like: Any, set_aside: bool = False) -> tuple[int, Any, dict] | None:
@@ -102,8 +107,11 @@ class Checkpoints:
             try:
                 state, meta = self.restore(step, like)
             except Exception as err:  # noqa: BLE001 - a damaged checkpoint (of many kinds): say so, try the one before
-                print(f"warning: checkpoint {step} in {self.directory} cannot be read ({type(err).__name__}: "
-                      f"{str(err)[:200]}); trying an older one", file=sys.stderr)  # fmt: skip
+                print(
+                    f"warning: checkpoint {step} in {self.directory} cannot be read ({type(err).__name__}: "
+                    f"{str(err)[:200]}); trying an older one",
+                    file=sys.stderr,
+                )
                 failed.append((step, err))
                 continue
             if set_aside:
@@ -112,9 +120,11 @@ class Checkpoints:
             return step, state, meta
         if failed:
             step, err = failed[0]
-            raise CheckpointError(f"none of the checkpoints {steps} in {self.directory} reads back into this run's "
-                                  f"state (newest, {step}: {type(err).__name__}: {str(err)[:160]}); was the run's "
-                                  "config.toml edited?")  # fmt: skip
+            raise CheckpointError(
+                f"none of the checkpoints {steps} in {self.directory} reads back into this run's "
+                f"state (newest, {step}: {type(err).__name__}: {str(err)[:160]}); was the run's "
+                "config.toml edited?"
+            )
         return None
 
     def _set_aside(self, step: int) -> None:
@@ -136,8 +146,11 @@ def _without_added_fields(like: Any) -> Any:
     buffer = getattr(like, "buffer", None)
     if not isinstance(buffer, ReplayState):
         return None
-    kept = {f.name: getattr(buffer, f.name) for f in dataclasses.fields(buffer)
-            if f.metadata.get("pytree_node", True) and f.name not in ADDED_BUFFER_FIELDS}  # fmt: skip
+    kept = {
+        f.name: getattr(buffer, f.name)
+        for f in dataclasses.fields(buffer)
+        if f.metadata.get("pytree_node", True) and f.name not in ADDED_BUFFER_FIELDS
+    }
     return like.replace(buffer=kept)
 
 

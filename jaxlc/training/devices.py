@@ -24,12 +24,16 @@ def member_shardings(num_members: int, enabled: bool = True, devices=None):
         return None, None
     if num_members % len(devices):
         if jax.process_count() > 1:  # one process cannot hold another's members
-            raise ValueError(f"{num_members} sweep members do not divide evenly over the {len(devices)} devices "
-                             f"of {jax.process_count()} processes; choose seeds x methods as a multiple of "
-                             "the device count")  # fmt: skip
-        print(f"warning: {num_members} sweep members do not divide evenly over {len(devices)} devices; "
-              f"running them all on {devices[0]} (choose seeds x methods as a multiple of the device count)",
-              file=sys.stderr)  # fmt: skip
+            raise ValueError(
+                f"{num_members} sweep members do not divide evenly over the {len(devices)} devices "
+                f"of {jax.process_count()} processes; choose seeds x methods as a multiple of "
+                "the device count"
+            )
+        print(
+            f"warning: {num_members} sweep members do not divide evenly over {len(devices)} devices; "
+            f"running them all on {devices[0]} (choose seeds x methods as a multiple of the device count)",
+            file=sys.stderr,
+        )
         return None, None
     mesh = Mesh(np.array(devices), ("members",))
     return NamedSharding(mesh, PartitionSpec("members")), NamedSharding(mesh, PartitionSpec())

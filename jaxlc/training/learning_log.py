@@ -66,8 +66,16 @@ def read_csv(path: str | os.PathLike) -> list[dict]:
         missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
         if missing:
             raise ValueError(f"{os.fspath(path)}: missing columns {missing}; expected {list(COLUMNS)}")
-        return [{"method": r["method"], "seed": int(r["seed"]), "chunk": int(r["chunk"]),
-                 "env_steps": int(r["env_steps"]), **{k: float(r[k]) for k in SCALARS}} for r in reader]  # fmt: skip
+        return [
+            {
+                "method": r["method"],
+                "seed": int(r["seed"]),
+                "chunk": int(r["chunk"]),
+                "env_steps": int(r["env_steps"]),
+                **{k: float(r[k]) for k in SCALARS},
+            }
+            for r in reader
+        ]
 
 
 def tensorboard_available() -> bool:
@@ -128,5 +136,7 @@ class LearningLog:
                 from tensorboardX import SummaryWriter
 
                 folder = lambda method, seed: os.path.join(self.tensorboard_dir, f"{method}_seed{seed}")
-                self._writers = {(m, s): SummaryWriter(folder(m, s), purge_step=self._purge_step) for m, s in self.members}
+                self._writers = {
+                    (m, s): SummaryWriter(folder(m, s), purge_step=self._purge_step) for m, s in self.members
+                }
         return bool(self._writers)

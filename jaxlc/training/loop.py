@@ -94,9 +94,11 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
 
     members = sweep.members
     t, n_chunks = cfg.train, cfg.num_chunks
-    hosts.say(f"D3QN sweep on {sweep.num_devices} device(s): {len(members)} members ({', '.join(f'{m}/{s}' for m, s in members)}), {t.num_envs} envs each, "
-         f"{n_chunks} chunks of {t.chunk_steps} steps after {cfg.warmup_steps} warm-up steps; "
-         f"{n_chunks * t.chunk_steps * t.updates_per_step} updates of batch {t.batch_size} per member")  # fmt: skip
+    hosts.say(
+        f"D3QN sweep on {sweep.num_devices} device(s): {len(members)} members ({', '.join(f'{m}/{s}' for m, s in members)}), {t.num_envs} envs each, "
+        f"{n_chunks} chunks of {t.chunk_steps} steps after {cfg.warmup_steps} warm-up steps; "
+        f"{n_chunks * t.chunk_steps * t.updates_per_step} updates of batch {t.batch_size} per member"
+    )
     if chunk_done == 0 and restored is None:
         t0 = time.time()
         if cfg.warmup_steps:
@@ -127,8 +129,10 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
             if c == chunk_done:
                 compile_s = dt
             elif c == chunk_done + 1:  # the first chunk includes compiling; the second is a fair clock
-                hosts.say(f"\nfirst chunk (with compiling) {compile_s:.1f} s, then {dt:.1f} s per chunk: about "
-                     f"{(n_chunks - c - 1) * dt / 60:.1f} min of D3QN training left")  # fmt: skip
+                hosts.say(
+                    f"\nfirst chunk (with compiling) {compile_s:.1f} s, then {dt:.1f} s per chunk: about "
+                    f"{(n_chunks - c - 1) * dt / 60:.1f} min of D3QN training left"
+                )
             if bar is not None:
                 recent_chunks.append(new)
                 recent = [r for chunk_rows in recent_chunks for r in chunk_rows]

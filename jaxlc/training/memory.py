@@ -39,7 +39,12 @@ def config_state_bytes(cfg, num_arms: int | None = None) -> dict:
     shapes = jax.eval_shape(lambda k: init_members(k, cfg.env_params(), no_demos, program), keys)
     h, w, _ = program.env.observation_shape
     demos = cfg.demos.episodes * 121 * h * w if num_arms or set(DEMO_METHODS) & set(cfg.rl_methods) else 0
-    return {"state": tree_bytes(shapes) + demos, "replay": tree_bytes(shapes.buffer), "demos": demos, "members": members}
+    return {
+        "state": tree_bytes(shapes) + demos,
+        "replay": tree_bytes(shapes.buffer),
+        "demos": demos,
+        "members": members,
+    }
 
 
 def device_memory_bytes(device=None) -> tuple[int, str]:

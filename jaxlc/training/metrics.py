@@ -22,12 +22,19 @@ def episode_rows(logs, members: list[tuple[str, int]], episodes_so_far: dict[tup
         steps, envs = np.nonzero(logs.done[m])  # row-major: ordered by step, then env
         for t, e in zip(steps, envs):
             episodes_so_far[member] = episodes_so_far.get(member, 0) + 1
-            rows.append({
-                "method": member[0], "seed": member[1], "episode": episodes_so_far[member],
-                "return": float(logs.episode_return[m, t, e]), "lateral_position": float(logs.lateral_position[m, t, e]),
-                "collision": int(logs.collision[m, t, e]), "success": int(logs.success[m, t, e]),
-                "length": int(logs.length[m, t, e]), "env_steps": int(logs.env_steps[m, t]),
-            })  # fmt: skip
+            rows.append(
+                {
+                    "method": member[0],
+                    "seed": member[1],
+                    "episode": episodes_so_far[member],
+                    "return": float(logs.episode_return[m, t, e]),
+                    "lateral_position": float(logs.lateral_position[m, t, e]),
+                    "collision": int(logs.collision[m, t, e]),
+                    "success": int(logs.success[m, t, e]),
+                    "length": int(logs.length[m, t, e]),
+                    "env_steps": int(logs.env_steps[m, t]),
+                }
+            )
     return rows
 
 
@@ -49,12 +56,19 @@ def read_csv(path: str | os.PathLike) -> list[dict]:
             raise ValueError(f"{os.fspath(path)}: missing columns {missing}; expected {list(COLUMNS)}")
         rows = []
         for row in reader:
-            rows.append({
-                "method": row["method"], "seed": int(row["seed"]), "episode": int(row["episode"]),
-                "return": float(row["return"]), "lateral_position": float(row["lateral_position"]),
-                "collision": int(row["collision"]), "success": int(row["success"]), "length": int(row["length"]),
-                "env_steps": int(row["env_steps"]),
-            })  # fmt: skip
+            rows.append(
+                {
+                    "method": row["method"],
+                    "seed": int(row["seed"]),
+                    "episode": int(row["episode"]),
+                    "return": float(row["return"]),
+                    "lateral_position": float(row["lateral_position"]),
+                    "collision": int(row["collision"]),
+                    "success": int(row["success"]),
+                    "length": int(row["length"]),
+                    "env_steps": int(row["env_steps"]),
+                }
+            )
     return rows
 
 

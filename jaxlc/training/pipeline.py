@@ -55,8 +55,14 @@ def prepare_demos(cfg: Config, run_dir: str, files: demo_format.DemoSet | None =
         demos = files if files is not None else load_demo_files(cfg)
     else:
         t0 = time.time()
-        demos = generate_demos(env, params, jax.random.PRNGKey(cfg.demos.seed), cfg.demos.episodes,
-                               expert=cfg.demonstrator_params(), human_like=cfg.demos.source == "human_like")  # fmt: skip
+        demos = generate_demos(
+            env,
+            params,
+            jax.random.PRNGKey(cfg.demos.seed),
+            cfg.demos.episodes,
+            expert=cfg.demonstrator_params(),
+            human_like=cfg.demos.source == "human_like",
+        )
         hosts.say(f"generated {demos.num_episodes} {cfg.demos.source} demonstrations in {time.time() - t0:.1f} s")
     if cfg.demos.drop_collisions:
         demos = demos.without_collisions()
@@ -95,8 +101,10 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
             hosts.say(f"training {len(cfg.seeds)} behaviour-cloning networks ({cfg.bc_steps} steps each)...")
             bc_params, acc = train_bc_seeds(cfg, demos)
             save_params(bc_dir, bc_params)
-            hosts.say(f"behaviour cloning: {cfg.bc_steps} steps x {len(cfg.seeds)} seeds, training accuracy "
-                 f"{', '.join(f'{a:.3f}' for a in acc)} ({time.time() - t0:.1f} s)")  # fmt: skip
+            hosts.say(
+                f"behaviour cloning: {cfg.bc_steps} steps x {len(cfg.seeds)} seeds, training accuracy "
+                f"{', '.join(f'{a:.3f}' for a in acc)} ({time.time() - t0:.1f} s)"
+            )
         timings["behaviour cloning"] = time.time() - t0
 
     rl_params, rows, members = None, [], []

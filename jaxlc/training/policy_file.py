@@ -49,10 +49,15 @@ def _agent_dict(agent: d3qn.D3QNConfig) -> dict:
 def save_policy(path: str, params, agent: d3qn.D3QNConfig, method: str, seed: int, cfg) -> None:
     """Write one network (unstacked ``params``) and what is needed to play it, atomically."""
     payload = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "jaxlc_version": __version__,
-        "method": method, "seed": int(seed), "agent": _agent_dict(agent), "config": to_dict(cfg),
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "jaxlc_version": __version__,
+        "method": method,
+        "seed": int(seed),
+        "agent": _agent_dict(agent),
+        "config": to_dict(cfg),
         "params": serialization.to_state_dict(jax.tree.map(np.asarray, params)),
-    }  # fmt: skip
+    }
     data = serialization.msgpack_serialize(payload)
     atomic_write(path, lambda f: f.write(data), binary=True)
 
@@ -61,7 +66,9 @@ def export_policies(run_dir: str, cfg, members, rl_params, bc_params, bc_agent: 
     """Every trained network of a run: the D3QN members (``rl_params`` stacked over
     ``members``) and the BC seeds (``bc_params`` stacked over ``cfg.seeds``); the paths."""
     paths = []
-    jobs = [(m, s, rl_params, i, cfg.agent_config()) for i, (m, s) in enumerate(members)] if rl_params is not None else []
+    jobs = (
+        [(m, s, rl_params, i, cfg.agent_config()) for i, (m, s) in enumerate(members)] if rl_params is not None else []
+    )
     if bc_params is not None:
         jobs += [("bc", s, bc_params, i, bc_agent) for i, s in enumerate(cfg.seeds)]
     for method, seed, stacked, i, agent in jobs:
@@ -132,8 +139,11 @@ def load_policy(path: str | os.PathLike) -> LoadedPolicy:
         raise _fail(path, "not a jaxlc policy (expected a <run>/policies/*.msgpack file that jaxlc train writes)")
     version = payload.get("jaxlc_version", "?")
     if payload.get("format_version") != FORMAT_VERSION:
-        raise _fail(path, f"format version {payload.get('format_version')} (jaxlc {version}); this jaxlc reads "
-                          f"version {FORMAT_VERSION}")  # fmt: skip
+        raise _fail(
+            path,
+            f"format version {payload.get('format_version')} (jaxlc {version}); this jaxlc reads "
+            f"version {FORMAT_VERSION}",
+        )
     try:
         agent_fields = {k: tuple(v) if isinstance(v, list) else v for k, v in payload["agent"].items()}
         agent = d3qn.D3QNConfig(**agent_fields).validate()

@@ -131,10 +131,17 @@ def _sample_share(state: MemberState, hyper: MemberHyper, demos: replay.DemoStor
 def _learn(state: MemberState, hyper: MemberHyper, program: Program, demos: replay.DemoStore, key: jax.Array):
     prioritized = program.mode == "prioritized"
     batch = replay.sample(
-        key, state.buffer, demos, program.batch_size, "prioritized" if prioritized else "ratio",
-        _sample_share(state, hyper, demos), hyper.d3qn.gamma, program.n_step, hyper.beta,
+        key,
+        state.buffer,
+        demos,
+        program.batch_size,
+        "prioritized" if prioritized else "ratio",
+        _sample_share(state, hyper, demos),
+        hyper.d3qn.gamma,
+        program.n_step,
+        hyper.beta,
         demo_limit=None if prioritized else hyper.demo_limit,
-    )  # fmt: skip
+    )
     agent, td, metrics = d3qn.update(state.agent, batch, hyper.d3qn, program.agent)
     buffer = state.buffer
     if prioritized:
@@ -145,9 +152,13 @@ def _learn(state: MemberState, hyper: MemberHyper, program: Program, demos: repl
 
 
 def train_step(
-    state: MemberState, hyper: MemberHyper, env_params: EnvParams, demos: replay.DemoStore, program: Program,
+    state: MemberState,
+    hyper: MemberHyper,
+    env_params: EnvParams,
+    demos: replay.DemoStore,
+    program: Program,
     learn: bool,
-) -> tuple[MemberState, StepLog]:  # fmt: skip
+) -> tuple[MemberState, StepLog]:
     """One vector step: act, step the environments, store; then (if learn) update."""
     n = program.num_envs
     key, k_act, k_env, k_learn = jax.random.split(state.key, 4)
@@ -168,28 +179,46 @@ def train_step(
     ep_length = state.ep_length + 1
     env_steps = state.env_steps + n
     state = state.replace(
-        buffer=buffer, env_state=env_state, obs=obs, key=key, env_steps=env_steps,
-        ep_return=jnp.where(done, 0.0, ep_return), ep_length=jnp.where(done, 0, ep_length),
-    )  # fmt: skip
+        buffer=buffer,
+        env_state=env_state,
+        obs=obs,
+        key=key,
+        env_steps=env_steps,
+        ep_return=jnp.where(done, 0.0, ep_return),
+        ep_length=jnp.where(done, 0, ep_length),
+    )
     means = dict.fromkeys(UPDATE_METRICS, jnp.full((), jnp.nan, jnp.float32))
     if learn:
         per_update = []
         for k in jax.random.split(k_learn, program.updates_per_step):
             state, metrics = _learn(state, hyper, program, demos, k)
             per_update.append(metrics)
-        means = {name: jnp.mean(jnp.stack([m[name] for m in per_update])).astype(jnp.float32) for name in UPDATE_METRICS}
+        means = {
+            name: jnp.mean(jnp.stack([m[name] for m in per_update])).astype(jnp.float32) for name in UPDATE_METRICS
+        }
     log = StepLog(
-        done=done, episode_return=ep_return, lateral_position=info["lateral_position"],
-        collision=info["collision"], success=info["success"], length=ep_length, env_steps=env_steps,
-        epsilon=eps, **means,
-    )  # fmt: skip
+        done=done,
+        episode_return=ep_return,
+        lateral_position=info["lateral_position"],
+        collision=info["collision"],
+        success=info["success"],
+        length=ep_length,
+        env_steps=env_steps,
+        epsilon=eps,
+        **means,
+    )
     return state, log
 
 
 def train_chunk(
-    state: MemberState, hyper: MemberHyper, env_params: EnvParams, demos: replay.DemoStore, program: Program,
-    learn: bool = True, num_steps: int | None = None,
-) -> tuple[MemberState, StepLog]:  # fmt: skip
+    state: MemberState,
+    hyper: MemberHyper,
+    env_params: EnvParams,
+    demos: replay.DemoStore,
+    program: Program,
+    learn: bool = True,
+    num_steps: int | None = None,
+) -> tuple[MemberState, StepLog]:
     """``num_steps`` (default ``program.chunk_steps``) vector steps in one lax.scan."""
     steps = program.chunk_steps if num_steps is None else num_steps
     body = lambda s, _: train_step(s, hyper, env_params, demos, program, learn)

@@ -12,10 +12,21 @@ from jaxlc.evaluation.decisions import ensemble_name
 from jaxlc.files import atomic_write, write_text
 from jaxlc.training.metrics import curves
 
-COLOURS = {"d3qn_demo": "#d62728", "d3qn": "#1f77b4", "bc": "#2ca02c", "expert": "#7f7f7f", "maintain": "#bcbd22",
-           "random": "#9467bd", "d3qn_dagger": "#ff7f0e"}  # fmt: skip
-LABELS = {"d3qn_demo": "D3QN + demonstrations (proposed)", "d3qn": "vanilla D3QN", "bc": "imitation learning (BC)",
-          "d3qn_dagger": "D3QN + demonstrations + expert labels (DAgger-style)"}  # fmt: skip
+COLOURS = {
+    "d3qn_demo": "#d62728",
+    "d3qn": "#1f77b4",
+    "bc": "#2ca02c",
+    "expert": "#7f7f7f",
+    "maintain": "#bcbd22",
+    "random": "#9467bd",
+    "d3qn_dagger": "#ff7f0e",
+}
+LABELS = {
+    "d3qn_demo": "D3QN + demonstrations (proposed)",
+    "d3qn": "vanilla D3QN",
+    "bc": "imitation learning (BC)",
+    "d3qn_dagger": "D3QN + demonstrations + expert labels (DAgger-style)",
+}
 
 
 def policy_colour(name: str, i: int) -> str:
@@ -38,22 +49,29 @@ def save_figure(fig, path: str) -> None:
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"), binary=True)
 
 
-def plot_curves(rows: list[dict], methods: list[str], seeds: list[int], path: str, window: int = 20,
-                bc_eval: dict | None = None) -> None:  # fmt: skip
+def plot_curves(
+    rows: list[dict], methods: list[str], seeds: list[int], path: str, window: int = 20, bc_eval: dict | None = None
+) -> None:
     """Episode reward, lateral position at the episode's end and collision rate over
     training episodes: mean over seeds of a trailing ``window``-episode average, +- std.
     BC has no training episodes; its held-out evaluation is drawn as a dashed level."""
     plt = pyplot()
-    panels = [("return", "episode reward"), ("lateral_position", "lateral position at the end (m)"),
-              ("collision", "collision rate")]  # fmt: skip
+    panels = [
+        ("return", "episode reward"),
+        ("lateral_position", "lateral position at the end (m)"),
+        ("collision", "collision rate"),
+    ]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for ax, (key, title) in zip(axes, panels):
         for i, m in enumerate(methods):
             colour = policy_colour(m, i)
             if m == "bc":
                 if bc_eval is not None:
-                    level = {"return": bc_eval["return_mean"], "lateral_position": bc_eval["lateral_mean"],
-                             "collision": bc_eval["collision_rate"]}[key]  # fmt: skip
+                    level = {
+                        "return": bc_eval["return_mean"],
+                        "lateral_position": bc_eval["lateral_mean"],
+                        "collision": bc_eval["collision_rate"],
+                    }[key]
                     ax.axhline(level, color=colour, ls="--", label=LABELS[m] + " (held-out)")
                 continue
             mean, std = curves(rows, m, key, seeds, window)
@@ -73,8 +91,11 @@ def plot_trace(hud: list[dict], path: str, title: str) -> None:
     """Lateral displacement, lateral speed and longitudinal speed over one episode."""
     plt = pyplot()
     t = np.array([h["time_s"] for h in hud])
-    series = [("lateral_m", "lateral displacement (m)", 1.0), ("lateral_speed", "lateral speed (m/s)", 1.0),
-              ("speed", "longitudinal speed (km/h)", 3.6)]  # fmt: skip
+    series = [
+        ("lateral_m", "lateral displacement (m)", 1.0),
+        ("lateral_speed", "lateral speed (m/s)", 1.0),
+        ("speed", "longitudinal speed (km/h)", 3.6),
+    ]
     fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     for ax, (key, label, scale) in zip(axes, series):
         ax.plot(t, scale * np.array([h[key] for h in hud]), marker=".", color="#d62728")
@@ -121,9 +142,13 @@ def _rows(evaluation: dict):
 def table(evaluation: dict) -> str:
     """Markdown table of methods, seed ensembles and baselines: collision %, success % (each with
     its Wilson interval and its seed-bootstrap interval), traffic speed."""
-    lines = [("| policy | collision % [95 % CI] | seed CI | success % [95 % CI] | seed CI | traffic speed m/s "
-              "| return | episodes x seeds |"),
-             "| --- | --- | --- | --- | --- | --- | ---: | --- |"]  # fmt: skip
+    lines = [
+        (
+            "| policy | collision % [95 % CI] | seed CI | success % [95 % CI] | seed CI | traffic speed m/s "
+            "| return | episodes x seeds |"
+        ),
+        "| --- | --- | --- | --- | --- | --- | ---: | --- |",
+    ]
     for label, r in _rows(evaluation):
         lines.append(
             f"| {label} | {_pct(r['collision_rate'], r['collision_ci95'])} | {_ci(r.get('collision_ci_seeds'))} "
@@ -136,20 +161,28 @@ def table(evaluation: dict) -> str:
 
 def driving_table(evaluation: dict) -> str:
     """Markdown table of how every policy drives: the ego's speed after its decisions and decisions per episode."""
-    lines = [("| policy | ego speed m/s, mean | 5th percentile | decisions slower than the traffic's minimum desired "
-              "speed % | decisions per episode |"),
-             "| --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
+    lines = [
+        (
+            "| policy | ego speed m/s, mean | 5th percentile | decisions slower than the traffic's minimum desired "
+            "speed % | decisions per episode |"
+        ),
+        "| --- | ---: | ---: | ---: | ---: |",
+    ]
     for label, r in _rows(evaluation):
         if "ego_speed_mean" in r:
-            lines.append(f"| {label} | {r['ego_speed_mean']:.2f} | {r['ego_speed_p5']:.2f} "
-                         f"| {100 * r['ego_slow_share']:.1f} | {r['decisions_per_episode']:.1f} |")  # fmt: skip
+            lines.append(
+                f"| {label} | {r['ego_speed_mean']:.2f} | {r['ego_speed_p5']:.2f} "
+                f"| {100 * r['ego_slow_share']:.1f} | {r['decisions_per_episode']:.1f} |"
+            )
     return "\n".join(lines)
 
 
 def per_seed_table(evaluation: dict) -> str:
     """Markdown table of every method's success and collision rates per seed and their range over seeds."""
-    lines = ["| method | success % per seed | spread (max - min) | collision % per seed | spread (max - min) |",
-             "| --- | --- | ---: | --- | ---: |"]  # fmt: skip
+    lines = [
+        "| method | success % per seed | spread (max - min) | collision % per seed | spread (max - min) |",
+        "| --- | --- | ---: | --- | ---: |",
+    ]
     for name, r in evaluation.get("methods", {}).items():
         cells = []
         for key in ("success_rate", "collision_rate"):
@@ -183,10 +216,10 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
         ),
         "",
         (
-            f"\"seed CI\": {evaluation.get('ci_seeds', 'none')} (10,000 resamples): it counts the spread between "
-            "seeds, which the Wilson interval, treating every episode as independent, does not. \"S seeds "
+            f'"seed CI": {evaluation.get("ci_seeds", "none")} (10,000 resamples): it counts the spread between '
+            'seeds, which the Wilson interval, treating every episode as independent, does not. "S seeds '
             "together\": the method's seed networks as one policy on the same scenarios (`eval.ensembles`): "
-            "\"mean\" takes the argmax of their mean Q-values, \"unanimous\" also lets any network veto a lane "
+            '"mean" takes the argmax of their mean Q-values, "unanimous" also lets any network veto a lane '
             "change; one policy, so Wilson intervals only."
         ),
         "",
@@ -196,18 +229,24 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
         "",
         per_seed_table(evaluation),
         "",
-        ("How they drive: the ego's speed after each decision, over all decisions of all episodes (the 5th "
-         "percentile to 0.125 m/s), the share of decisions it was slower than the traffic's slowest desired speed "
-         "(`traffic_speed_min`), and decisions per episode (0.5 s each)."),
+        (
+            "How they drive: the ego's speed after each decision, over all decisions of all episodes (the 5th "
+            "percentile to 0.125 m/s), the share of decisions it was slower than the traffic's slowest desired speed "
+            "(`traffic_speed_min`), and decisions per episode (0.5 s each)."
+        ),
         "",
         driving_table(evaluation),
     ]
     lines += ["", "## Training curves (Fig. 3)", "", "![training curves](curves.png)", ""]
     if best is not None:
         lines += [
-            "## One held-out episode of the best method (Fig. 4)", "",
-            f"`{best}`, seed {cfg.seeds[0]}: ![trace](trace.png)", "", "![episode](episode.gif)", "",
-        ]  # fmt: skip
+            "## One held-out episode of the best method (Fig. 4)",
+            "",
+            f"`{best}`, seed {cfg.seeds[0]}: ![trace](trace.png)",
+            "",
+            "![episode](episode.gif)",
+            "",
+        ]
     lines += ["## Wall-clock time", "", "| stage | seconds |", "| --- | ---: |"]
     lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()]
     lines += [

@@ -33,9 +33,15 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     >= 2 seeds, on the same scenarios); ``episodes`` per seed."""
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
     seeds = list(cfg.seeds)
-    out = {"methods": {}, "baselines": {}, "split": cfg.eval.split, "eval_seed": cfg.eval.scenario_seed,
-           "episodes_per_seed": episodes,
-           "change_margin": cfg.eval.change_margin, "ci_seeds": ci_seeds_method(len(seeds))}  # fmt: skip
+    out = {
+        "methods": {},
+        "baselines": {},
+        "split": cfg.eval.split,
+        "eval_seed": cfg.eval.scenario_seed,
+        "episodes_per_seed": episodes,
+        "change_margin": cfg.eval.change_margin,
+        "ci_seeds": ci_seeds_method(len(seeds)),
+    }
     if rl_params is not None:
         keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in members])
         outcomes = ev.evaluate_networks(env, params, agent, rl_params, keys, episodes, cfg.eval.change_margin)
@@ -60,10 +66,13 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
             nets = jax.tree.map(lambda x, rows=rows: x[rows], rl_params)
             method_seeds = [members[i][1] for i in rows]
             out["ensembles"][method] = {
-                rule: ev.summarize(ev.evaluate_ensemble(env, params, agent, nets, keys[rows], episodes,
-                                                        cfg.eval.change_margin, rule), method_seeds, seed_ci=False)
+                rule: ev.summarize(
+                    ev.evaluate_ensemble(env, params, agent, nets, keys[rows], episodes, cfg.eval.change_margin, rule),
+                    method_seeds,
+                    seed_ci=False,
+                )
                 for rule in cfg.eval.ensembles
-            }  # fmt: skip
+            }
     return out
 
 
@@ -71,8 +80,10 @@ def demo_summary(demos) -> str:
     """eval.json's and report.md's one-line account of the demonstrations used."""
     if demos is None:
         return "none"
-    return (f"{demos.num_episodes} episodes, {demos.num_transitions} transitions, source "
-            f"{demos.metadata.get('source')}, {int(demos.success.sum())} successful")  # fmt: skip
+    return (
+        f"{demos.num_episodes} episodes, {demos.num_transitions} transitions, source "
+        f"{demos.metadata.get('source')}, {int(demos.success.sum())} successful"
+    )
 
 
 def best_method(evaluation: dict) -> str | None:
@@ -82,13 +93,19 @@ def best_method(evaluation: dict) -> str | None:
     return max(methods, key=lambda m: (methods[m]["success_rate"], -methods[m]["collision_rate"]))
 
 
-def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict], timings: dict, rl_params,
-                  bc_params, members) -> None:  # fmt: skip
+def write_outputs(
+    cfg: Config, run_dir: str, evaluation: dict, rows: list[dict], timings: dict, rl_params, bc_params, members
+) -> None:
     """eval.json, curves.png, trace.png, episode.gif and report.md."""
     evaluation["timings_s"] = timings
     write_text(os.path.join(run_dir, "eval.json"), json.dumps(evaluation, indent=2) + "\n")
-    plot_curves(rows, list(cfg.run.methods), list(cfg.seeds), os.path.join(run_dir, "curves.png"),
-                bc_eval=evaluation["methods"].get("bc"))  # fmt: skip
+    plot_curves(
+        rows,
+        list(cfg.run.methods),
+        list(cfg.seeds),
+        os.path.join(run_dir, "curves.png"),
+        bc_eval=evaluation["methods"].get("bc"),
+    )
     best = best_method(evaluation)
     if best is not None:
         seed = cfg.seeds[0]
@@ -100,8 +117,11 @@ def write_outputs(cfg: Config, run_dir: str, evaluation: dict, rows: list[dict],
         key = jax.random.fold_in(ev.eval_key(cfg.eval.scenario_seed, seed), 10**6)
         policy = ev.greedy_policy(net, agent, margin)
         frames = viz.run_episode(cfg.make_env(), policy, seed, cfg.env_params(), key=key)
-        plot_trace(frames.hud, os.path.join(run_dir, "trace.png"),
-                   f"{best}, seed {seed}: one held-out episode ({frames.outcome})")  # fmt: skip
+        plot_trace(
+            frames.hud,
+            os.path.join(run_dir, "trace.png"),
+            f"{best}, seed {seed}: one held-out episode ({frames.outcome})",
+        )
         viz.write_gif(frames, os.path.join(run_dir, "episode.gif"))
     write_report(run_dir, cfg, evaluation, timings, best)
 
@@ -111,13 +131,21 @@ def check_eval_overrides(overrides) -> None:
     for text in overrides:
         section, key, _ = parse_override(text)
         if section != "eval":
-            raise RunError(f"--set {text}: a re-evaluation changes eval.* keys only (the networks were trained "
-                           f"with the run's {section}.{key}; train a new run to change it)")  # fmt: skip
+            raise RunError(
+                f"--set {text}: a re-evaluation changes eval.* keys only (the networks were trained "
+                f"with the run's {section}.{key}; train a new run to change it)"
+            )
 
 
-def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None = None,
-               out_dir: str | None = None, change_margin: float | None = None, overrides=(),
-               split: str | None = None) -> dict:  # fmt: skip
+def reevaluate(
+    run_dir: str,
+    episodes: int | None = None,
+    eval_seed: int | None = None,
+    out_dir: str | None = None,
+    change_margin: float | None = None,
+    overrides=(),
+    split: str | None = None,
+) -> dict:
     """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs, or
     write them to ``out_dir`` (a new or empty directory) and leave the run's untouched:
     a validation evaluation on other scenarios then keeps the held-out one. ``overrides``:
@@ -128,7 +156,7 @@ def reevaluate(run_dir: str, episodes: int | None = None, eval_seed: int | None 
     if change_margin is not None and not is_change_margin(change_margin):
         raise RunError(f"--change-margin must be a finite number >= 0, got {change_margin}")
     if split is not None and eval_seed is not None:
-        raise RunError("--split and --eval-seed: name one (a custom --eval-seed is split \"custom\")")
+        raise RunError('--split and --eval-seed: name one (a custom --eval-seed is split "custom")')
     if split is not None and split not in ev.SPLITS:
         raise RunError(f"--split {split}: expected one of {list(ev.SPLITS)}")
     check_out_dir(out_dir)

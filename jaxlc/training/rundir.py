@@ -29,8 +29,10 @@ def open_run_dir(cfg: Config | None, run_dir: str, resume: bool) -> Config:
         changed = config_changes(cfg, to_dict(saved))
         refused = [k for k in changed if not k.startswith(RESUMABLE_CHANGES)]
         if refused:
-            raise RunError(f"--resume {run_dir}: a resumed run keeps its config; {', '.join(refused)} would change "
-                           f"what it trains (only {', '.join(RESUMABLE_CHANGES)}* may change): train a new run")  # fmt: skip
+            raise RunError(
+                f"--resume {run_dir}: a resumed run keeps its config; {', '.join(refused)} would change "
+                f"what it trains (only {', '.join(RESUMABLE_CHANGES)}* may change): train a new run"
+            )
         dump_toml(cfg, path)
         hosts.say(f"resuming with {', '.join(changed)} changed")
         return cfg
@@ -41,8 +43,10 @@ def open_run_dir(cfg: Config | None, run_dir: str, resume: bool) -> Config:
     if os.path.exists(run_dir) and not os.path.isdir(run_dir):
         raise RunError(f"--out {run_dir} is a file; name a new or empty folder for the run")
     if os.path.isdir(run_dir) and os.listdir(run_dir):  # never write over files that are not a run's
-        raise RunError(f"--out {run_dir} holds files but no jaxlc run ({', '.join(sorted(os.listdir(run_dir))[:3])}"
-                       f"{', ...' if len(os.listdir(run_dir)) > 3 else ''}); name a new or empty folder")  # fmt: skip
+        raise RunError(
+            f"--out {run_dir} holds files but no jaxlc run ({', '.join(sorted(os.listdir(run_dir))[:3])}"
+            f"{', ...' if len(os.listdir(run_dir)) > 3 else ''}); name a new or empty folder"
+        )
     try:
         os.makedirs(run_dir, exist_ok=True)
     except OSError as err:
@@ -58,8 +62,12 @@ RESUMABLE_CHANGES = ("train.checkpoint_every", "train.keep_checkpoints", "eval."
 def config_changes(cfg: Config, saved: dict) -> list[str]:
     """The ``section.key`` names where ``cfg`` differs from ``saved`` (a ``to_dict``, as saved in JSON)."""
     now = to_dict(cfg)
-    changed = [f"{name}.{key}" for name, table in now.items() for key, value in table.items()
-               if saved.get(name, {}).get(key) != value]  # fmt: skip
+    changed = [
+        f"{name}.{key}"
+        for name, table in now.items()
+        for key, value in table.items()
+        if saved.get(name, {}).get(key) != value
+    ]
     return changed + [f"{name}.{key}" for name, table in saved.items() for key in table if key not in now.get(name, {})]
 
 
@@ -70,8 +78,10 @@ def check_unchanged(cfg: Config, saved: dict | None, run_dir: str) -> None:
         return
     refused = [k for k in config_changes(cfg, saved) if not k.startswith(RESUMABLE_CHANGES)]
     if refused:
-        raise RunError(f"--resume {run_dir}: its {CONFIG_FILE} differs from the config its checkpoints were written "
-                       f"with in {', '.join(refused)}; restore those values, or train a new run")  # fmt: skip
+        raise RunError(
+            f"--resume {run_dir}: its {CONFIG_FILE} differs from the config its checkpoints were written "
+            f"with in {', '.join(refused)}; restore those values, or train a new run"
+        )
 
 
 def open_run_dir_everywhere(cfg: Config | None, run_dir: str, resume: bool) -> Config:

@@ -41,14 +41,24 @@ def make_program(cfg: Config, teacher: bool = False) -> Program:
     env = cfg.make_env()
     h, w, k = env.observation_shape
     buffer = replay.ReplayConfig(
-        capacity=r.capacity, num_envs=t.num_envs, obs_height=h, obs_width=w, frame_stack=k,
+        capacity=r.capacity,
+        num_envs=t.num_envs,
+        obs_height=h,
+        obs_width=w,
+        frame_stack=k,
         prioritized=r.mode == "prioritized",
-    )  # fmt: skip
+    )
     agent = dataclasses.replace(cfg.agent_config(), teacher_margin=teacher)
     return Program(
-        env=env, agent=agent, replay=buffer.validate(), batch_size=t.batch_size, mode=r.mode, n_step=r.n_step,
-        updates_per_step=t.updates_per_step, chunk_steps=t.chunk_steps,
-    )  # fmt: skip
+        env=env,
+        agent=agent,
+        replay=buffer.validate(),
+        batch_size=t.batch_size,
+        mode=r.mode,
+        n_step=r.n_step,
+        updates_per_step=t.updates_per_step,
+        chunk_steps=t.chunk_steps,
+    )
 
 
 # The config sections whose values are traced (one per member): an arm may change them.
@@ -83,8 +93,10 @@ def arm_config(cfg: Config, variant: Variant) -> Config:
     for text in variant.overrides:
         section, key, _ = parse_override(text)
         if section not in TRACED_SECTIONS:
-            raise ValueError(f"variant {variant.name!r}: {section}.{key} is not in a traced section "
-                             f"({', '.join(TRACED_SECTIONS)}); it cannot differ between the members of one program")  # fmt: skip
+            raise ValueError(
+                f"variant {variant.name!r}: {section}.{key} is not in a traced section "
+                f"({', '.join(TRACED_SECTIONS)}); it cannot differ between the members of one program"
+            )
     return apply_overrides(cfg, variant.overrides) if variant.overrides else cfg
 
 
@@ -106,12 +118,16 @@ def member_hyper(cfg: Config, method: str, demo_set=None, variant: Variant | Non
     if method != "d3qn_dagger" and not v.sets("hyper.teacher_margin_weight"):
         d3qn_hyper = d3qn_hyper.replace(teacher_margin_weight=f(0.0))
     return MemberHyper(
-        d3qn=d3qn_hyper, demo_share=f(pick(v.demo_share, share)),
+        d3qn=d3qn_hyper,
+        demo_share=f(pick(v.demo_share, share)),
         pool_share=jnp.asarray(pick(v.pool_share, r.mode == "uniform"), jnp.bool_),
-        demo_limit=jnp.asarray(demo_limit, jnp.int32), alpha=f(pick(v.alpha, r.alpha)), beta=f(pick(v.beta, r.beta)),
-        eps_agent=f(r.eps_agent), eps_demo=f(r.eps_demo),
+        demo_limit=jnp.asarray(demo_limit, jnp.int32),
+        alpha=f(pick(v.alpha, r.alpha)),
+        beta=f(pick(v.beta, r.beta)),
+        eps_agent=f(r.eps_agent),
+        eps_demo=f(r.eps_demo),
         teacher=arm_cfg.teacher_params(),
-    )  # fmt: skip
+    )
 
 
 def member_key(seed: int) -> jax.Array:
@@ -125,8 +141,15 @@ def init_members(keys: jax.Array, env_params: EnvParams, demos: replay.DemoStore
 
 
 @functools.partial(jax.jit, static_argnames=("program", "learn", "num_steps"), donate_argnums=0)
-def run_members(state: MemberState, hyper: MemberHyper, env_params: EnvParams, demos: replay.DemoStore,
-                program: Program, learn: bool, num_steps: int) -> tuple[MemberState, StepLog]:  # fmt: skip
+def run_members(
+    state: MemberState,
+    hyper: MemberHyper,
+    env_params: EnvParams,
+    demos: replay.DemoStore,
+    program: Program,
+    learn: bool,
+    num_steps: int,
+) -> tuple[MemberState, StepLog]:
     """``num_steps`` vector steps of every member; the input state's buffers are donated.
     Module-level, so every sweep of one Program shares the compiled program."""
     return jax.vmap(lambda s, h: train_chunk(s, h, env_params, demos, program, learn, num_steps))(state, hyper)
@@ -199,5 +222,12 @@ def build_sweep(cfg: Config, demo_set=None, variants: list[Variant] | None = Non
     if shard is not None:
         hyper = jax.device_put(hyper, shard)
         demos, env_params = jax.device_put((demos, env_params), replicated)
-    return Sweep(cfg=cfg, program=program, members=members, hyper=hyper, demos=demos, env_params=env_params,
-                 member_sharding=shard)  # fmt: skip
+    return Sweep(
+        cfg=cfg,
+        program=program,
+        members=members,
+        hyper=hyper,
+        demos=demos,
+        env_params=env_params,
+        member_sharding=shard,
+    )

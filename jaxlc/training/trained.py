@@ -41,8 +41,10 @@ def load_bc(bc_dir: str, cfg: Config, demos):
     try:
         return load_params(bc_dir, _bc_like(cfg, demos))
     except Exception as err:  # noqa: BLE001 - orbax raises many kinds for a mismatch or damage
-        raise RunError(f"{bc_dir} does not read back into this config's BC networks ({type(err).__name__}: "
-                       f"{str(err)[:160]}); was the run's {CONFIG_FILE} edited?") from None  # fmt: skip
+        raise RunError(
+            f"{bc_dir} does not read back into this config's BC networks ({type(err).__name__}: "
+            f"{str(err)[:160]}); was the run's {CONFIG_FILE} edited?"
+        ) from None
 
 
 def _bc_like(cfg: Config, demos):
@@ -73,7 +75,9 @@ def load_trained(run_dir: str) -> TrainedRun:
         raise RunError(f"{run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
     cfg = load_config(path)
     demos_path = os.path.join(run_dir, "demos.npz")
-    demos = demo_format.load(demos_path, cfg.make_env().config, cfg.env_params()) if os.path.exists(demos_path) else None  # fmt: skip
+    demos = (
+        demo_format.load(demos_path, cfg.make_env().config, cfg.env_params()) if os.path.exists(demos_path) else None
+    )
     rl_params, members, rows = None, [], []
     if cfg.rl_methods:
         sweep = build_sweep(cfg, demos, saved_arms(run_dir))
@@ -88,8 +92,10 @@ def load_trained(run_dir: str) -> TrainedRun:
             raise RunError(f"{run_dir}: no readable checkpoint in {ckpts.directory}")
         step, state, _ = restored
         if step < cfg.num_chunks:
-            print(f"warning: the newest checkpoint is chunk {step} of {cfg.num_chunks}: the run did not finish; "
-                  f"evaluating it as it stands (resume it with jaxlc train --resume {run_dir})")  # fmt: skip
+            print(
+                f"warning: the newest checkpoint is chunk {step} of {cfg.num_chunks}: the run did not finish; "
+                f"evaluating it as it stands (resume it with jaxlc train --resume {run_dir})"
+            )
         rl_params, members = state.agent.params, sweep.members
         csv_path = os.path.join(run_dir, "train_metrics.csv")
         rows = read_csv(csv_path) if os.path.exists(csv_path) else []

@@ -41,9 +41,20 @@ def main():
             discrete_equal &= bool(np.max(np.abs(x.astype(int) - y.astype(int)), initial=0) <= 1)
         else:
             discrete_equal &= bool(np.array_equal(x, y))
-    print(json.dumps({"devices": jax.device_count(), "sharded_num_devices": n_sharded, "single_num_devices": n_single,
-                      "sharded_on": dev_sharded, "single_on": dev_single, "floats_close": floats_close,
-                      "discrete_equal": discrete_equal, "max_float_diff": worst}))
+    print(
+        json.dumps(
+            {
+                "devices": jax.device_count(),
+                "sharded_num_devices": n_sharded,
+                "single_num_devices": n_single,
+                "sharded_on": dev_sharded,
+                "single_on": dev_single,
+                "floats_close": floats_close,
+                "discrete_equal": discrete_equal,
+                "max_float_diff": worst,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":
