@@ -41,3 +41,17 @@ def test_suite_rejects_unknown_sections():
 
     with pytest.raises(SystemExit):
         suite.main(["--quick", "--only", "env,warp"])
+
+
+def test_floor_counts_the_updates_flops_and_the_runs_stages(tmp_path):
+    from benchmarks import floor
+    from jaxlc.config import load_config
+
+    cfg = load_config("smoke")
+    r = floor.floor(cfg, repeats=1, matmul_n=64)
+    assert r["flops_per_update"] > r["flops_per_act_step"] > 0
+    assert r["member_updates"] == cfg.num_updates * len(cfg.rl_methods) * len(cfg.seeds)
+    assert r["floor_s"] == r["member_updates"] * r["flops_per_update"] / r["matmul_flops_per_s"]
+    (tmp_path / "eval.json").write_text(json.dumps({"timings_s": {"demonstrations": 1.0, "evaluation": 3.0}}))
+    text = floor.markdown("smoke", r, floor.run_stages(str(tmp_path)))
+    assert "| evaluation | 3.0 | 75 % |" in text and "floor:" in text

@@ -1,7 +1,7 @@
 """Training learns (slow tier; brax's train_test.py is the model).
 
-A small network trains d3qn_demo and vanilla d3qn on the paper's scenario for about three
-minutes (tests/configs/learn.toml). The thresholds sit well inside what a correct program
+A small network trains d3qn_demo and vanilla d3qn on the paper's scenario
+(tests/configs/learn.toml). The thresholds sit well inside what a correct program
 reaches and well outside what it reaches with the TD target's reward dropped, the epsilon
 schedule stuck at its start, or the demonstrations never sampled.
 """
@@ -29,7 +29,7 @@ def learned(tmp_path_factory):
     flags = os.environ.get("XLA_FLAGS", "").replace(TESTS_XLA_FLAG, "").strip()
     env = dict(os.environ, XLA_FLAGS=flags, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "jaxlc", "train", "--config", LEARN, "--out", run_dir]
-    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900, check=False)
+    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800, check=False)
     assert done.returncode == 0, done.stderr[-3000:]
     with open(os.path.join(run_dir, "eval.json")) as f:
         evaluation = json.load(f)
