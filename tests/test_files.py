@@ -3,6 +3,7 @@
 import errno
 import logging
 import os
+import shutil
 
 import pytest
 
@@ -42,8 +43,12 @@ def test_a_write_into_a_full_disk_keeps_the_old_file_and_names_the_path(tmp_path
     assert path.read_text() == "old" and os.listdir(tmp_path) == ["eval.json"]  # no temporary file left
 
 
-def test_free_bytes_measures_the_nearest_existing_parent(tmp_path):
-    assert free_bytes(tmp_path / "not" / "yet" / "made") == free_bytes(tmp_path) > 0
+def test_free_bytes_measures_the_nearest_existing_parent(tmp_path, monkeypatch):
+    asked = []
+    real = shutil.disk_usage
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: asked.append(path) or real(path))
+    assert free_bytes(tmp_path / "not" / "yet" / "made") > 0
+    assert asked == [str(tmp_path)]  # the folder that exists, not a missing one
 
 
 def test_check_disk_refuses_without_room_for_the_first_checkpoint_and_warns_short_of_all(tmp_path):

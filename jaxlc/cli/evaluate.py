@@ -109,11 +109,12 @@ def evaluate_policy_file(args: argparse.Namespace) -> int:
         raise CliError("--split and --eval-seed: give one of them")
     from jaxlc.evaluation.heldout import SPLITS
 
-    split = args.split or ("custom" if args.eval_seed is not None else loaded.cfg.eval.split)
-    if split == "custom" and args.eval_seed is not None:
-        eval_seed = args.eval_seed
+    if args.eval_seed is not None:
+        split, eval_seed = "custom", args.eval_seed
+    elif args.split is not None:
+        split, eval_seed = args.split, SPLITS[args.split]
     else:
-        eval_seed = SPLITS.get(split, loaded.cfg.eval.scenario_seed)
+        split, eval_seed = loaded.cfg.eval.split, loaded.cfg.eval.scenario_seed
     margin = loaded.change_margin if args.change_margin is None else args.change_margin
     t0 = time.time()
     print(

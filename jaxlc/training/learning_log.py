@@ -14,20 +14,19 @@ members), at the member's env steps; a resumed run purges what came after its ch
 
 from __future__ import annotations
 
-import csv
-import io
 import os
 import warnings
 
 import numpy as np
 
-from jaxlc.files import write_text
+from jaxlc.training.metrics import read_rows, write_rows
 
 FILE = "learning_metrics.csv"
 TENSORBOARD_DIR = "tensorboard"
 # Means over a chunk's steps with updates; env_steps_per_s is the member's env steps over the chunk's wall time.
 SCALARS = ("loss", "td_error", "q_mean", "epsilon", "learning_rate", "grad_norm", "env_steps_per_s")
-COLUMNS = ("method", "seed", "chunk", "env_steps", *SCALARS)
+TYPES = {"method": str, "seed": int, "chunk": int, "env_steps": int, **dict.fromkeys(SCALARS, float)}
+COLUMNS = tuple(TYPES)
 
 
 def chunk_rows(logs, members: list[tuple[str, int]], chunk: int, seconds: float) -> list[dict]:
@@ -51,31 +50,12 @@ def chunk_rows(logs, members: list[tuple[str, int]], chunk: int, seconds: float)
 
 
 def write_csv(path: str | os.PathLike, rows: list[dict]) -> None:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k]) for k in COLUMNS})
-    write_text(path, buf.getvalue())
+    write_rows(path, rows, COLUMNS)
 
 
 def read_csv(path: str | os.PathLike) -> list[dict]:
-    """Rows of a learning_metrics.csv with their types; a missing column is an error naming it."""
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
-        if missing:
-            raise ValueError(f"{os.fspath(path)}: missing columns {missing}; expected {list(COLUMNS)}")
-        return [
-            {
-                "method": r["method"],
-                "seed": int(r["seed"]),
-                "chunk": int(r["chunk"]),
-                "env_steps": int(r["env_steps"]),
-                **{k: float(r[k]) for k in SCALARS},
-            }
-            for r in reader
-        ]
+    """Rows of a learning_metrics.csv with their types."""
+    return read_rows(path, TYPES)
 
 
 def tensorboard_available() -> bool:

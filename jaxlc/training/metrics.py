@@ -10,7 +10,19 @@ import numpy as np
 
 from jaxlc.files import write_text
 
-COLUMNS = ("method", "seed", "episode", "return", "lateral_position", "collision", "success", "length", "env_steps")
+# train_metrics.csv's columns and the type each is read back as.
+TYPES = {
+    "method": str,
+    "seed": int,
+    "episode": int,
+    "return": float,
+    "lateral_position": float,
+    "collision": int,
+    "success": int,
+    "length": int,
+    "env_steps": int,
+}
+COLUMNS = tuple(TYPES)
 
 
 def episode_rows(logs, members: list[tuple[str, int]], episodes_so_far: dict[tuple[str, int], int]) -> list[dict]:
@@ -38,38 +50,33 @@ def episode_rows(logs, members: list[tuple[str, int]], episodes_so_far: dict[tup
     return rows
 
 
-def write_csv(path: str | os.PathLike, rows: list[dict]) -> None:
+def write_rows(path: str | os.PathLike, rows: list[dict], columns: tuple[str, ...]) -> None:
+    """A CSV of ``rows`` (floats to 6 significant digits), written atomically."""
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k]) for k in COLUMNS})
+        writer.writerow({k: (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k]) for k in columns})
     write_text(path, buf.getvalue())
 
 
-def read_csv(path: str | os.PathLike) -> list[dict]:
-    """Rows of a train_metrics.csv with their types; a missing column is an error naming it."""
+def read_rows(path: str | os.PathLike, types: dict[str, type]) -> list[dict]:
+    """The rows of a CSV, each column converted by ``types``; a missing column is an error naming it."""
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
-        missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+        missing = [c for c in types if c not in (reader.fieldnames or [])]
         if missing:
-            raise ValueError(f"{os.fspath(path)}: missing columns {missing}; expected {list(COLUMNS)}")
-        rows = []
-        for row in reader:
-            rows.append(
-                {
-                    "method": row["method"],
-                    "seed": int(row["seed"]),
-                    "episode": int(row["episode"]),
-                    "return": float(row["return"]),
-                    "lateral_position": float(row["lateral_position"]),
-                    "collision": int(row["collision"]),
-                    "success": int(row["success"]),
-                    "length": int(row["length"]),
-                    "env_steps": int(row["env_steps"]),
-                }
-            )
-    return rows
+            raise ValueError(f"{os.fspath(path)}: missing columns {missing}; expected {list(types)}")
+        return [{k: kind(row[k]) for k, kind in types.items()} for row in reader]
+
+
+def write_csv(path: str | os.PathLike, rows: list[dict]) -> None:
+    write_rows(path, rows, COLUMNS)
+
+
+def read_csv(path: str | os.PathLike) -> list[dict]:
+    """Rows of a train_metrics.csv with their types."""
+    return read_rows(path, TYPES)
 
 
 def curves(rows: list[dict], method: str, key: str, seeds: list[int], window: int) -> tuple[np.ndarray, np.ndarray]:
