@@ -55,3 +55,27 @@ def test_floor_counts_the_updates_flops_and_the_runs_stages(tmp_path):
     (tmp_path / "eval.json").write_text(json.dumps({"timings_s": {"demonstrations": 1.0, "evaluation": 3.0}}))
     text = floor.markdown("smoke", r, floor.run_stages(str(tmp_path)))
     assert "| evaluation | 3.0 | 75 % |" in text and "floor:" in text
+
+
+def test_gpu_benchmark_quick_measures_every_section_and_skips_past_its_budget(tmp_path, capsys):
+    from benchmarks import gpu
+
+    assert gpu.main(["--quick", "--out", str(tmp_path), "--budget-s", "3600"]) == 0
+    data = json.loads(next(tmp_path.glob("gpu_*_quick.json")).read_text())
+    assert data["machine"]["device"] and data["quick"]
+    assert [r["size"] for r in data["env"]] == [4] and [r["size"] for r in data["members"]] == [1, 2]
+    for row in [*data["env"], *data["members"], data["paper"]]:
+        assert row["status"] == "ok", row
+        assert row["rate"]["min"] > 0 and row["compile_s"] > 0 and len(row["rate"]["samples"]) >= 3
+    assert data["members"][0]["vs_1_member"] == 1.0
+    paper = data["paper"]
+    assert paper["run_member_updates"] == paper["run_members"] * paper["run_updates_per_member"] > 0
+    assert paper["run_hours"]["min"] <= paper["run_hours"]["median"] <= paper["run_hours"]["max"]
+    out = capsys.readouterr()
+    assert "| paper protocol" in out.out and "would take" in out.out and "paper protocol:" in out.err
+
+    # no time left: every size is recorded as skipped, nothing compiled
+    assert gpu.main(["--quick", "--out", str(tmp_path), "--budget-s", "0"]) == 0
+    data = json.loads(next(tmp_path.glob("gpu_*_quick.json")).read_text())
+    assert {r["status"] for r in [*data["env"], *data["members"], data["paper"]]} == {"skipped"}
+    assert "| skipped |" in capsys.readouterr().out
