@@ -3,6 +3,7 @@
     python -m benchmarks.floor                       # the default config
     python -m benchmarks.floor --config quick --run runs/quick   # and that run's stages
     python -m benchmarks.floor --quick               # tiny sizes (what the tests run)
+    python -m benchmarks.floor --cheaper             # smaller networks / batches, one process
 
 The floor: the FLOPs XLA counts for one jitted update (``cost_analysis`` of the compiled
 program, at the config's batch size and network), times the run's member-updates, divided
@@ -29,7 +30,7 @@ import jax.numpy as jnp
 from benchmarks.env_throughput import RESULTS_DIR, machine_info
 from benchmarks.update_in_scan import random_batch
 from jaxlc.agent import d3qn
-from jaxlc.config import load_config
+from jaxlc.config import apply_overrides, load_config
 from jaxlc.files import write_text
 
 
@@ -104,6 +105,49 @@ def floor(cfg, repeats: int = 5, matmul_n: int = 1024, measure_chunks: int = 0) 
     return result
 
 
+# Cheaper updates than the config's: (name, overrides). Measured in one process, so their
+# member-updates/s compare as ratios; what each does to the results is docs/results.md's.
+CHEAPER = (
+    ("the config's", ()),
+    ("conv 16-32-32, dense 128", ("agent.conv_features=[16, 32, 32]", "agent.hidden=[128]")),
+    ("conv 8-16-32, dense 128", ("agent.conv_features=[8, 16, 32]", "agent.hidden=[128]")),
+    ("batch 16", ("train.batch_size=16",)),
+    (
+        "conv 8-16-32, dense 128, batch 16",
+        ("agent.conv_features=[8, 16, 32]", "agent.hidden=[128]", "train.batch_size=16"),
+    ),
+)
+
+
+def cheaper(cfg, chunks: int, variants=CHEAPER) -> list[dict]:
+    """FLOPs per update and member-updates/s over ``chunks`` chunks (0: not measured) of
+    each variant of ``cfg``."""
+    rows = []
+    for name, overrides in variants:
+        c = apply_overrides(cfg, list(overrides))
+        flops = update_flops(c)["update"]
+        rate = measured_updates_per_s(c, chunks) if chunks else float("nan")
+        rows.append(
+            {"variant": name, "overrides": list(overrides), "flops_per_update": flops, "member_updates_per_s": rate}
+        )
+        print(
+            f"  {name}: {flops / 1e6:,.1f} MFLOP per update, {rate:,.1f} member-updates/s", file=sys.stderr, flush=True
+        )
+    return rows
+
+
+def cheaper_markdown(rows: list[dict], members: int, batch: int) -> str:
+    base = rows[0]["member_updates_per_s"]
+    lines = [
+        f"| update ({members} members, batch {batch} unless named) | MFLOP per update | member-updates/s | vs the config's |",
+        "| --- | ---: | ---: | ---: |",
+    ]
+    for r in rows:
+        rate = r["member_updates_per_s"]
+        lines.append(f"| {r['variant']} | {r['flops_per_update'] / 1e6:,.1f} | {rate:,.1f} | {rate / base:.2f}x |")
+    return "\n".join(lines)
+
+
 def run_stages(run_dir: str) -> dict:
     """The stages of a finished run, in seconds (its eval.json's timings_s)."""
     path = os.path.join(run_dir, "eval.json")
@@ -143,15 +187,21 @@ def markdown(name: str, r: dict, stages: dict | None = None) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.floor", description=__doc__.splitlines()[0])
     p.add_argument("--config", default=None, help="a built-in config or a TOML file (default: default)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override a config value (repeatable)"
+    )
     p.add_argument("--run", default=None, metavar="DIR", help="a finished run: its stages beside the floor")
     p.add_argument(
         "--measure", type=int, default=3, metavar="N", help="time N chunks of the training program (0: skip; default 3)"
     )
     p.add_argument("--quick", action="store_true", help="the smoke config, tiny matmul (figures meaningless)")
+    p.add_argument(
+        "--cheaper", action="store_true", help="also time smaller networks and batches of the config (CHEAPER)"
+    )
     p.add_argument("--out", default=None, help="folder for floor_<backend>.json (default benchmarks/results)")
     args = p.parse_args(argv)
     name = "smoke" if args.quick else (args.config or "default")
-    cfg = load_config(name)
+    cfg = load_config(name, args.set)
     result = floor(
         cfg,
         repeats=2 if args.quick else 5,
@@ -159,8 +209,12 @@ def main(argv: list[str] | None = None) -> int:
         measure_chunks=1 if args.quick and args.measure else args.measure,
     )
     stages = run_stages(args.run) if args.run else None
-    result |= {"config": name, "machine": machine_info(), "stages_s": stages}
+    result |= {"config": name, "overrides": args.set, "machine": machine_info(), "stages_s": stages}
     print(markdown(name, result, stages))
+    if args.cheaper:
+        variants = CHEAPER[:2] if args.quick else CHEAPER
+        result["cheaper"] = cheaper(cfg, max(args.measure, 1), variants)
+        print("\n" + cheaper_markdown(result["cheaper"], result["members"], cfg.train.batch_size))
     tag = result["machine"]["backend"] + ("_quick" if args.quick else "")
     write_text(os.path.join(args.out or RESULTS_DIR, f"floor_{tag}.json"), json.dumps(result, indent=2) + "\n")
     return 0

@@ -172,9 +172,15 @@ class BCSection:
 
     learning_rate: float = 1e-3  # Adam step size
     batch_size: int = 64  # demonstrated decisions per gradient step
-    # Gradient steps per env step of train.env_steps: 0.0625 at batch 64 draws 4 samples per
-    # env step, what d3qn_demo's one update of 32 per vector step of 8 environments draws.
-    steps_per_env_step: float = 0.0625
+    max_steps: int = 7_500  # gradient steps per seed (at most, with held-out episodes)
+    # Fraction of the demonstration episodes held out (spread over the set) to stop on:
+    # training ends when their cross-entropy has not fallen for `patience` checks, and each
+    # seed keeps its network of the lowest. 0: none held out, max_steps steps on every episode
+    # (the default: the speed-noise demonstrations' random speed labels keep the loss high,
+    # and the greedy policy still improves after it stops falling).
+    holdout: float = 0.0
+    check_every: int = 250  # gradient steps between held-out checks (and progress reports)
+    patience: int = 3  # checks without a lower held-out loss before training stops
 
 
 @dataclasses.dataclass(frozen=True)
@@ -221,7 +227,7 @@ DEMONSTRATOR_FIELDS = ("observe_steps", "watch_far_lane", "hesitation", "speed_n
 RENAMED = {
     "hyper.lr_decay_steps": "hyper.lr_decay_fraction, a fraction of the run's updates (1.0: the whole run)",
     "hyper.epsilon_decay_steps": "hyper.epsilon_decay_fraction, a fraction of train.env_steps",
-    "bc.num_steps": "bc.steps_per_env_step: BC's gradient steps are round(steps_per_env_step * train.env_steps)",
+    "bc.num_steps": "bc.max_steps (BC stops earlier when its held-out loss stops falling: bc.holdout, bc.patience)",
 }
 
 
@@ -277,10 +283,9 @@ class Config:
         return D3QNHyper(**{k: jnp.asarray(v, jnp.float32) for k, v in (values | overrides).items()})
 
     def bc_hyper(self, **overrides) -> BCHyper:
-        """[bc] with its steps as a count (``bc_steps``); ``overrides`` replace BCHyper fields."""
-        values = {"learning_rate": self.bc.learning_rate, "batch_size": self.bc.batch_size, "num_steps": self.bc_steps}
-        values |= overrides
-        return BCHyper(jnp.asarray(values["learning_rate"], jnp.float32), values["batch_size"], values["num_steps"])
+        """[bc] as the library's BCHyper; ``overrides`` replace its fields."""
+        values = dataclasses.asdict(self.bc) | overrides
+        return BCHyper(**values | {"learning_rate": jnp.asarray(values["learning_rate"], jnp.float32)})
 
     def demonstrator_params(self) -> ExpertParams:
         """The scripted demonstrator of [demos]: its source, ``DEMONSTRATOR_FIELDS`` (for the
@@ -319,11 +324,6 @@ class Config:
     def num_updates(self) -> int:
         """Gradient updates per D3QN member over the run."""
         return self.vector_steps * self.train.updates_per_step
-
-    @property
-    def bc_steps(self) -> int:
-        """BC's gradient steps per seed: bc.steps_per_env_step of train.env_steps."""
-        return round(self.bc.steps_per_env_step * self.train.env_steps)
 
     @property
     def eval_episodes_per_seed(self) -> int:
@@ -428,13 +428,10 @@ def _validate(cfg: Config) -> None:
     _need(rp.eps_agent > 0 and rp.eps_demo > 0, "replay.eps_agent / eps_demo", "> 0", (rp.eps_agent, rp.eps_demo))
     _need(b.learning_rate > 0, "bc.learning_rate", "> 0", b.learning_rate)
     _need(b.batch_size >= 1, "bc.batch_size", "an integer >= 1", b.batch_size)
-    _need(b.steps_per_env_step > 0, "bc.steps_per_env_step", "> 0", b.steps_per_env_step)
-    _need(
-        cfg.bc_steps >= 1 or "bc" not in r.methods,
-        "bc.steps_per_env_step",
-        f"at least one BC step: round(steps_per_env_step * train.env_steps = {t.env_steps}) >= 1",
-        b.steps_per_env_step,
-    )
+    _need(b.max_steps >= 1, "bc.max_steps", "an integer >= 1", b.max_steps)
+    _need(0 <= b.holdout < 1, "bc.holdout", "a fraction in [0, 1)", b.holdout)
+    _need(b.check_every >= 1, "bc.check_every", "an integer >= 1", b.check_every)
+    _need(b.patience >= 1, "bc.patience", "an integer >= 1", b.patience)
     for name in (f.name for f in dataclasses.fields(TeacherSection)):
         _need(getattr(cfg.teacher, name) >= 0, f"teacher.{name}", ">= 0", getattr(cfg.teacher, name))
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
@@ -513,8 +510,28 @@ def _section(name: str, cls, table: dict) -> Any:
     return cls(**values)
 
 
+def upgrade(data: dict) -> dict:
+    """A config of an earlier version that means the same today: ``bc.steps_per_env_step``
+    (BC trained round(it * train.env_steps) steps on every demonstration) becomes
+    ``bc.max_steps`` of that count with ``bc.holdout = 0`` (and the check settings, unused
+    then, at their defaults), so a run directory written before BC stopped on held-out
+    demonstrations still loads, evaluates and resumes."""
+    bc = data.get("bc")
+    if not isinstance(bc, dict) or "steps_per_env_step" not in bc:
+        return data
+    bc = dict(bc)
+    per_step = _coerce("bc.steps_per_env_step", bc.pop("steps_per_env_step"), 0.0)
+    env_steps = _coerce("train.env_steps", data.get("train", {}).get("env_steps", TrainSection.env_steps), 0)
+    bc.setdefault("max_steps", max(1, round(per_step * env_steps)))
+    bc.setdefault("holdout", 0.0)
+    bc.setdefault("check_every", BCSection.check_every)
+    bc.setdefault("patience", BCSection.patience)
+    return data | {"bc": bc}
+
+
 def from_dict(data: dict) -> Config:
     """A validated Config from a nested dict as TOML gives it."""
+    data = upgrade(data)
     known = set(SECTIONS) | {"scenario"}
     for name in data:
         if name not in known:

@@ -205,7 +205,7 @@ def test_behaviour_cloning_fits_a_small_expert_set(env, params):
     demos = generate_demos(env, params, jax.random.key(7), 3)
     obs, acts = jnp.asarray(demos.observations()), jnp.asarray(demos.actions)
     config = Config().agent_config(conv_features=(8, 16, 16), hidden=(64,))
-    hyper = Config().bc_hyper(learning_rate=1e-3, batch_size=32, num_steps=300)
+    hyper = Config().bc_hyper(learning_rate=1e-3, batch_size=32, max_steps=300)
     params_bc, losses, _ = jax.jit(lambda k: bc.train_bc(k, obs, acts, config, hyper))(jax.random.key(0))
     assert float(losses[-20:].mean()) < 0.5 * float(losses[:20].mean())
     _, acc = jax.jit(lambda p: bc.bc_loss(p, obs, acts, config))(params_bc)

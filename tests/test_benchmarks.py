@@ -55,8 +55,12 @@ def test_floor_counts_the_updates_flops_and_the_runs_stages(tmp_path):
     (tmp_path / "eval.json").write_text(json.dumps({"timings_s": {"demonstrations": 1.0, "evaluation": 3.0}}))
     text = floor.markdown("smoke", r, floor.run_stages(str(tmp_path)))
     assert "| evaluation | 3.0 | 75 % |" in text and "floor:" in text
+    rows = floor.cheaper(cfg, 0, [("the config's", ()), ("batch 2", ("train.batch_size=2",))])
+    assert rows[1]["flops_per_update"] < rows[0]["flops_per_update"] == r["flops_per_update"]
+    assert "| batch 2 |" in floor.cheaper_markdown(rows, r["members"], cfg.train.batch_size)
 
 
+@pytest.mark.slow  # two training programs compiled: over a minute on 2 CPU cores
 def test_gpu_benchmark_quick_measures_every_section_and_skips_past_its_budget(tmp_path, capsys):
     from benchmarks import gpu
 

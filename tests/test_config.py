@@ -27,8 +27,10 @@ from jaxlc.config import (
     field_comments,
     load_config,
     parse_override,
+    to_dict,
 )
 from jaxlc.demos import expert as expert_lib
+from jaxlc.training.rundir import config_changes
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BUILTIN = ["default", "quick", "paper", "smoke"]
@@ -98,19 +100,34 @@ def test_schedules_are_fractions_of_the_run(env_steps):
     assert cfg.num_updates == cfg.num_chunks * cfg.train.chunk_steps * cfg.train.updates_per_step
     assert float(hyper.lr_decay_steps) == cfg.num_updates
     np.testing.assert_allclose(float(hyper.epsilon_decay_steps), env_steps / 12, rtol=1e-6)
-    assert cfg.bc_steps == round(env_steps / 16)
 
 
 def test_schedule_counts_of_earlier_versions_name_their_replacement():
     for key, new in [
         ("hyper.lr_decay_steps=14950", "hyper.lr_decay_fraction"),
         ("hyper.epsilon_decay_steps=10000", "hyper.epsilon_decay_fraction"),
-        ("bc.num_steps=100", "bc.steps_per_env_step"),
+        ("bc.num_steps=100", "bc.max_steps"),
     ]:
         with pytest.raises(ConfigError, match=new):
             load_config(None, [key])
-    with pytest.raises(ConfigError, match="at least one BC step"):
-        load_config(None, ["train.env_steps=600", "bc.steps_per_env_step=1e-4"])
+    for key, field in [
+        ("bc.holdout=1", "bc.holdout"),
+        ("bc.patience=0", "bc.patience"),
+        ("bc.max_steps=0", "bc.max_steps"),
+    ]:
+        with pytest.raises(ConfigError, match=field):
+            load_config(None, [key])
+
+
+def test_a_config_of_an_earlier_version_means_what_it_meant():
+    """bc.steps_per_env_step (BC on every demo for a share of the run) loads as that many
+    steps without held-out episodes, and resuming such a run sees no change."""
+    old = load_config(None, ["train.env_steps=40000", "bc.steps_per_env_step=0.0625"])
+    assert (old.bc.max_steps, old.bc.holdout) == (2500, 0.0)
+    saved = to_dict(old)  # what an earlier version's checkpoint holds
+    saved["bc"] = {"learning_rate": old.bc.learning_rate, "batch_size": old.bc.batch_size, "steps_per_env_step": 0.0625}
+    assert config_changes(old, saved) == []
+    assert config_changes(load_config(None, ["train.env_steps=40000"]), saved) == ["bc.max_steps"]
 
 
 def test_paper_config_has_table_2_values():
@@ -259,8 +276,8 @@ def test_quick_config_is_the_default_with_a_third_of_the_steps():
     quick, default = load_config("quick"), load_config("default")
     assert quick.train.env_steps * 3 == default.train.env_steps and quick.run.name == "quick"
     assert float(quick.hyper_params().epsilon_decay_steps) == float(default.hyper_params().epsilon_decay_steps)
-    assert quick.bc_steps * 3 == default.bc_steps
-    same = lambda c: dataclasses.replace(c, run=default.run, train=default.train, hyper=default.hyper)
+    assert quick.bc.max_steps * 3 == default.bc.max_steps
+    same = lambda c: dataclasses.replace(c, run=default.run, train=default.train, hyper=default.hyper, bc=default.bc)
     assert same(quick) == same(default)
     assert dataclasses.replace(quick.hyper, epsilon_decay_fraction=0) == dataclasses.replace(
         default.hyper, epsilon_decay_fraction=0
@@ -275,7 +292,6 @@ def _fields(cls) -> set[str]:
 AS_COUNTS = {
     "lr_decay_fraction": "lr_decay_steps",
     "epsilon_decay_fraction": "epsilon_decay_steps",
-    "steps_per_env_step": "num_steps",
 }
 
 
@@ -310,11 +326,8 @@ def test_the_library_dataclasses_carry_the_sections_values(name):
         want = value * count[key] if key in count else value
         assert getattr(hyper, AS_COUNTS.get(key, key)) == np.float32(want), key
     bc = cfg.bc_hyper()
-    assert (float(bc.learning_rate), bc.batch_size, bc.num_steps) == (
-        np.float32(cfg.bc.learning_rate),
-        cfg.bc.batch_size,
-        cfg.bc_steps,
-    )
+    for key, value in dataclasses.asdict(cfg.bc).items():
+        assert getattr(bc, key) == (np.float32(value) if key == "learning_rate" else value), key
 
 
 def test_the_factories_are_the_configs():
@@ -324,7 +337,7 @@ def test_the_factories_are_the_configs():
     assert float(Config().hyper_params().gamma) == np.float32(HyperSection.gamma)
     paper = load_config("paper").hyper_params()
     assert load_config("paper").hyper_params(gamma=0.5) == paper.replace(gamma=np.float32(0.5))
-    assert Config().bc_hyper(num_steps=3).num_steps == 3
+    assert Config().bc_hyper(max_steps=3).max_steps == 3
     for cls in (D3QNConfig, D3QNHyper, BCHyper):
         assert not hasattr(cls, "default") and not hasattr(cls, "paper"), cls
     with pytest.raises(TypeError):

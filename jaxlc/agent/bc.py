@@ -1,9 +1,10 @@
 """Behaviour cloning, the paper's imitation-learning baseline.
 
 The same Q-network, its outputs read as logits and trained with cross-entropy on the
-demonstrators' actions; the policy is the argmax. ``train_bc`` is one jittable program
-(minibatches drawn uniformly from the demonstration arrays inside ``lax.scan``), so it
-vmaps over seeds like the rest.
+demonstrators' actions; the policy is the argmax. ``train_steps`` is one jittable
+program (minibatches drawn uniformly from the demonstration arrays inside ``lax.scan``),
+so it vmaps over seeds like the rest; the trainer calls it in chunks and stops when the
+cross-entropy on held-out demonstration episodes (``held_out_loss``) stops falling.
 """
 
 from __future__ import annotations
@@ -18,13 +19,25 @@ from jaxlc.agent.d3qn import D3QNConfig
 
 @struct.dataclass
 class BCHyper:
-    """The run config's [bc] (``jaxlc.config.BCSection``, which gives the steps per env step
-    of the run where this counts them; a test keeps the fields equal). No defaults of its
-    own: ``Config.bc_hyper(**overrides)`` builds it."""
+    """The run config's [bc] (``jaxlc.config.BCSection``; a test keeps the fields equal).
+    No defaults of its own: ``Config.bc_hyper(**overrides)`` builds it."""
 
     learning_rate: jax.Array  # () Adam step size
     batch_size: int = struct.field(pytree_node=False)  # demonstrated decisions per gradient step
-    num_steps: int = struct.field(pytree_node=False)  # gradient steps
+    max_steps: int = struct.field(pytree_node=False)  # gradient steps at most
+    holdout: float = struct.field(pytree_node=False)  # fraction of demo episodes held out (0: run max_steps)
+    check_every: int = struct.field(pytree_node=False)  # gradient steps between held-out checks
+    patience: int = struct.field(pytree_node=False)  # checks without a lower held-out loss before stopping
+
+
+@struct.dataclass
+class BCState:
+    params: dict
+    opt_state: optax.OptState
+
+
+def _optimizer() -> optax.GradientTransformation:
+    return optax.adam(1.0)  # the step size is traced: applied in train_steps
 
 
 def bc_loss(params, obs: jax.Array, actions: jax.Array, config: D3QNConfig):
@@ -34,23 +47,60 @@ def bc_loss(params, obs: jax.Array, actions: jax.Array, config: D3QNConfig):
     return loss, jnp.mean(jnp.argmax(logits, axis=-1) == actions)
 
 
-def train_bc(key: jax.Array, obs: jax.Array, actions: jax.Array, config: D3QNConfig, hyper: BCHyper):
-    """Train from scratch on (N, H, W, K) uint8 observations and (N,) actions.
+def init_bc(key: jax.Array, obs: jax.Array, config: D3QNConfig) -> BCState:
+    """A fresh network for (N, H, W, K) observations, and its Adam state."""
+    params = config.network().init(key, obs[:1])
+    return BCState(params=params, opt_state=_optimizer().init(params))
 
-    Returns (params, per-step losses (num_steps,), per-step accuracies (num_steps,)).
+
+def train_steps(
+    state: BCState,
+    key: jax.Array,
+    obs: jax.Array,
+    actions: jax.Array,
+    config: D3QNConfig,
+    hyper: BCHyper,
+    num_steps: int,
+):
+    """``num_steps`` Adam steps on minibatches of (N, H, W, K) uint8 observations and (N,)
+    actions; returns (state, per-step losses (num_steps,), per-step accuracies (num_steps,))."""
+    tx = _optimizer()
+
+    def step(state, k):
+        idx = jax.random.randint(k, (hyper.batch_size,), 0, obs.shape[0])
+        (loss, acc), grads = jax.value_and_grad(bc_loss, has_aux=True)(state.params, obs[idx], actions[idx], config)
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, jax.tree.map(lambda u: hyper.learning_rate * u, updates))
+        return BCState(params=params, opt_state=opt_state), (loss, acc)
+
+    state, (losses, accs) = jax.lax.scan(step, state, jax.random.split(key, num_steps))
+    return state, losses, accs
+
+
+def held_out_loss(params, obs: jax.Array, actions: jax.Array, config: D3QNConfig, batch: int = 512):
+    """(cross-entropy, accuracy) over all of (M, H, W, K) held-out observations, ``batch`` at a time."""
+    m = obs.shape[0]
+    pad = -m % batch
+    obs = jnp.concatenate([obs, jnp.zeros((pad, *obs.shape[1:]), obs.dtype)])
+    acts = jnp.concatenate([actions, jnp.zeros((pad,), actions.dtype)])
+    valid = jnp.arange(m + pad) < m
+
+    def part(i):
+        sl = lambda x: jax.lax.dynamic_slice_in_dim(x, i * batch, batch)
+        logits = config.network().apply(params, sl(obs))
+        ce = optax.softmax_cross_entropy_with_integer_labels(logits, sl(acts))
+        right = jnp.argmax(logits, axis=-1) == sl(acts)
+        return jnp.sum(jnp.where(sl(valid), ce, 0.0)), jnp.sum(sl(valid) & right)
+
+    ce, right = jax.lax.map(part, jnp.arange((m + pad) // batch))
+    return jnp.sum(ce) / m, jnp.sum(right) / m
+
+
+def train_bc(key: jax.Array, obs: jax.Array, actions: jax.Array, config: D3QNConfig, hyper: BCHyper):
+    """``hyper.max_steps`` steps from scratch, no held-out checks.
+
+    Returns (params, per-step losses (max_steps,), per-step accuracies (max_steps,)).
     """
     k_init, k_run = jax.random.split(key)
-    params = config.network().init(k_init, obs[:1])
-    tx = optax.adam(1.0)  # the step size is traced: applied below
-    opt_state = tx.init(params)
-
-    def step(carry, k):
-        params, opt_state = carry
-        idx = jax.random.randint(k, (hyper.batch_size,), 0, obs.shape[0])
-        (loss, acc), grads = jax.value_and_grad(bc_loss, has_aux=True)(params, obs[idx], actions[idx], config)
-        updates, opt_state = tx.update(grads, opt_state, params)
-        params = optax.apply_updates(params, jax.tree.map(lambda u: hyper.learning_rate * u, updates))
-        return (params, opt_state), (loss, acc)
-
-    (params, _), (losses, accs) = jax.lax.scan(step, (params, opt_state), jax.random.split(k_run, hyper.num_steps))
-    return params, losses, accs
+    state, losses, accs = train_steps(init_bc(k_init, obs, config), k_run, obs, actions, config, hyper, hyper.max_steps)
+    return state.params, losses, accs

@@ -8,6 +8,7 @@ The steps live in their own modules: the run directory (``rundir``), the trainin
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -18,6 +19,7 @@ from jaxlc.config import DEMO_METHODS, Config
 from jaxlc.demos import format as demo_format
 from jaxlc.demos.generate import generate_demos
 from jaxlc.errors import RunError
+from jaxlc.files import write_text
 from jaxlc.training import hosts
 from jaxlc.training.checkpoint import save_params
 from jaxlc.training.loop import train_bc_seeds, train_sweep
@@ -98,12 +100,20 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
         if os.path.exists(bc_dir):
             bc_params = load_bc(bc_dir, cfg, demos)
         else:
-            hosts.say(f"training {len(cfg.seeds)} behaviour-cloning networks ({cfg.bc_steps} steps each)...")
-            bc_params, acc = train_bc_seeds(cfg, demos)
-            save_params(bc_dir, bc_params)
+            b = cfg.bc
+            stop = ", stopping when the held-out loss stops falling" if b.holdout > 0 else ""
             hosts.say(
-                f"behaviour cloning: {cfg.bc_steps} steps x {len(cfg.seeds)} seeds, training accuracy "
-                f"{', '.join(f'{a:.3f}' for a in acc)} ({time.time() - t0:.1f} s)"
+                f"training {len(cfg.seeds)} behaviour-cloning networks (at most {b.max_steps} steps each{stop})..."
+            )
+            bc_params, info = train_bc_seeds(cfg, demos)
+            save_params(bc_dir, bc_params)
+            if hosts.is_primary():
+                write_text(os.path.join(run_dir, "bc_training.json"), json.dumps(info, indent=2) + "\n")
+            held = info["held_out_accuracy"]
+            held = f", held-out accuracy {', '.join(f'{a:.3f}' for a in held)}" if held else ""
+            hosts.say(
+                f"behaviour cloning: {info['steps']} steps x {len(cfg.seeds)} seeds, training accuracy "
+                f"{', '.join(f'{a:.3f}' for a in info['train_accuracy'])}{held} ({time.time() - t0:.1f} s)"
             )
         timings["behaviour cloning"] = time.time() - t0
 

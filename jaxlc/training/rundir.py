@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 
-from jaxlc.config import Config, dump_toml, load_config, to_dict
+from jaxlc.config import Config, dump_toml, load_config, to_dict, upgrade
 from jaxlc.errors import RunError
 from jaxlc.training import hosts
 
@@ -61,7 +61,7 @@ RESUMABLE_CHANGES = ("train.checkpoint_every", "train.keep_checkpoints", "eval."
 
 def config_changes(cfg: Config, saved: dict) -> list[str]:
     """The ``section.key`` names where ``cfg`` differs from ``saved`` (a ``to_dict``, as saved in JSON)."""
-    now = to_dict(cfg)
+    now, saved = to_dict(cfg), upgrade(saved)
     changed = [
         f"{name}.{key}"
         for name, table in now.items()
