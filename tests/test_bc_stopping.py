@@ -60,8 +60,8 @@ def test_the_kept_network_is_the_one_of_the_lowest_held_out_loss(demos):
 
 
 def test_without_held_out_episodes_bc_runs_max_steps(demos):
-    _, info = train_bc_seeds(_cfg("bc.holdout=0", "bc.max_steps=12"), demos)
-    assert (info["steps"], info["stopped_early"], info["held_out_loss"]) == (12, False, None)
+    _, info = train_bc_seeds(_cfg("bc.holdout=0", "bc.max_steps=10"), demos)
+    assert (info["steps"], info["stopped_early"], info["held_out_loss"]) == (10, False, None)
 
 
 def test_one_episode_cannot_be_split_and_the_error_says_what_to_set(demos):

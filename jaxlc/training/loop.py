@@ -71,6 +71,8 @@ def train_bc_seeds(cfg: Config, demos) -> tuple:
     measured; each seed keeps its network of the lowest, and training stops once no seed has
     improved for ``bc.patience`` checks (or at ``bc.max_steps``)."""
     hyper, agent = cfg.bc_hyper(), bc_agent(cfg)
+    # A chunk reads only the step size and batch size: one compiled chunk for any stopping rule.
+    chunk_hyper = hyper.replace(max_steps=0, holdout=0.0, check_every=0, patience=0)
     obs_all, acts_all = demos.observations(), np.asarray(demos.actions, np.int32)
     hold = np.zeros(demos.num_transitions, bool)
     if hyper.holdout > 0:
@@ -91,7 +93,7 @@ def train_bc_seeds(cfg: Config, demos) -> tuple:
     bar = _progress(hyper.max_steps, 0, "step") if hosts.is_primary() else None
     while steps < hyper.max_steps:
         size = min(hyper.check_every, hyper.max_steps - steps)
-        state, _, accs = _bc_chunk(state, k_run, chunk, obs, acts, hyper, agent, size)
+        state, _, accs = _bc_chunk(state, k_run, chunk, obs, acts, chunk_hyper, agent, size)
         accs.block_until_ready()  # the progress bar counts steps done, not dispatched
         steps, chunk = steps + size, chunk + 1
         if held_obs is not None:
