@@ -66,8 +66,8 @@ def held_out_episodes(num_episodes: int, fraction: float) -> np.ndarray:
 
 def train_bc_seeds(cfg: Config, demos) -> tuple:
     """BC networks for every seed, stacked (one vmapped program), and what their training
-    did: ``{"steps", "stopped_early", "train_accuracy", "held_out_loss", "held_out_accuracy"}``
-    (per seed, lists). Every ``bc.check_every`` steps the held-out episodes' cross-entropy is
+    did: ``{"steps", "stopped_early", "train_accuracy", "held_out_loss", "held_out_accuracy",
+    "held_out_transitions"}`` (the accuracies and losses per seed; None without held-out episodes). Every ``bc.check_every`` steps the held-out episodes' cross-entropy is
     measured; each seed keeps its network of the lowest, and training stops once no seed has
     improved for ``bc.patience`` checks (or at ``bc.max_steps``)."""
     hyper, agent = cfg.bc_hyper(), bc_agent(cfg)
@@ -82,13 +82,16 @@ def train_bc_seeds(cfg: Config, demos) -> tuple:
                 f"the run has {demos.num_episodes}; set bc.holdout=0 to train bc.max_steps steps on all of them"
             )
         hold = held_out_episodes(demos.num_episodes, hyper.holdout)[demos.episode_ids]
-    obs, acts = jnp.asarray(obs_all[~hold]), jnp.asarray(acts_all[~hold])
+    held_obs, held_acts = (jnp.asarray(obs_all[hold]), jnp.asarray(acts_all[hold])) if hold.any() else (None, None)
+    if hold.any():
+        obs_all, acts_all = obs_all[~hold], acts_all[~hold]
+    obs, acts = jnp.asarray(obs_all), jnp.asarray(acts_all)
+    del obs_all  # the demonstrations' frames, stacked: the largest array here; keep one copy
     seed_keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), 1) for s in cfg.seeds])
     k_init, k_run = jax.vmap(jax.random.split, out_axes=1)(seed_keys)
     state = _init_bc_members(k_init, obs, agent)
     n = len(cfg.seeds)
     best, best_loss, since = state.params, np.full(n, np.inf), np.zeros(n, int)
-    held_obs, held_acts = (jnp.asarray(obs_all[hold]), jnp.asarray(acts_all[hold])) if hold.any() else (None, None)
     held_acc, steps, chunk = np.full(n, np.nan), 0, 0
     bar = _progress(hyper.max_steps, 0, "step") if hosts.is_primary() else None
     while steps < hyper.max_steps:
