@@ -101,10 +101,9 @@ def run_experiment(cfg: Config | None, run_dir: str, resume: bool = False) -> di
             bc_params = load_bc(bc_dir, cfg, demos)
         else:
             b = cfg.bc
-            stop = ", stopping when the held-out loss stops falling" if b.holdout > 0 else ""
-            hosts.say(
-                f"training {len(cfg.seeds)} behaviour-cloning networks (at most {b.max_steps} steps each{stop})..."
-            )
+            steps = f"at most {b.max_steps} steps each, stopping when the held-out loss stops falling"
+            steps = steps if b.holdout > 0 else f"{b.max_steps} steps each"
+            hosts.say(f"training {len(cfg.seeds)} behaviour-cloning networks ({steps})...")
             bc_params, info = train_bc_seeds(cfg, demos)
             save_params(bc_dir, bc_params)
             if hosts.is_primary():
