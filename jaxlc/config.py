@@ -521,7 +521,8 @@ def upgrade(data: dict) -> dict:
         return data
     bc = dict(bc)
     per_step = _coerce("bc.steps_per_env_step", bc.pop("steps_per_env_step"), 0.0)
-    env_steps = _coerce("train.env_steps", data.get("train", {}).get("env_steps", TrainSection.env_steps), 0)
+    train = data.get("train") if isinstance(data.get("train"), dict) else {}  # from_dict names a bad [train]
+    env_steps = _coerce("train.env_steps", train.get("env_steps", TrainSection.env_steps), 0)
     bc.setdefault("max_steps", max(1, round(per_step * env_steps)))
     bc.setdefault("holdout", 0.0)
     bc.setdefault("check_every", BCSection.check_every)
