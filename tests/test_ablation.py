@@ -266,11 +266,18 @@ def test_a_network_that_leads_with_a_change_keeps_to_its_lane_under_a_larger_mar
     keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in run.members])
     nets = prefer_lane_right(run.rl_params, 5.0)
     lane_0 = ego_start_lateral(study_run)
-    left_lane_0 = {}
+    left_lane_0, alone = {}, {}
     for margin in (0.0, 4.0, 6.0):
         o = ev.evaluate_networks(env, params, agent, nets, keys, cfg.eval_episodes_per_seed, margin)
+        alone[margin] = np.asarray(o.lateral_position[0])
         left_lane_0[margin] = bool(np.any(np.abs(np.asarray(o.lateral_position) - lane_0) > 1.0))
     assert left_lane_0 == {0.0: True, 4.0: True, 6.0: False}
+    # One margin per network in one program (how BC's argmax joins the Q-networks'):
+    # network 0 twice, each copy playing exactly as it does alone under its own margin.
+    twice = jax.tree.map(lambda x: jnp.concatenate([x[:1], x[:1]]), nets)
+    margins = jnp.array([0.0, 6.0])
+    both = ev.evaluate_networks(env, params, agent, twice, keys[jnp.array([0, 0])], cfg.eval_episodes_per_seed, margins)
+    np.testing.assert_allclose(np.asarray(both.lateral_position), np.stack([alone[0.0], alone[6.0]]), atol=1e-5)
     # The collision diagnosis traces the same policy: changes begun at 0, none at 6.
     per_seed, steps = cfg.eval_episodes_per_seed, int(params.max_steps)
     for margin, changes in ((0.0, True), (6.0, False)):

@@ -1,10 +1,12 @@
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxlc import actions
+from jaxlc.evaluation import rollout
 from jaxlc.evaluation.heldout import driving
-from jaxlc.evaluation.policies import POLICIES, always_right_policy, maintain_policy
+from jaxlc.evaluation.policies import POLICIES, always_right_policy, maintain_policy, random_policy
 from jaxlc.evaluation.rollout import SPEED_BIN, SPEED_BINS, episode_outcomes
 
 
@@ -43,3 +45,16 @@ def test_a_braking_ego_is_counted_slow(env, params):
 
 def test_reference_policies_are_registered():
     assert {"maintain", "random", "right", "expert", "human_like"} <= set(POLICIES)
+
+
+def test_the_random_policy_draws_the_same_actions_whatever_the_chunk_length(env, params, monkeypatch):
+    def run(key):  # a fresh jit each time: CHUNK is read when it traces
+        return jax.tree.map(np.asarray, jax.jit(lambda k: episode_outcomes(env, random_policy, k, params, 6))(key))
+
+    for key in (jax.random.key(3), jax.random.PRNGKey(3)):  # typed and raw keys
+        short = run(key)
+        monkeypatch.setattr(rollout, "CHUNK", rollout.KEYS_PER_SPLIT)
+        long = run(key)
+        monkeypatch.undo()
+        assert short.length.max() > rollout.CHUNK  # the keys of a second chunk were drawn
+        chex.assert_trees_all_equal(short, long)

@@ -67,13 +67,14 @@ def evaluate_networks(
 ) -> EpisodeOutcomes:
     """Greedy outcomes of M networks (params stacked on a leading axis), network i on
     ``keys[i]``'s scenarios: fields (M, episodes). One compiled program, shared by
-    every call with the same env, network and episode count; ``change_margin`` is
-    traced, so a sweep over margins compiles once."""
+    every call with the same env, network and episode count; ``change_margin`` (a
+    scalar, or one per network) is traced, so a sweep over margins compiles once."""
 
-    def one(net_params, key):
-        return episode_outcomes(env, greedy_policy(net_params, agent_config, change_margin), key, env_params, episodes)
+    def one(net_params, key, margin):
+        return episode_outcomes(env, greedy_policy(net_params, agent_config, margin), key, env_params, episodes)
 
-    return jax.vmap(one)(stacked_params, keys)
+    margins = jnp.broadcast_to(jnp.asarray(change_margin, jnp.float32), keys.shape[:1])
+    return jax.vmap(one)(stacked_params, keys, margins)
 
 
 @functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes", "rule"))

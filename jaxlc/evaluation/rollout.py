@@ -20,6 +20,10 @@ from jaxlc.sim.params import EnvParams
 # decision count is traced): bins of SPEED_BIN m/s from 0, the last one open above.
 SPEED_BIN = 0.25  # m/s
 SPEED_BINS = 128  # 0 .. 32 m/s
+# Decisions per iteration of the loop that runs until every episode has ended: every
+# environment steps until the longest episode ends, rounded up to a multiple of this.
+CHUNK = 8
+KEYS_PER_SPLIT = 32  # the policy's per-decision keys come from splits of this many (a multiple of CHUNK)
 
 
 @struct.dataclass
@@ -97,18 +101,24 @@ def episode_outcomes(
             "ego_hist": c["ego_hist"] + in_bin.astype(jnp.int32),
         }, None
 
-    # max_steps is traced, so the loop length cannot be static: run chunks of 32
-    # decisions until every episode has ended (truncation guarantees that it does).
+    # max_steps is traced, so the loop length cannot be static: run chunks of CHUNK
+    # decisions until every episode has ended (truncation guarantees that it does). The
+    # decisions' keys are those of 32-decision chunks, whichever CHUNK divides them.
+    per_split = KEYS_PER_SPLIT // CHUNK
+
     def cond(c):
         return ~jnp.all(c[0]["done"])
 
     def chunk(c):
-        carry, k = c
-        k, sub = jax.random.split(k)
-        carry, _ = jax.lax.scan(body, carry, jax.random.split(sub, 32))
-        return carry, k
+        carry, k, sub, i = c
+        fresh = i % per_split == 0
+        k_next, sub_next = jax.random.split(k)
+        k, sub = jnp.where(fresh, k_next, k), jnp.where(fresh, sub_next, sub)
+        keys = jax.lax.dynamic_slice_in_dim(jax.random.split(sub, KEYS_PER_SPLIT), (i % per_split) * CHUNK, CHUNK)
+        carry, _ = jax.lax.scan(body, carry, keys)
+        return carry, k, sub, i + 1
 
-    final, _ = jax.lax.while_loop(cond, chunk, (init, k_run))
+    final, *_ = jax.lax.while_loop(cond, chunk, (init, k_run, k_run, jnp.int32(0)))
     return EpisodeOutcomes(
         success=final["success"],
         collision=final["collision"],

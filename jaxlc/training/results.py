@@ -42,17 +42,26 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
         "change_margin": cfg.eval.change_margin,
         "ci_seeds": ci_seeds_method(len(seeds)),
     }
+    # The Q-networks (with eval.change_margin) and BC's (argmax) in one program when they
+    # share the architecture, else one each: (method, stacked params, keys, margin) groups.
+    groups = []
     if rl_params is not None:
         keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in members])
-        outcomes = ev.evaluate_networks(env, params, agent, rl_params, keys, episodes, cfg.eval.change_margin)
-        outcomes = jax.tree.map(np.asarray, outcomes)
-        for method in arms(members):
-            idx = [i for i, (m, _) in enumerate(members) if m == method]
-            out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
+        groups.append((list(members), rl_params, keys, cfg.eval.change_margin, agent))
     if bc_params is not None:
-        keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
-        outcomes = ev.evaluate_networks(env, params, bc_agent(cfg), bc_params, keys, episodes)
-        out["methods"]["bc"] = ev.summarize(outcomes, seeds)
+        bc_members = [("bc", s) for s in seeds]
+        groups.append((bc_members, bc_params, ev.stack_keys(cfg.eval.scenario_seed, seeds), 0.0, bc_agent(cfg)))
+    if len(groups) == 2 and groups[1][4] == agent and _same_tree(groups[0][1], groups[1][1]):
+        (m0, p0, k0, c0, _), (m1, p1, k1, c1, _) = groups
+        margins = jnp.concatenate([jnp.full(len(m0), c0, jnp.float32), jnp.full(len(m1), c1, jnp.float32)])
+        stacked = jax.tree.map(lambda a, b: jnp.concatenate([jnp.asarray(a), jnp.asarray(b)]), p0, p1)
+        groups = [(m0 + m1, stacked, jnp.concatenate([k0, k1]), margins, agent)]
+    for group_members, nets, keys, margin, group_agent in groups:
+        outcomes = ev.evaluate_networks(env, params, group_agent, nets, keys, episodes, margin)
+        outcomes = jax.tree.map(np.asarray, outcomes)
+        for method in arms(group_members):
+            idx = [i for i, (m, _) in enumerate(group_members) if m == method]
+            out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
     keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
     for name in cfg.eval.baselines:
         out["baselines"][name] = ev.summarize(ev.evaluate_baseline(env, params, name, keys, episodes), seeds)
@@ -74,6 +83,12 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
                 for rule in cfg.eval.ensembles
             }
     return out
+
+
+def _same_tree(a, b) -> bool:
+    """Whether two stacked parameter trees differ only in their leading (network) axis."""
+    shapes = lambda t: jax.tree.map(lambda x: (x.shape[1:], x.dtype), t)
+    return jax.tree.structure(a) == jax.tree.structure(b) and shapes(a) == shapes(b)
 
 
 def demo_summary(demos) -> str:
