@@ -103,7 +103,7 @@ def episode_outcomes(
 
     # max_steps is traced, so the loop length cannot be static: run chunks of CHUNK
     # decisions until every episode has ended (truncation guarantees that it does). The
-    # decisions' keys are those of 32-decision chunks, whichever CHUNK divides them.
+    # decisions' keys come from splits of KEYS_PER_SPLIT, so no random draw depends on CHUNK.
     per_split = KEYS_PER_SPLIT // CHUNK
 
     def cond(c):

@@ -11,6 +11,7 @@ import dataclasses
 import json
 import os
 import time
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -42,25 +43,20 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
         "change_margin": cfg.eval.change_margin,
         "ci_seeds": ci_seeds_method(len(seeds)),
     }
-    # The Q-networks (with eval.change_margin) and BC's (argmax) in one program when they
-    # share the architecture, else one each: (method, stacked params, keys, margin) groups.
     groups = []
     if rl_params is not None:
         keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in members])
-        groups.append((list(members), rl_params, keys, cfg.eval.change_margin, agent))
+        groups.append(_Nets(list(members), rl_params, keys, cfg.eval.change_margin, agent))
     if bc_params is not None:
-        bc_members = [("bc", s) for s in seeds]
-        groups.append((bc_members, bc_params, ev.stack_keys(cfg.eval.scenario_seed, seeds), 0.0, bc_agent(cfg)))
-    if len(groups) == 2 and groups[1][4] == agent and _same_tree(groups[0][1], groups[1][1]):
-        (m0, p0, k0, c0, _), (m1, p1, k1, c1, _) = groups
-        margins = jnp.concatenate([jnp.full(len(m0), c0, jnp.float32), jnp.full(len(m1), c1, jnp.float32)])
-        stacked = jax.tree.map(lambda a, b: jnp.concatenate([jnp.asarray(a), jnp.asarray(b)]), p0, p1)
-        groups = [(m0 + m1, stacked, jnp.concatenate([k0, k1]), margins, agent)]
-    for group_members, nets, keys, margin, group_agent in groups:
-        outcomes = ev.evaluate_networks(env, params, group_agent, nets, keys, episodes, margin)
+        keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
+        groups.append(_Nets([("bc", s) for s in seeds], bc_params, keys, 0.0, bc_agent(cfg)))
+    if len(groups) == 2 and _can_merge(*groups):  # one compiled program for both
+        groups = [_merge(*groups)]
+    for group in groups:
+        outcomes = ev.evaluate_networks(env, params, group.agent, group.params, group.keys, episodes, group.margin)
         outcomes = jax.tree.map(np.asarray, outcomes)
-        for method in arms(group_members):
-            idx = [i for i, (m, _) in enumerate(group_members) if m == method]
+        for method in arms(group.members):
+            idx = [i for i, (m, _) in enumerate(group.members) if m == method]
             out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
     keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
     for name in cfg.eval.baselines:
@@ -85,10 +81,29 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     return out
 
 
-def _same_tree(a, b) -> bool:
-    """Whether two stacked parameter trees differ only in their leading (network) axis."""
+class _Nets(NamedTuple):
+    """Networks evaluated in one call of ``evaluate_networks``."""
+
+    members: list  # (method, seed) per network
+    params: object  # their parameters, stacked on a leading axis
+    keys: jax.Array  # (M, ...) their scenario keys
+    margin: object  # eval.change_margin (Q-networks) or 0.0 (BC's argmax): a scalar or (M,)
+    agent: object  # D3QNConfig of the architecture
+
+
+def _can_merge(a: _Nets, b: _Nets) -> bool:
+    """Whether two groups share the architecture and parameter shapes (BC's and the
+    Q-networks' do, unless agent.twin pairs the latter)."""
     shapes = lambda t: jax.tree.map(lambda x: (x.shape[1:], x.dtype), t)
-    return jax.tree.structure(a) == jax.tree.structure(b) and shapes(a) == shapes(b)
+    same_tree = jax.tree.structure(a.params) == jax.tree.structure(b.params)
+    return a.agent == b.agent and same_tree and shapes(a.params) == shapes(b.params)
+
+
+def _merge(a: _Nets, b: _Nets) -> _Nets:
+    """Both groups as one, each network keeping its own margin."""
+    margins = jnp.concatenate([jnp.full(len(g.members), g.margin, jnp.float32) for g in (a, b)])
+    params = jax.tree.map(lambda x, y: jnp.concatenate([jnp.asarray(x), jnp.asarray(y)]), a.params, b.params)
+    return _Nets(a.members + b.members, params, jnp.concatenate([a.keys, b.keys]), margins, a.agent)
 
 
 def demo_summary(demos) -> str:
