@@ -39,12 +39,8 @@ def test_a_flat_held_out_loss_stops_after_patience_checks_with_the_first_network
     params, info = train_bc_seeds(_cfg("bc.learning_rate=1e-30"), demos)
     assert info["steps"] == 5 * (1 + 2) and info["stopped_early"]
     assert info["held_out_transitions"] == int(np.sum(held_out_episodes(4, 0.1)[demos.episode_ids]))
-    cfg = _cfg()
-    init = jax.vmap(lambda k: bc.init_bc(k, jnp.asarray(demos.observations()[:1]), bc_agent(cfg)).params)(
-        jax.vmap(lambda k: jax.random.split(k)[0])(
-            jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), 1) for s in cfg.seeds])
-        )
-    )
+    # The initial networks: one step of the same zero step size, nothing held out.
+    init, _ = train_bc_seeds(_cfg("bc.learning_rate=1e-30", "bc.holdout=0", "bc.max_steps=1"), demos)
     jax.tree.map(lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-6), params, init)
 
 

@@ -107,15 +107,12 @@ def test_schedule_counts_of_earlier_versions_name_their_replacement():
         ("hyper.lr_decay_steps=14950", "hyper.lr_decay_fraction"),
         ("hyper.epsilon_decay_steps=10000", "hyper.epsilon_decay_fraction"),
         ("bc.num_steps=100", "bc.max_steps"),
-    ]:
-        with pytest.raises(ConfigError, match=new):
-            load_config(None, [key])
-    for key, field in [
+        # and the fields that replaced bc.steps_per_env_step name themselves when out of range
         ("bc.holdout=1", "bc.holdout"),
         ("bc.patience=0", "bc.patience"),
         ("bc.max_steps=0", "bc.max_steps"),
     ]:
-        with pytest.raises(ConfigError, match=field):
+        with pytest.raises(ConfigError, match=new):
             load_config(None, [key])
 
 

@@ -64,6 +64,18 @@ def held_out_episodes(num_episodes: int, fraction: float) -> np.ndarray:
     return (i + 1) * k // num_episodes > i * k // num_episodes
 
 
+def _held_out_transitions(demos, fraction: float) -> np.ndarray:
+    """(N,) bool: the transitions of the held-out episodes (``held_out_episodes``)."""
+    if fraction == 0:
+        return np.zeros(demos.num_transitions, bool)
+    if demos.num_episodes < 2:
+        raise RunError(
+            f"bc.holdout = {fraction} needs at least 2 demonstration episodes to hold some out, "
+            f"the run has {demos.num_episodes}; set bc.holdout=0 to train bc.max_steps steps on all of them"
+        )
+    return held_out_episodes(demos.num_episodes, fraction)[demos.episode_ids]
+
+
 def train_bc_seeds(cfg: Config, demos) -> tuple:
     """BC networks for every seed, stacked (one vmapped program), and what their training
     did: ``{"steps", "stopped_early", "train_accuracy", "held_out_loss", "held_out_accuracy",
@@ -73,17 +85,10 @@ def train_bc_seeds(cfg: Config, demos) -> tuple:
     hyper, agent = cfg.bc_hyper(), bc_agent(cfg)
     # A chunk reads only the step size and batch size: one compiled chunk for any stopping rule.
     chunk_hyper = hyper.replace(max_steps=0, holdout=0.0, check_every=0, patience=0)
+    hold = _held_out_transitions(demos, hyper.holdout)
     obs_all, acts_all = demos.observations(), np.asarray(demos.actions, np.int32)
-    hold = np.zeros(demos.num_transitions, bool)
-    if hyper.holdout > 0:
-        if demos.num_episodes < 2:
-            raise RunError(
-                f"bc.holdout = {hyper.holdout} needs at least 2 demonstration episodes to hold some out, "
-                f"the run has {demos.num_episodes}; set bc.holdout=0 to train bc.max_steps steps on all of them"
-            )
-        hold = held_out_episodes(demos.num_episodes, hyper.holdout)[demos.episode_ids]
     held_obs, held_acts = (jnp.asarray(obs_all[hold]), jnp.asarray(acts_all[hold])) if hold.any() else (None, None)
-    if hold.any():
+    if hold.any():  # a copy only when some are held out
         obs_all, acts_all = obs_all[~hold], acts_all[~hold]
     obs, acts = jnp.asarray(obs_all), jnp.asarray(acts_all)
     del obs_all  # the demonstrations' frames, stacked: the largest array here; keep one copy

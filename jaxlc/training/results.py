@@ -50,7 +50,7 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     if bc_params is not None:
         keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
         groups.append(_Nets([("bc", s) for s in seeds], bc_params, keys, 0.0, bc_agent(cfg)))
-    if len(groups) == 2 and _can_merge(*groups):  # one compiled program for both
+    if len(groups) == 2 and groups[0].agent == groups[1].agent:  # one architecture (no agent.twin): one program
         groups = [_merge(*groups)]
     for group in groups:
         outcomes = ev.evaluate_networks(env, params, group.agent, group.params, group.keys, episodes, group.margin)
@@ -89,14 +89,6 @@ class _Nets(NamedTuple):
     keys: jax.Array  # (M, ...) their scenario keys
     margin: object  # eval.change_margin (Q-networks) or 0.0 (BC's argmax): a scalar or (M,)
     agent: object  # D3QNConfig of the architecture
-
-
-def _can_merge(a: _Nets, b: _Nets) -> bool:
-    """Whether two groups share the architecture and parameter shapes (BC's and the
-    Q-networks' do, unless agent.twin pairs the latter)."""
-    shapes = lambda t: jax.tree.map(lambda x: (x.shape[1:], x.dtype), t)
-    same_tree = jax.tree.structure(a.params) == jax.tree.structure(b.params)
-    return a.agent == b.agent and same_tree and shapes(a.params) == shapes(b.params)
 
 
 def _merge(a: _Nets, b: _Nets) -> _Nets:
