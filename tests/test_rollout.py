@@ -56,5 +56,5 @@ def test_the_random_policy_draws_the_same_actions_whatever_the_chunk_length(env,
         monkeypatch.setattr(rollout, "CHUNK", rollout.KEYS_PER_SPLIT)
         long = run(key)
         monkeypatch.undo()
-        assert short.length.max() > rollout.CHUNK  # the keys of a second chunk were drawn
+        assert short.length.max() > rollout.KEYS_PER_SPLIT  # keys from a second chunk and a second split were drawn
         chex.assert_trees_all_equal(short, long)
