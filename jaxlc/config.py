@@ -116,8 +116,8 @@ class TrainSection:
 class AgentSection:
     """The Q-network and its update (static: a change recompiles)."""
 
-    conv_features: tuple[int, ...] = (16, 32, 64)  # channels of the stride-2 3x3 convolutions
-    hidden: tuple[int, ...] = (256, 128)  # units of the dense layers after them
+    conv_features: tuple[int, ...] = (8, 16, 32)  # channels of the stride-2 3x3 convs (paper: 16, 32, 64)
+    hidden: tuple[int, ...] = (128,)  # units of the dense layers after them (paper: 256, 128)
     dueling: bool = True  # value and advantage streams
     conv_impl: str = "auto"  # "xla", "im2col" or "auto" (the faster on this backend)
     loss: str = "squared"  # TD loss: "squared" or "huber"
