@@ -47,14 +47,28 @@ def test_reference_policies_are_registered():
     assert {"maintain", "random", "right", "expert", "human_like"} <= set(POLICIES)
 
 
-def test_the_random_policy_draws_the_same_actions_whatever_the_chunk_length(env, params, monkeypatch):
-    def run(key):  # a fresh jit each time: CHUNK is read when it traces
-        return jax.tree.map(np.asarray, jax.jit(lambda k: episode_outcomes(env, random_policy, k, params, 6))(key))
+def test_every_episode_plays_out_the_same_whatever_the_slots_and_chunk_length(env, params, monkeypatch):
+    """Fewer environments than episodes (each playing episodes in turn) and another CHUNK give
+    every episode the same scenario and, for a stochastic policy, the same draws."""
+
+    def run(key, slots):  # a fresh jit each time: CHUNK is read when it traces
+        go = jax.jit(lambda k: episode_outcomes(env, random_policy, k, params, 6, slots))
+        return jax.tree.map(np.asarray, go(key))
 
     for key in (jax.random.key(3), jax.random.PRNGKey(3)):  # typed and raw keys
-        short = run(key)
+        one_each = run(key, None)
+        assert one_each.length.max() > rollout.KEYS_PER_SPLIT  # keys from a second split were drawn
         monkeypatch.setattr(rollout, "CHUNK", rollout.KEYS_PER_SPLIT)
-        long = run(key)
+        in_turn = run(key, 4)  # two environments play a second episode, in longer chunks
         monkeypatch.undo()
-        assert short.length.max() > rollout.KEYS_PER_SPLIT  # keys from a second chunk and a second split were drawn
-        chex.assert_trees_all_equal(short, long)
+        chex.assert_trees_all_equal_shapes_and_dtypes(one_each, in_turn)
+        for name in ("success", "collision", "failure", "truncated", "length", "ego_slow", "ego_speed_hist"):
+            np.testing.assert_array_equal(getattr(one_each, name), getattr(in_turn, name), err_msg=name)
+        chex.assert_trees_all_close(one_each, in_turn, atol=1e-5)
+
+
+def test_default_slots_cover_every_episode():
+    assert rollout.default_slots(1) == 1
+    assert 1 <= rollout.default_slots(334) <= 334
+    if jax.default_backend() == "cpu":
+        assert rollout.default_slots(334) == -(-334 // rollout.EPISODES_PER_SLOT)

@@ -1,9 +1,13 @@
-"""Run whole episodes of a policy, one per environment, fully on device.
+"""Run whole episodes of a policy, each exactly once, fully on device.
 
-``episode_outcomes`` plays exactly one episode in each of ``num_episodes`` environments
-(no auto-reset: a finished environment is frozen), so every episode is counted once and
-the outcome is deterministic in the key. Not jitted here; jit at the call site with
-``num_episodes`` and ``policy`` static.
+``episode_outcomes`` plays ``num_episodes`` episodes on ``slots`` environments: each
+environment plays episodes in turn, taking the next unplayed one when its episode ends
+(no auto-reset into random scenes), so every episode is counted once. Episode i starts
+from reset key i and draws the policy's key of its decision d from its own key chain, so
+the outcome of every episode is deterministic in the key, whatever the number of slots
+or CHUNK. Fewer slots than episodes keep the environments busy (one per episode would
+step every environment until the longest episode ends). Not jitted here; jit at the call
+site with ``num_episodes``, ``slots`` and ``policy`` static.
 """
 
 from __future__ import annotations
@@ -42,83 +46,147 @@ class EpisodeOutcomes:
     ego_speed_hist: jax.Array  # (E, SPEED_BINS) int32 decisions per SPEED_BIN-wide bin of the ego's speed
 
 
+def default_slots(num_episodes: int) -> int:
+    """Environments for ``num_episodes`` held-out episodes: on a CPU, whose time is the total
+    of environment steps, one per EPISODES_PER_SLOT episodes (each plays them in turn, and few
+    step idle at the end); on an accelerator, whose time is the number of sequential steps,
+    one per episode. The outcomes are the same either way."""
+    if jax.default_backend() == "cpu":
+        return max(1, -(-num_episodes // EPISODES_PER_SLOT))
+    return num_episodes
+
+
+EPISODES_PER_SLOT = 8  # default_slots on a CPU
+
+
 def episode_outcomes(
-    env: LaneChangeEnv, policy: Policy, key: jax.Array, params: EnvParams, num_episodes: int
+    env: LaneChangeEnv,
+    policy: Policy,
+    key: jax.Array,
+    params: EnvParams,
+    num_episodes: int,
+    slots: int | None = None,
 ) -> EpisodeOutcomes:
-    """One episode per environment, ``params.max_steps`` decisions at most."""
+    """``num_episodes`` episodes of ``params.max_steps`` decisions at most, on ``slots``
+    environments (None: one per episode), fields (num_episodes, ...)."""
+    n = num_episodes
+    s = n if slots is None else max(1, min(int(slots), n))
     k_reset, k_run = jax.random.split(key)
-    obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(k_reset, num_episodes), params)
+    reset_keys = jax.random.split(k_reset, n)
+    reset = jax.vmap(env.reset_env, in_axes=(0, None))
     step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
     act = jax.vmap(policy, in_axes=(0, 0, 0, None))
-    zeros = jnp.zeros(num_episodes)
-    false = jnp.zeros(num_episodes, bool)
+
+    def fresh(num):  # one episode's accumulators, for num slots
+        zeros, false = jnp.zeros(num), jnp.zeros(num, bool)
+        return {
+            "success": false,
+            "collision": false,
+            "failure": false,
+            "truncated": false,
+            "return": zeros,
+            "length": jnp.zeros(num, jnp.int32),
+            "lateral": zeros,
+            "speed_sum": zeros,
+            "traffic_collision": false,
+            "ego_speed_sum": zeros,
+            "ego_slow": jnp.zeros(num, jnp.int32),
+            "ego_hist": jnp.zeros((num, SPEED_BINS), jnp.int32),
+        }
+
+    def decision_keys(chain, sub, ep, d):
+        """Episode ep's keys of its decision d, from its key chain (every episode's chain starts
+        at k_run): a new split of KEYS_PER_SPLIT keys every KEYS_PER_SPLIT decisions, the
+        decision's key one of them, split into the policy's and the step's, each split over
+        the episodes (the draws of one environment per episode stepping in lockstep)."""
+        new = d % KEYS_PER_SPLIT == 0
+        chain_next, sub_next = jax.random.split(chain)
+        chain, sub = jnp.where(new, chain_next, chain), jnp.where(new, sub_next, sub)
+        k_act, k_step = jax.random.split(jax.random.split(sub, KEYS_PER_SPLIT)[d % KEYS_PER_SPLIT])
+        return chain, sub, jax.random.split(k_act, n)[ep], jax.random.split(k_step, n)[ep]
+
+    def body(c, _):
+        live = ~c["done"]
+        ep = jnp.minimum(c["ep"], n - 1)
+        chain, sub, k_act, k_step = jax.vmap(decision_keys)(c["chain"], c["sub"], ep, c["acc"]["length"])
+        action = act(k_act, c["obs"], c["state"], params)
+        obs, state, reward, terminated, truncated, info = step(k_step, c["state"], action, params)
+        a = c["acc"]
+        ego = info["ego_speed"]
+        speed_bin = jnp.clip((ego / SPEED_BIN).astype(jnp.int32), 0, SPEED_BINS - 1)
+        in_bin = (jnp.arange(SPEED_BINS) == speed_bin[:, None]) & live[:, None]  # (S, SPEED_BINS)
+        keep = lambda new, old: jax.tree.map(
+            lambda x, y: jnp.where(live.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), new, old
+        )
+        acc = {
+            "success": a["success"] | (live & info["success"]),
+            "collision": a["collision"] | (live & info["collision"]),
+            "failure": a["failure"] | (live & info["failure"]),
+            "truncated": a["truncated"] | (live & truncated),
+            "return": a["return"] + jnp.where(live, reward, 0.0),
+            "length": a["length"] + live.astype(jnp.int32),
+            "lateral": jnp.where(live, info["lateral_position"], a["lateral"]),
+            "speed_sum": a["speed_sum"] + jnp.where(live, info["traffic_speed"], 0.0),
+            "traffic_collision": a["traffic_collision"] | (live & info["traffic_collision"]),
+            "ego_speed_sum": a["ego_speed_sum"] + jnp.where(live, ego, 0.0),
+            "ego_slow": a["ego_slow"] + (live & (ego < params.traffic_speed_min)).astype(jnp.int32),
+            "ego_hist": a["ego_hist"] + in_bin.astype(jnp.int32),
+        }
+        return {
+            **c,
+            "obs": keep(obs, c["obs"]),
+            "state": keep(state, c["state"]),
+            "chain": keep(chain, c["chain"]),
+            "sub": keep(sub, c["sub"]),
+            "done": c["done"] | terminated | truncated,
+            "acc": acc,
+        }, None
+
+    def refill(c):
+        """Record the episodes that ended and start the next unplayed ones in their slots."""
+        ended = c["done"] & (c["ep"] < n)
+        out = jax.tree.map(lambda o, x: o.at[jnp.where(ended, c["ep"], n)].set(x, mode="drop"), c["out"], c["acc"])
+        nxt = c["next"] + jnp.cumsum(ended) - 1
+        start = ended & (nxt < n)
+        ep = jnp.where(ended, jnp.where(start, nxt, n), c["ep"])
+        obs, state = reset(reset_keys[jnp.minimum(ep, n - 1)], params)
+        begin = lambda new, old: jax.tree.map(
+            lambda x, y: jnp.where(start.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), new, old
+        )
+        return {
+            "obs": begin(obs, c["obs"]),
+            "state": begin(state, c["state"]),
+            "chain": begin(chains, c["chain"]),
+            "sub": begin(chains, c["sub"]),
+            "done": c["done"] & ~start,
+            "ep": ep,
+            "next": c["next"] + ended.sum(),
+            "acc": begin(fresh(s), c["acc"]),
+            "out": out,
+        }
+
+    chains = jnp.broadcast_to(k_run, (s,) + k_run.shape)
+    obs, state = reset(reset_keys[:s], params)
     init = {
         "obs": obs,
         "state": state,
-        "done": false,
-        "success": false,
-        "collision": false,
-        "failure": false,
-        "truncated": false,
-        "return": zeros,
-        "length": jnp.zeros(num_episodes, jnp.int32),
-        "lateral": zeros,
-        "speed_sum": zeros,
-        "traffic_collision": false,
-        "ego_speed_sum": zeros,
-        "ego_slow": jnp.zeros(num_episodes, jnp.int32),
-        "ego_hist": jnp.zeros((num_episodes, SPEED_BINS), jnp.int32),
+        "chain": chains,
+        "sub": chains,
+        "done": jnp.zeros(s, bool),
+        "ep": jnp.arange(s, dtype=jnp.int32),
+        "next": jnp.int32(s),
+        "acc": fresh(s),
+        "out": fresh(n),
     }
 
-    def body(c, k):
-        k_act, k_step = jax.random.split(k)
-        action = act(jax.random.split(k_act, num_episodes), c["obs"], c["state"], params)
-        obs, state, reward, terminated, truncated, info = step(
-            jax.random.split(k_step, num_episodes), c["state"], action, params
-        )
-        live = ~c["done"]
-        ego = info["ego_speed"]
-        speed_bin = jnp.clip((ego / SPEED_BIN).astype(jnp.int32), 0, SPEED_BINS - 1)
-        in_bin = (jnp.arange(SPEED_BINS) == speed_bin[:, None]) & live[:, None]  # (E, SPEED_BINS)
-        keep = lambda new, old: jax.tree.map(
-            lambda n, o: jnp.where(live.reshape((-1,) + (1,) * (n.ndim - 1)), n, o), new, old
-        )
-        return {
-            "obs": keep(obs, c["obs"]),
-            "state": keep(state, c["state"]),
-            "done": c["done"] | terminated | truncated,
-            "success": c["success"] | (live & info["success"]),
-            "collision": c["collision"] | (live & info["collision"]),
-            "failure": c["failure"] | (live & info["failure"]),
-            "truncated": c["truncated"] | (live & truncated),
-            "return": c["return"] + jnp.where(live, reward, 0.0),
-            "length": c["length"] + live.astype(jnp.int32),
-            "lateral": jnp.where(live, info["lateral_position"], c["lateral"]),
-            "speed_sum": c["speed_sum"] + jnp.where(live, info["traffic_speed"], 0.0),
-            "traffic_collision": c["traffic_collision"] | (live & info["traffic_collision"]),
-            "ego_speed_sum": c["ego_speed_sum"] + jnp.where(live, ego, 0.0),
-            "ego_slow": c["ego_slow"] + (live & (ego < params.traffic_speed_min)).astype(jnp.int32),
-            "ego_hist": c["ego_hist"] + in_bin.astype(jnp.int32),
-        }, None
-
     # max_steps is traced, so the loop length cannot be static: run chunks of CHUNK
-    # decisions until every episode has ended (truncation guarantees that it does). The
-    # decisions' keys come from splits of KEYS_PER_SPLIT, so no random draw depends on CHUNK.
-    per_split = KEYS_PER_SPLIT // CHUNK
-
-    def cond(c):
-        return ~jnp.all(c[0]["done"])
-
+    # decisions, then refill the slots whose episodes ended, until every slot is idle
+    # (truncation guarantees that each episode ends).
     def chunk(c):
-        carry, k, sub, i = c
-        fresh = i % per_split == 0
-        k_next, sub_next = jax.random.split(k)
-        k, sub = jnp.where(fresh, k_next, k), jnp.where(fresh, sub_next, sub)
-        keys = jax.lax.dynamic_slice_in_dim(jax.random.split(sub, KEYS_PER_SPLIT), (i % per_split) * CHUNK, CHUNK)
-        carry, _ = jax.lax.scan(body, carry, keys)
-        return carry, k, sub, i + 1
+        c, _ = jax.lax.scan(body, c, None, length=CHUNK)
+        return refill(c)
 
-    final, *_ = jax.lax.while_loop(cond, chunk, (init, k_run, k_run, jnp.int32(0)))
+    final = jax.lax.while_loop(lambda c: ~jnp.all(c["done"]), chunk, init)["out"]
     return EpisodeOutcomes(
         success=final["success"],
         collision=final["collision"],
