@@ -114,10 +114,6 @@ def episode_outcomes(
         a = c["acc"]
         ego = info["ego_speed"]
         speed_bin = jnp.clip((ego / SPEED_BIN).astype(jnp.int32), 0, SPEED_BINS - 1)
-        in_bin = (jnp.arange(SPEED_BINS) == speed_bin[:, None]) & live[:, None]  # (S, SPEED_BINS)
-        keep = lambda new, old: jax.tree.map(
-            lambda x, y: jnp.where(live.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), new, old
-        )
         acc = {
             "success": a["success"] | (live & info["success"]),
             "collision": a["collision"] | (live & info["collision"]),
@@ -130,14 +126,16 @@ def episode_outcomes(
             "traffic_collision": a["traffic_collision"] | (live & info["traffic_collision"]),
             "ego_speed_sum": a["ego_speed_sum"] + jnp.where(live, ego, 0.0),
             "ego_slow": a["ego_slow"] + (live & (ego < params.traffic_speed_min)).astype(jnp.int32),
-            "ego_hist": a["ego_hist"] + in_bin.astype(jnp.int32),
+            "ego_hist": a["ego_hist"].at[jnp.arange(s), speed_bin].add(live.astype(jnp.int32)),
         }
+        # A slot whose episode has ended steps on from where it ended until it is refilled: its
+        # steps are counted nowhere (selecting the old state for it would cost more than them).
         return {
             **c,
-            "obs": keep(obs, c["obs"]),
-            "state": keep(state, c["state"]),
-            "chain": keep(chain, c["chain"]),
-            "sub": keep(sub, c["sub"]),
+            "obs": obs,
+            "state": state,
+            "chain": chain,
+            "sub": sub,
             "done": c["done"] | terminated | truncated,
             "acc": acc,
         }, None
