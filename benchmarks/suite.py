@@ -51,9 +51,10 @@ CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 
 def _config(name: str, quick: bool, overrides: tuple[str, ...] = ()) -> Config:
+    """``name`` (a built-in config or a TOML file) with ``overrides``; with ``quick`` the smoke config."""
     if quick:  # the smoke network and sizes: runs in seconds, measures nothing useful
         return load_config(os.path.join(CONFIGS, "smoke.toml"), list(overrides))
-    return load_config(os.path.join(CONFIGS, f"{name}.toml"), list(overrides))
+    return load_config(name, list(overrides))
 
 
 def _demo_set(cfg: Config):
@@ -98,15 +99,15 @@ def _time_chunks(sweep, state, repeats: int):
     return compile_s, times, state
 
 
-def bench_train(quick: bool, demos) -> dict:
-    """The training program of the default config: one member, and the default sweep."""
+def bench_train(quick: bool, demos, base: str = "default") -> dict:
+    """The training program of the ``base`` config: one member, and a 2-method sweep."""
     rows = []
     settings = [
         ("1 member (d3qn_demo, 1 seed)", ('run.methods=["d3qn_demo"]', "run.seeds=1")),
-        ("default sweep (2 methods x 3 seeds)", ('run.methods=["d3qn_demo", "d3qn"]',)),
+        ("sweep (2 methods x 3 seeds)", ('run.methods=["d3qn_demo", "d3qn"]',)),
     ]
     for label, overrides in settings[:1] if quick else settings:
-        cfg = _config("default", quick, overrides)
+        cfg = _config(base, quick, overrides)
         sweep = build_sweep(cfg, demos)
         compile_s, times, _ = _time_chunks(sweep, sweep.init(), 2 if quick else 5)
         t = cfg.train
@@ -131,10 +132,10 @@ def bench_train(quick: bool, demos) -> dict:
     return {"runs": rows}
 
 
-def bench_scaling(quick: bool, demos, seeds=(1, 2, 4, 8)) -> dict:
+def bench_scaling(quick: bool, demos, seeds=(1, 2, 4, 8), base: str = "default") -> dict:
     rows = []
     for n in seeds[:2] if quick else seeds:
-        cfg = _config("default", quick, ('run.methods=["d3qn_demo"]', f"run.seeds={n}"))
+        cfg = _config(base, quick, ('run.methods=["d3qn_demo"]', f"run.seeds={n}"))
         sweep = build_sweep(cfg, demos)
         compile_s, times, _ = _time_chunks(sweep, sweep.init(), 2 if quick else 3)
         rows.append(
@@ -153,11 +154,11 @@ def bench_scaling(quick: bool, demos, seeds=(1, 2, 4, 8)) -> dict:
     return {"runs": rows}
 
 
-def bench_time_to_result(quick: bool, demos, target: float = 0.8) -> dict:
-    """Train one d3qn_demo seed of the default config; evaluate the greedy policy on held-out
+def bench_time_to_result(quick: bool, demos, target: float = 0.8, base: str = "default") -> dict:
+    """Train one d3qn_demo seed of the ``base`` config; evaluate the greedy policy on held-out
     scenarios every few chunks; wall time (everything: compiling, training, evaluating)
     until the success rate first reaches ``target``."""
-    cfg = _config("default", quick, ('run.methods=["d3qn_demo"]', "run.seeds=1"))
+    cfg = _config(base, quick, ('run.methods=["d3qn_demo"]', "run.seeds=1"))
     episodes, every = (4, 1) if quick else (200, 10)
     sweep = build_sweep(cfg, demos)
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
@@ -197,11 +198,12 @@ def bench_time_to_result(quick: bool, demos, target: float = 0.8) -> dict:
     }
 
 
-def bench_memory(quick: bool) -> dict:
-    """Device memory of the compiled training chunk (no buffers are allocated: shapes only)."""
+def bench_memory(quick: bool, base: str = "default") -> dict:
+    """Device memory of the compiled training chunk of ``base`` and the paper's config (no
+    buffers are allocated: shapes only)."""
     rows = []
-    for name in ("smoke",) if quick else ("default", "paper"):
-        cfg = load_config(os.path.join(CONFIGS, f"{name}.toml"))
+    for name in ("smoke",) if quick else (base, "paper"):
+        cfg = _config(name, quick)
         sweep = build_sweep(cfg, _fake_demos(cfg))
         keys = jnp.stack([jax.random.PRNGKey(s) for _, s in sweep.members])
         state = jax.eval_shape(lambda k, sw=sweep: init_members(k, sw.env_params, sw.demos, sw.program), keys)
@@ -301,7 +303,7 @@ def markdown(results: dict) -> str:
         ]
     if "train" in results:
         lines += [
-            "## Training program (default config)",
+            f"## Training program ({results.get('config', 'default')} config)",
             "",
             "| setting | env steps/s (median) | min | max | member-updates/s (median) | compile s |",
             "| --- | ---: | ---: | ---: | ---: | ---: |",
@@ -332,7 +334,7 @@ def markdown(results: dict) -> str:
                 "## Time to result",
                 "",
                 (
-                    f"d3qn_demo (1 seed, default config) first reached {100 * t['target_success']:.0f} % "
+                    f"d3qn_demo (1 seed, {results.get('config', 'default')} config) first reached {100 * t['target_success']:.0f} % "
                     f"success on {t['eval_episodes']} held-out episodes after {r['wall_s']:.0f} s "
                     f"({r['env_steps']:,} env steps, compiling and evaluations included)."
                 ),
@@ -397,6 +399,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", default=",".join(SECTIONS), help=f"comma-separated sections of {SECTIONS}")
     p.add_argument("--no-peer", action="store_true", help="skip highway-env even if installed")
     p.add_argument("--out", default=None, help="folder for the results (default benchmarks/results)")
+    p.add_argument(
+        "--config",
+        default="default",
+        help="config of the train, scaling, ttr and memory sections (a name or TOML file)",
+    )
     args = p.parse_args(argv)
     only = [s.strip() for s in args.only.split(",") if s.strip()]
     unknown = [s for s in only if s not in SECTIONS]
@@ -404,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"unknown section(s) {unknown}; choose from {SECTIONS}")
     if args.no_peer and "peer" in only:
         only.remove("peer")
-    results = {"machine": machine_info(), "quick": args.quick, "sections": only}
+    results = {"machine": machine_info(), "quick": args.quick, "sections": only, "config": args.config}
     print(
         f"jaxlc benchmark suite on {results['machine']['device']} ({results['machine']['backend']}), "
         f"sections {', '.join(only)}{' (quick)' if args.quick else ''}",
@@ -415,7 +422,7 @@ def main(argv: list[str] | None = None) -> int:
     for section in only:
         t0 = time.perf_counter()
         if section in ("train", "scaling", "ttr") and demos is None:
-            demos = _demo_set(_config("default", args.quick))
+            demos = _demo_set(_config(args.config, args.quick))
         if section == "env":
             results["env"] = bench_env(args.quick)
         elif section == "peer":
@@ -425,13 +432,13 @@ def main(argv: list[str] | None = None) -> int:
         elif section == "update":
             results["update"] = bench_update(args.quick)
         elif section == "train":
-            results["train"] = bench_train(args.quick, demos)
+            results["train"] = bench_train(args.quick, demos, base=args.config)
         elif section == "scaling":
-            results["scaling"] = bench_scaling(args.quick, demos)
+            results["scaling"] = bench_scaling(args.quick, demos, base=args.config)
         elif section == "ttr":
-            results["ttr"] = bench_time_to_result(args.quick, demos)
+            results["ttr"] = bench_time_to_result(args.quick, demos, base=args.config)
         elif section == "memory":
-            results["memory"] = bench_memory(args.quick)
+            results["memory"] = bench_memory(args.quick, base=args.config)
         results.setdefault("seconds", {})[section] = time.perf_counter() - t0
     results["seconds"]["total"] = time.perf_counter() - t_all
     folder = args.out or RESULTS_DIR

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 
 from jaxlc.agent import d3qn
 from jaxlc.agent.networks import resolve_conv_impl
-from jaxlc.config import Config, load_config
+from jaxlc.config import load_config
 
 RESULTS_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 
@@ -44,8 +44,8 @@ def random_batch(key, batch: int, obs_shape=(45, 80, 4)) -> d3qn.Batch:
 
 
 def measure(impl: str, batch: int, updates: int, repeats: int) -> dict:
-    config = Config().agent_config(conv_impl=impl)
-    hyper = load_config("paper").hyper_params()
+    paper = load_config("paper")
+    config, hyper = paper.agent_config(conv_impl=impl), paper.hyper_params()
     state = d3qn.init(jax.random.key(0), config, (45, 80, 4))
     batches = jax.vmap(lambda k: random_batch(k, batch))(jax.random.split(jax.random.key(1), updates))
     one = jax.jit(lambda s, b: d3qn.update(s, b, hyper, config)[0])

@@ -83,3 +83,13 @@ def test_gpu_benchmark_quick_measures_every_section_and_skips_past_its_budget(tm
     data = json.loads(next(tmp_path.glob("gpu_*_quick.json")).read_text())
     assert {r["status"] for r in [*data["env"], *data["members"], data["paper"]]} == {"skipped"}
     assert "| skipped |" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_eval_rollout_quick_times_both_environment_counts(capsys):
+    from benchmarks import eval_rollout
+
+    assert eval_rollout.main(["--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "| greedy Q-network | 8 |" in out and "| maintain | 1 |" in out
+    assert "the same for every environment count: yes" in out
