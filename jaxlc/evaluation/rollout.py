@@ -5,7 +5,7 @@ environment plays episodes in turn, taking the next unplayed one when its episod
 (no auto-reset into random scenes), so every episode is counted once. Episode i starts
 from reset key i and draws the policy's key of its decision d from its own key chain, so
 the outcome of every episode is deterministic in the key, whatever the number of slots
-or CHUNK. Fewer slots than episodes keep the environments busy (one per episode would
+or CHUNK (up to float rounding, which the batch size can change in a network's forward pass). Fewer slots than episodes keep the environments busy (one per episode would
 step every environment until the longest episode ends). Not jitted here; jit at the call
 site with ``num_episodes``, ``slots`` and ``policy`` static.
 """
@@ -50,7 +50,7 @@ def default_slots(num_episodes: int) -> int:
     """Environments for ``num_episodes`` held-out episodes: on a CPU, whose time is the total
     of environment steps, one per EPISODES_PER_SLOT episodes (each plays them in turn, and few
     step idle at the end); on an accelerator, whose time is the number of sequential steps,
-    one per episode. The outcomes are the same either way."""
+    one per episode. Every episode plays the same either way (up to float rounding)."""
     if jax.default_backend() == "cpu":
         return max(1, -(-num_episodes // EPISODES_PER_SLOT))
     return num_episodes
