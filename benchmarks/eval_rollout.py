@@ -62,10 +62,11 @@ def main(argv: list[str] | None = None) -> int:
         source = f"{args.run}, member {trained.members[0]}"
     else:
         cfg = load_config(args.config)
-        env0 = cfg.make_env()
-        net = d3qn.init(jax.random.key(0), cfg.agent_config(), env0.observation_space(env0.default_params).shape).params
+        net = None
         source = f"a fresh network of {args.config or 'default'}"
     env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
+    if net is None:
+        net = d3qn.init(jax.random.key(0), agent, env.observation_space(params).shape).params
     key = ev.eval_key(ev.SPLITS["test"], cfg.run.first_seed)
     policies = {"greedy Q-network": ev.greedy_policy(net, agent), "maintain": maintain_policy}
     slot_counts = sorted({args.episodes, rollout.default_slots(args.episodes)}, reverse=True)

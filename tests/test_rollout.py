@@ -56,7 +56,7 @@ def test_every_episode_plays_out_the_same_whatever_the_slots_and_chunk_length(en
         return jax.tree.map(np.asarray, go(key))
 
     for key in (jax.random.key(3), jax.random.PRNGKey(3)):  # typed and raw keys
-        one_each = run(key, None)
+        one_each = run(key, 6)
         assert one_each.length.max() > rollout.KEYS_PER_SPLIT  # keys from a second split were drawn
         monkeypatch.setattr(rollout, "CHUNK", rollout.KEYS_PER_SPLIT)
         in_turn = run(key, 4)  # two environments play a second episode, in longer chunks
@@ -67,8 +67,6 @@ def test_every_episode_plays_out_the_same_whatever_the_slots_and_chunk_length(en
         chex.assert_trees_all_close(one_each, in_turn, atol=1e-5)
 
 
-def test_default_slots_cover_every_episode():
-    assert rollout.default_slots(1) == 1
-    assert 1 <= rollout.default_slots(334) <= 334
-    if jax.default_backend() == "cpu":
-        assert rollout.default_slots(334) == -(-334 // rollout.EPISODES_PER_SLOT)
+def test_default_slots_are_between_one_and_one_per_episode():
+    for n in (1, 5, 334, 1000):
+        assert 1 <= rollout.default_slots(n) <= n

@@ -18,7 +18,7 @@ from jaxlc.agent import d3qn
 from jaxlc.env import LaneChangeEnv
 from jaxlc.evaluation.decisions import cautious_argmax, ensemble_argmax
 from jaxlc.evaluation.policies import Policy, make_policy
-from jaxlc.evaluation.rollout import SPEED_BIN, EpisodeOutcomes, default_slots, episode_outcomes
+from jaxlc.evaluation.rollout import SPEED_BIN, EpisodeOutcomes, episode_outcomes
 from jaxlc.evaluation.stats import seed_interval, wilson
 from jaxlc.sim.params import EnvParams
 
@@ -71,8 +71,7 @@ def evaluate_networks(
     scalar, or one per network) is traced, so a sweep over margins compiles once."""
 
     def one(net_params, key, margin):
-        policy = greedy_policy(net_params, agent_config, margin)
-        return episode_outcomes(env, policy, key, env_params, episodes, default_slots(episodes))
+        return episode_outcomes(env, greedy_policy(net_params, agent_config, margin), key, env_params, episodes)
 
     margins = jnp.broadcast_to(jnp.asarray(change_margin, jnp.float32), keys.shape[:1])
     return jax.vmap(one)(stacked_params, keys, margins)
@@ -93,14 +92,14 @@ def evaluate_ensemble(
     fields (len(keys), episodes). With a method's S seed networks and their S held-out
     keys it plays exactly the scenarios of ``evaluate_networks`` on them, pooled."""
     policy = ensemble_policy(stacked_params, agent_config, change_margin, rule)
-    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes, default_slots(episodes)))(keys)
+    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
 
 
 @functools.partial(jax.jit, static_argnames=("env", "name", "episodes"))
 def evaluate_baseline(env: LaneChangeEnv, env_params: EnvParams, name: str, keys: jax.Array, episodes: int):
     """A reference policy (maintain, random, expert...) on the same scenarios: (S, episodes)."""
     policy = make_policy(name, env)
-    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes, default_slots(episodes)))(keys)
+    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
 
 
 def summarize(outcomes: EpisodeOutcomes, seeds: list[int], seed_ci: bool = True) -> dict:

@@ -4,10 +4,11 @@
 environment plays episodes in turn, taking the next unplayed one when its episode ends
 (no auto-reset into random scenes), so every episode is counted once. Episode i starts
 from reset key i and draws the policy's key of its decision d from its own key chain, so
-the outcome of every episode is deterministic in the key, whatever the number of slots
-or CHUNK (up to float rounding, which the batch size can change in a network's forward pass). Fewer slots than episodes keep the environments busy (one per episode would
-step every environment until the longest episode ends). Not jitted here; jit at the call
-site with ``num_episodes``, ``slots`` and ``policy`` static.
+the outcome of every episode is deterministic in the key, whatever the number of slots or
+CHUNK (up to float rounding, which the batch size can change in a network's forward pass).
+Fewer slots than episodes keep the environments busy (one per episode would step every
+environment until the longest episode ends). Not jitted here; jit at the call site with
+``num_episodes``, ``slots`` and ``policy`` static.
 """
 
 from __future__ import annotations
@@ -68,9 +69,9 @@ def episode_outcomes(
     slots: int | None = None,
 ) -> EpisodeOutcomes:
     """``num_episodes`` episodes of ``params.max_steps`` decisions at most, on ``slots``
-    environments (None: one per episode), fields (num_episodes, ...)."""
+    environments (None: ``default_slots``), fields (num_episodes, ...)."""
     n = num_episodes
-    s = n if slots is None else max(1, min(int(slots), n))
+    s = max(1, min(int(default_slots(n) if slots is None else slots), n))
     k_reset, k_run = jax.random.split(key)
     reset_keys = jax.random.split(k_reset, n)
     reset = jax.vmap(env.reset_env, in_axes=(0, None))
@@ -140,6 +141,8 @@ def episode_outcomes(
             "acc": acc,
         }, None
 
+    chains = jnp.broadcast_to(k_run, (s,) + k_run.shape)  # every episode's key chain starts at k_run
+
     def refill(c):
         """Record the episodes that ended and start the next unplayed ones in their slots."""
         ended = c["done"] & (c["ep"] < n)
@@ -163,7 +166,6 @@ def episode_outcomes(
             "out": out,
         }
 
-    chains = jnp.broadcast_to(k_run, (s,) + k_run.shape)
     obs, state = reset(reset_keys[:s], params)
     init = {
         "obs": obs,
