@@ -104,6 +104,9 @@ class TrainSection:
     num_envs: int = 8  # environments per sweep member
     env_steps: int = 120_000  # transitions collected per member (all its environments together)
     learning_starts: int = 512  # transitions collected (epsilon-greedy) before the first update
+    # DQfD's pre-training: gradient updates on the demonstrations alone before the first env
+    # step, for every member that samples demos (d3qn_demo, d3qn_dagger); 0: none.
+    pretrain_updates: int = 0
     batch_size: int = 32  # transitions per gradient update
     updates_per_step: int = 1  # gradient updates per vector step (num_envs transitions)
     chunk_steps: int = 50  # vector steps per compiled chunk (one progress / log point)
@@ -274,11 +277,13 @@ class Config:
         values = dataclasses.asdict(self.agent) | {"num_actions": self.make_env().num_actions, "teacher_margin": False}
         return D3QNConfig(**(values | overrides)).validate()
 
-    def hyper_params(self, **overrides: float) -> D3QNHyper:
-        """[hyper] with its schedules as counts: lr decay over updates, epsilon over transitions;
-        ``overrides`` (numbers) replace D3QNHyper fields."""
+    def hyper_params(self, pretrained: bool = False, **overrides: float) -> D3QNHyper:
+        """[hyper] with its schedules as counts: lr decay over updates (a ``pretrained``
+        member's include train.pretrain_updates), epsilon over transitions; ``overrides``
+        (numbers) replace D3QNHyper fields."""
         values = dataclasses.asdict(self.hyper)
-        values["lr_decay_steps"] = values.pop("lr_decay_fraction") * self.num_updates
+        updates = self.num_updates + (self.train.pretrain_updates if pretrained else 0)
+        values["lr_decay_steps"] = values.pop("lr_decay_fraction") * updates
         values["epsilon_decay_steps"] = values.pop("epsilon_decay_fraction") * self.train.env_steps
         return D3QNHyper(**{k: jnp.asarray(v, jnp.float32) for k, v in (values | overrides).items()})
 
@@ -322,7 +327,7 @@ class Config:
 
     @property
     def num_updates(self) -> int:
-        """Gradient updates per D3QN member over the run."""
+        """Gradient updates per D3QN member while it collects data (pre-training not counted)."""
         return self.vector_steps * self.train.updates_per_step
 
     @property
@@ -383,6 +388,7 @@ def _validate(cfg: Config) -> None:
     ):
         _need(getattr(t, name) >= 1, f"train.{name}", "an integer >= 1", getattr(t, name))
     _need(t.learning_starts >= 0, "train.learning_starts", "an integer >= 0", t.learning_starts)
+    _need(t.pretrain_updates >= 0, "train.pretrain_updates", "an integer >= 0", t.pretrain_updates)
     _need(
         t.learning_starts < t.env_steps,
         "train.learning_starts",
@@ -508,6 +514,11 @@ def _section(name: str, cls, table: dict) -> Any:
             raise ConfigError(f"unknown key {name}.{key}; allowed keys of [{name}]: {', '.join(fields)}")
         values[key] = _coerce(f"{name}.{key}", value, getattr(defaults, key))
     return cls(**values)
+
+
+# Fields added since run directories were first written, each with the value that does what a
+# config without it did: a saved config that lacks one is unchanged where the run has that value.
+ADDED_FIELDS = {"train.pretrain_updates": 0}
 
 
 def upgrade(data: dict) -> dict:

@@ -101,8 +101,10 @@ def test_arms_change_only_their_field_and_share_their_start():
     np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.gamma), np.repeat([cfg.hyper.gamma, 0.95], 2), rtol=1e-6)
     lr = np.repeat([cfg.hyper.learning_rate, 1e-3], 2)
     np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.learning_rate), lr, rtol=1e-6)
-    # A schedule's fraction becomes the arm's count of this run (Config.hyper_params).
-    decay = np.repeat([cfg.hyper.lr_decay_fraction * cfg.num_updates, 0.5 * cfg.num_updates], 2)
+    # A schedule's fraction becomes the arm's count of this run (Config.hyper_params; the
+    # arms sample demos, so their step-size decay counts the pre-training updates too).
+    updates = cfg.num_updates + cfg.train.pretrain_updates
+    decay = np.repeat([cfg.hyper.lr_decay_fraction * updates, 0.5 * updates], 2)
     np.testing.assert_allclose(np.asarray(tuning.hyper.d3qn.lr_decay_steps), decay, rtol=1e-6)
     # [teacher] keys change the labelling expert; a teacher weight turns the labels on.
     spec = [["config"], ["hyper.teacher_margin_weight=2", "teacher.min_ttc=4"]]

@@ -127,6 +127,14 @@ def test_a_config_of_an_earlier_version_means_what_it_meant():
     assert config_changes(load_config(None, ["train.env_steps=40000"]), saved) == ["bc.max_steps"]
 
 
+def test_a_run_saved_before_pretraining_existed_resumes_without_it():
+    cfg = load_config(None)
+    saved = to_dict(cfg)
+    del saved["train"]["pretrain_updates"]  # what a checkpoint written before the field holds
+    assert config_changes(cfg, saved) == []
+    assert config_changes(load_config(None, ["train.pretrain_updates=5"]), saved) == ["train.pretrain_updates"]
+
+
 def test_paper_config_has_table_2_values():
     cfg = load_config("paper")
     assert (cfg.train.batch_size, cfg.hyper.learning_rate, cfg.hyper.gamma) == (64, 0.005, 0.9)

@@ -314,7 +314,8 @@ def test_a_full_disk_stops_the_run_with_its_last_checkpoint_and_resume_finishes_
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
     run_dir = str(tmp_path / "nan")
     # Adam steps of size 1e30 overflow the network at once: the loss becomes inf / nan.
-    assert jaxlc(["train", "--config", SMOKE, "--set", "hyper.learning_rate=1e30", "--out", run_dir]) == 3
+    args = ["--set", "hyper.learning_rate=1e30", "--set", "train.pretrain_updates=0"]  # pre-training: test_pretrain.py
+    assert jaxlc(["train", "--config", SMOKE, *args, "--out", run_dir]) == 3
     err = capsys.readouterr().err
     assert "non-finite loss" in err and "seed" in err and "env step" in err
     assert Checkpoints(os.path.join(run_dir, "checkpoints")).steps() == [0]  # the warm-up checkpoint, intact

@@ -138,6 +138,40 @@ def _progress(total: int, initial: int, unit: str = "chunk"):
     return tqdm(total=total, initial=initial, unit=unit, dynamic_ncols=True, file=sys.stdout)
 
 
+def _pretrain(sweep, state):
+    """train.pretrain_updates updates of the demo-sampling members on the demonstrations
+    alone, in pieces of a chunk's updates (progress between them)."""
+    cfg, members = sweep.cfg, sweep.pretrained_members
+    total, piece = cfg.train.pretrain_updates, cfg.train.chunk_steps * cfg.train.updates_per_step
+    hosts.say(f"pre-training {len(members)} members on the demonstrations alone: {total} updates each")
+    bar = _progress(total, 0, unit="update") if hosts.is_primary() else None
+    first = last = None
+    t0 = time.time()
+    for done in range(0, total, piece):
+        state, losses = sweep.pretrain(state, min(piece, total - done))
+        losses = hosts.to_host(losses)
+        bad = ~np.isfinite(losses)
+        if bad.any():
+            row, update = np.argwhere(bad)[0]
+            method, seed = sweep.members[members[row]]
+            raise NonFiniteError(
+                f"non-finite loss for {method} seed {seed} at pre-training update {done + update + 1} of {total}, "
+                "before the first env step (no checkpoint yet)"
+            )
+        first = losses[:, 0] if first is None else first
+        last = losses[:, -1]
+        if bar is not None:
+            bar.set_postfix_str(f"loss {np.mean(last):.3f}", refresh=False)
+            bar.update(losses.shape[1])
+    if bar is not None:
+        bar.close()
+    hosts.say(
+        f"pre-training loss, mean over members: {np.mean(first):.3f} at the first update, {np.mean(last):.3f} "
+        f"at the last ({time.time() - t0:.1f} s)"
+    )
+    return state
+
+
 def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     """Train every D3QN member (of cfg's methods, or of the ablation ``variants``);
     returns (sweep, final state, rows, seconds)."""
@@ -185,6 +219,8 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     )
     if chunk_done == 0 and restored is None:
         t0 = time.time()
+        if sweep.pretrained_members:
+            state = _pretrain(sweep, state)
         if cfg.warmup_steps:
             state, logs = sweep.warmup(state)
             rows += episode_rows(hosts.to_host(logs), members, episodes)

@@ -210,6 +210,21 @@ def train_step(
     return state, log
 
 
+def pretrain(
+    state: MemberState, hyper: MemberHyper, demos: replay.DemoStore, program: Program, num_updates: int
+) -> tuple[MemberState, jax.Array]:
+    """DQfD's pre-training: ``num_updates`` updates before the member's first env step, every
+    batch from the demonstrations (the buffer is still empty, so the sampler draws demos
+    only); returns the state and each update's loss (num_updates,)."""
+
+    def body(s, _):
+        key, k = jax.random.split(s.key)
+        s, metrics = _learn(s.replace(key=key), hyper, program, demos, k)
+        return s, metrics["loss"]
+
+    return jax.lax.scan(body, state, None, length=num_updates)
+
+
 def train_chunk(
     state: MemberState,
     hyper: MemberHyper,

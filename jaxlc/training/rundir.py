@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 
-from jaxlc.config import Config, dump_toml, load_config, to_dict, upgrade
+from jaxlc.config import ADDED_FIELDS, Config, dump_toml, load_config, to_dict, upgrade
 from jaxlc.errors import RunError
 from jaxlc.training import hosts
 
@@ -66,7 +66,7 @@ def config_changes(cfg: Config, saved: dict) -> list[str]:
         f"{name}.{key}"
         for name, table in now.items()
         for key, value in table.items()
-        if saved.get(name, {}).get(key) != value
+        if saved.get(name, {}).get(key, ADDED_FIELDS.get(f"{name}.{key}")) != value
     ]
     return changed + [f"{name}.{key}" for name, table in saved.items() for key in table if key not in now.get(name, {})]
 

@@ -30,8 +30,9 @@ import numpy as np
 from jaxlc import replay
 from jaxlc.config import DEMO_METHODS, Config, apply_overrides, parse_override
 from jaxlc.sim.params import EnvParams
+from jaxlc.training import hosts
 from jaxlc.training.devices import member_shardings
-from jaxlc.training.program import MemberHyper, MemberState, Program, StepLog, init_member, train_chunk
+from jaxlc.training.program import MemberHyper, MemberState, Program, StepLog, init_member, pretrain, train_chunk
 
 
 def make_program(cfg: Config, teacher: bool = False) -> Program:
@@ -113,7 +114,8 @@ def member_hyper(cfg: Config, method: str, demo_set=None, variant: Variant | Non
         demo_limit = int(demo_set.lengths[: v.demo_episodes].sum())
     pick = lambda value, default: default if value is None else value
     arm_cfg = arm_config(cfg, v)
-    d3qn_hyper = arm_cfg.hyper_params()  # the schedules' fractions as counts of this run
+    # The schedules' fractions as counts of this run (a member that samples demos pre-trains).
+    d3qn_hyper = arm_cfg.hyper_params(pretrained=pick(v.demo_share, share) > 0)
     # The teacher's labels are d3qn_dagger's alone, unless an arm gives them a weight itself.
     if method != "d3qn_dagger" and not v.sets("hyper.teacher_margin_weight"):
         d3qn_hyper = d3qn_hyper.replace(teacher_margin_weight=f(0.0))
@@ -155,6 +157,24 @@ def run_members(
     return jax.vmap(lambda s, h: train_chunk(s, h, env_params, demos, program, learn, num_steps))(state, hyper)
 
 
+@functools.partial(jax.jit, static_argnames=("program", "num_updates", "members"), donate_argnums=0)
+def pretrain_members(
+    state: MemberState,
+    hyper: MemberHyper,
+    demos: replay.DemoStore,
+    program: Program,
+    num_updates: int,
+    members: tuple[int, ...],
+) -> tuple[MemberState, jax.Array]:
+    """``num_updates`` pre-training updates (``program.pretrain``) of the stacked members at
+    the indices ``members``, the others unchanged; returns the state and the losses
+    (len(members), num_updates)."""
+    idx = np.asarray(members)
+    pick = lambda tree: jax.tree.map(lambda x: x[idx], tree)
+    trained, losses = jax.vmap(lambda s, h: pretrain(s, h, demos, program, num_updates))(pick(state), pick(hyper))
+    return jax.tree.map(lambda x, y: x.at[idx].set(y), state, trained), losses
+
+
 @dataclasses.dataclass
 class Sweep:
     cfg: Config
@@ -182,6 +202,23 @@ class Sweep:
         # resumed run (and a trained run's evaluation) reuses the compiled programs: jit
         # lowers committed and uncommitted inputs to different programs.
         return jax.device_put(state, self.member_sharding or jax.local_devices()[0])
+
+    @property
+    def pretrained_members(self) -> tuple[int, ...]:
+        """Indices of the members that pre-train (train.pretrain_updates): those that sample demos."""
+        if self.cfg.train.pretrain_updates == 0:
+            return ()
+        return tuple(int(i) for i in np.flatnonzero(hosts.to_host(self.hyper.demo_share) > 0))
+
+    def pretrain(self, state: MemberState, num_updates: int) -> tuple[MemberState, jax.Array]:
+        """``num_updates`` pre-training updates of ``pretrained_members`` on the demonstrations
+        alone; call before the first env step (the buffers must be empty). Returns the state and
+        the losses (len(pretrained_members), num_updates)."""
+        members = self.pretrained_members
+        if not members:
+            raise ValueError("no member pre-trains (train.pretrain_updates = 0, or no member samples demos)")
+        state, losses = pretrain_members(state, self.hyper, self.demos, self.program, num_updates, members)
+        return jax.device_put(state, self.member_sharding or jax.local_devices()[0]), losses
 
     def warmup(self, state: MemberState) -> tuple[MemberState, StepLog]:
         """``cfg.warmup_steps`` vector steps without updates (fills the buffers)."""
