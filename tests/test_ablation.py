@@ -35,7 +35,9 @@ def study_run(tmp_path_factory):
     """demo_episodes 1 vs 3 on the smoke config through the command line (2 arms x 2
     seeds: the smoke run's shapes, so its compiled programs are reused)."""
     run_dir = str(tmp_path_factory.mktemp("ablate") / "episodes")
-    argv = ["ablate", "demo_episodes", "--values", "1,3", "--config", SMOKE, "--out", run_dir]
+    # Without the smoke config's pre-training: its few env steps then end an episode on every seed.
+    argv = ["ablate", "demo_episodes", "--values", "1,3", "--config", SMOKE, "--set", "train.pretrain_updates=0"]
+    argv += ["--out", run_dir]
     assert jaxlc(argv) == 0
     return run_dir
 
