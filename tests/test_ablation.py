@@ -12,7 +12,7 @@ import pytest
 from conftest import ego_start_lateral, prefer_lane_right
 from PIL import Image
 
-from jaxlc.analysis.ablation import parse_arms, parse_values, study_config
+from jaxlc.analysis.ablation import learning_summary, parse_arms, parse_values, study_config
 from jaxlc.analysis.caution import caution_curve
 from jaxlc.analysis.robustness import evaluate_robustness
 from jaxlc.cli import main as jaxlc
@@ -118,6 +118,14 @@ def test_arms_change_only_their_field_and_share_their_start():
         study_config(sampling, "demo_episodes", (1,))
 
 
+def test_the_learning_summary_leaves_out_a_seed_that_finished_no_training_episode():
+    rows = [{"method": "a", "seed": 0, "success": s, "collision": 0.0} for s in (1.0, 0.0, 1.0, 1.0)]
+    summary = learning_summary(rows, ["a", "b"], [0, 1])["a"]
+    assert summary["success_all"] == {"mean": 0.75, "std": 0.0, "per_seed": [0.75]}  # seed 1: no episode
+    assert summary["success_first_quarter"]["per_seed"] == [1.0]
+    assert np.isnan(learning_summary(rows, ["b"], [0, 1])["b"]["collision_all"]["mean"])  # no seed at all
+
+
 @pytest.mark.slow
 def test_study_outputs(study_run):
     result = json.loads(Path(study_run, "ablation.json").read_text())
@@ -138,7 +146,10 @@ def test_study_outputs(study_run):
     assert "| 1 episodes |" in Path(study_run, "report.md").read_text()
     for arm, t in result["training"].items():  # training-episode rates, from the CSV
         rows = [r for r in read_csv(os.path.join(study_run, "train_metrics.csv")) if r["method"] == arm]
-        per_seed = [np.mean([r["success"] for r in rows if r["seed"] == s]) for s in (0, 1)]
+        # A seed that finished no training episode is left out, not counted as 0 %.
+        per_seed = [
+            np.mean([r["success"] for r in rows if r["seed"] == s]) for s in (0, 1) if any(r["seed"] == s for r in rows)
+        ]
         assert t["success_all"]["mean"] == pytest.approx(np.mean(per_seed))
     os.remove(os.path.join(study_run, "report.md"))
     assert jaxlc(["ablate", "--report", study_run]) == 0  # rewritten from the saved results
