@@ -70,9 +70,9 @@ class RunSection:
     name: str = "default"  # the run directory is runs/<name> unless --out names one
     seeds: int = 3  # training seeds per method
     first_seed: int = 0  # seeds are first_seed .. first_seed + seeds - 1
-    # From d3qn_demo, d3qn, bc (the paper's Table 3) and d3qn_dagger: d3qn_demo whose own
-    # transitions the scripted expert labels as they are collected (see [teacher]).
-    methods: tuple[str, ...] = METHODS
+    # From d3qn_demo, d3qn, bc (the paper's Table 3, the default) and d3qn_dagger: d3qn_demo
+    # whose own transitions the scripted expert labels as they are collected (see [teacher]).
+    methods: tuple[str, ...] = PAPER_METHODS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -210,8 +210,9 @@ class EvalSection:
     change_margin: float = 0.0
     # Each Q-network method's seed networks also play as one policy (methods with >= 2 seeds;
     # [] skips): "mean" takes the argmax of their mean Q-values, "unanimous" lets any network
-    # veto a lane change it would not make (jaxlc.evaluation.decisions.ensemble_argmax).
-    ensembles: tuple[str, ...] = ("unanimous", "mean")
+    # veto a lane change it would not make (jaxlc.evaluation.decisions.ensemble_argmax). Each
+    # rule plays every episode with all the seeds' networks.
+    ensembles: tuple[str, ...] = ("mean",)
     # Scenario stream of the held-out episodes, each a fixed seed with one role: "tuning" (9000000,
     # where settings are chosen; the analyses' default), "validation" (8000000), "test" (10000000,
     # reported, never used to choose), or "custom": eval.seed.

@@ -59,6 +59,27 @@ def test_default_toml_is_generated_from_the_defaults():
     assert load_config("default") == load_config(None) == Config()
 
 
+def test_docs_configs_pin_what_earlier_defaults_trained():
+    """docs/configs pin what an earlier default trained, so a later default leaves their results alone."""
+    v3 = load_config(os.path.join(ROOT, "docs", "configs", "default_v3.toml"))
+    assert v3 == apply_overrides(
+        Config(),
+        [
+            'run.name="default-v3"',
+            'run.methods=["d3qn_demo", "d3qn", "bc", "d3qn_dagger"]',
+            'eval.ensembles=["unanimous", "mean"]',
+        ],
+    )
+    for name in ("default_v1", "default_v2"):  # built on v3: four methods, both ensemble rules
+        cfg = load_config(os.path.join(ROOT, "docs", "configs", f"{name}.toml"))
+        assert cfg.run.methods == v3.run.methods and cfg.eval.ensembles == v3.eval.ensembles
+        assert cfg.agent.conv_features == (16, 32, 64) and cfg.agent.hidden == (256, 128)
+    q3 = load_config(os.path.join(ROOT, "docs", "configs", "quick_v3.toml"))
+    quick = load_config("quick")
+    assert quick.train.pretrain_updates > 0 and q3.run.methods == v3.run.methods
+    assert q3.train == dataclasses.replace(quick.train, pretrain_updates=0)  # Q3 had no pre-training
+
+
 @pytest.mark.parametrize("name", BUILTIN)
 def test_a_printed_config_loads_back_to_the_same_config(tmp_path, name):
     cfg = load_config(name, ["train.env_steps=5000", "scenario.traffic_speed_max=12.5"])
