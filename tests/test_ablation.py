@@ -146,10 +146,8 @@ def test_study_outputs(study_run):
     assert "| 1 episodes |" in Path(study_run, "report.md").read_text()
     for arm, t in result["training"].items():  # training-episode rates, from the CSV
         rows = [r for r in read_csv(os.path.join(study_run, "train_metrics.csv")) if r["method"] == arm]
-        # A seed that finished no training episode is left out, not counted as 0 %.
-        per_seed = [
-            np.mean([r["success"] for r in rows if r["seed"] == s]) for s in (0, 1) if any(r["seed"] == s for r in rows)
-        ]
+        seeds = sorted({r["seed"] for r in rows})  # a seed that finished no training episode is left out
+        per_seed = [np.mean([r["success"] for r in rows if r["seed"] == s]) for s in seeds]
         assert t["success_all"]["mean"] == pytest.approx(np.mean(per_seed))
     os.remove(os.path.join(study_run, "report.md"))
     assert jaxlc(["ablate", "--report", study_run]) == 0  # rewritten from the saved results

@@ -60,7 +60,8 @@ def test_default_toml_is_generated_from_the_defaults():
 
 
 def test_docs_configs_pin_what_earlier_defaults_trained():
-    """docs/configs pin what an earlier default trained, so a later default leaves their results alone."""
+    """docs/configs rebuild the earlier defaults from today's: V3 is the default with four methods
+    and both ensemble rules, V1 and V2 build on it, Q3 is quick without pre-training."""
     v3 = load_config(os.path.join(ROOT, "docs", "configs", "default_v3.toml"))
     assert v3 == apply_overrides(
         Config(),
