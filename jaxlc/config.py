@@ -45,7 +45,7 @@ from jaxlc.evaluation.heldout import SPLITS
 from jaxlc.evaluation.policies import POLICIES
 from jaxlc.files import write_text
 from jaxlc.replay import MODES
-from jaxlc.sim.params import EnvConfig, EnvParams
+from jaxlc.sim.params import RANDOMIZABLE, EnvConfig, EnvParams, ScenarioRanges
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -235,7 +235,12 @@ RENAMED = {
 }
 
 
-_SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(EnvParams) if f.name not in ("traffic_idm", "ego_idm"))
+_SCENARIO_FIELDS = tuple(
+    f.name for f in dataclasses.fields(EnvParams) if f.name not in ("traffic_idm", "ego_idm", "randomize")
+)
+_INTEGER_SCENARIO_FIELDS = ("num_vehicles", "max_steps")
+# [env] fields of earlier versions that are traced scenario parameters now ([scenario]).
+MOVED_TO_SCENARIO = ("lane_width", "vehicle_length", "vehicle_width")
 
 SECTIONS = {
     "run": RunSection,
@@ -256,6 +261,7 @@ class Config:
     run: RunSection = RunSection()
     env: EnvConfig = EnvConfig()
     scenario: tuple[tuple[str, float], ...] = ()  # EnvParams overrides, SI units (m, s, m/s)
+    randomize: tuple[tuple[str, tuple[float, float]], ...] = ()  # [scenario.randomize]: ScenarioRanges (low, high)
     demos: DemoSection = DemoSection()
     train: TrainSection = TrainSection()
     agent: AgentSection = AgentSection()
@@ -270,7 +276,7 @@ class Config:
         return LaneChangeEnv(self.env)
 
     def env_params(self) -> EnvParams:
-        return EnvParams.default(**dict(self.scenario))
+        return EnvParams.default(**dict(self.scenario), randomize=ScenarioRanges.none(**dict(self.randomize)))
 
     def agent_config(self, **overrides) -> D3QNConfig:
         """[agent], for the env's actions, without the teacher term (d3qn_dagger's sweep sets
@@ -461,6 +467,8 @@ def _validate(cfg: Config) -> None:
         raise ConfigError(f"[env]: {err}") from None
     for name, _ in cfg.scenario:
         _need(name in _SCENARIO_FIELDS, f"scenario.{name}", f"a field of EnvParams: {_SCENARIO_FIELDS}", name)
+    for name, _ in cfg.randomize:
+        _need(name in RANDOMIZABLE, f"scenario.randomize.{name}", f"one of {', '.join(RANDOMIZABLE)}", name)
     try:
         cfg.env_params().validate(cfg.env)
     except ValueError as err:
@@ -523,11 +531,25 @@ ADDED_FIELDS = {"train.pretrain_updates": 0}
 
 
 def upgrade(data: dict) -> dict:
-    """A config of an earlier version that means the same today: ``bc.steps_per_env_step``
-    (BC trained round(it * train.env_steps) steps on every demonstration) becomes
-    ``bc.max_steps`` of that count with ``bc.holdout = 0`` (and the check settings, unused
-    then, at their defaults), so a run directory written before BC stopped on held-out
-    demonstrations still loads, evaluates and resumes."""
+    """A config of an earlier version that means the same today, so that a run directory
+    written by it still loads, evaluates and resumes:
+
+    * ``env.lane_width``, ``env.vehicle_length`` and ``env.vehicle_width`` are scenario
+      parameters now: a value other than the default moves to [scenario];
+    * ``bc.steps_per_env_step`` (BC trained round(it * train.env_steps) steps on every
+      demonstration) becomes ``bc.max_steps`` of that count with ``bc.holdout = 0`` (and
+      the check settings, unused then, at their defaults)."""
+    env = data.get("env")
+    if isinstance(env, dict) and any(name in env for name in MOVED_TO_SCENARIO):
+        env, scenario = dict(env), data.get("scenario", {})
+        scenario = dict(scenario) if isinstance(scenario, dict) else scenario  # from_dict names a bad one
+        defaults = EnvParams.default()
+        for name in MOVED_TO_SCENARIO:
+            if name in env:
+                value = env.pop(name)
+                if isinstance(scenario, dict) and not math.isclose(value, float(getattr(defaults, name)), rel_tol=1e-6):
+                    scenario.setdefault(name, value)
+        data = data | {"env": env, "scenario": scenario}
     bc = data.get("bc")
     if not isinstance(bc, dict) or "steps_per_env_step" not in bc:
         return data
@@ -550,16 +572,32 @@ def from_dict(data: dict) -> Config:
         if name not in known:
             raise ConfigError(f"unknown section [{name}]; allowed sections: {', '.join(sorted(known))}")
     sections = {name: _section(name, cls, data.get(name, {})) for name, cls in SECTIONS.items()}
-    scenario = data.get("scenario", {})
+    scenario = dict(data.get("scenario", {})) if isinstance(data.get("scenario", {}), dict) else data["scenario"]
     if not isinstance(scenario, dict):
         raise ConfigError(f"[scenario] must be a table, got {scenario!r}")
+    randomize = scenario.pop("randomize", {})
+    if not isinstance(randomize, dict):
+        raise ConfigError(f"[scenario.randomize] must be a table of [low, high] ranges, got {randomize!r}")
+    randomize = dict(randomize)
+    for key in [k for k in scenario if k.startswith("randomize.")]:  # --set scenario.randomize.NAME=[lo, hi]
+        randomize[key.removeprefix("randomize.")] = scenario.pop(key)
     items = []
     for key, value in scenario.items():
         _need(key in _SCENARIO_FIELDS, f"scenario.{key}", f"a field of EnvParams: {', '.join(_SCENARIO_FIELDS)}", key)
         _need(isinstance(value, (int, float)) and not isinstance(value, bool), f"scenario.{key}", "a number", value)
         _need(math.isfinite(value), f"scenario.{key}", "a finite number", value)
+        if key in _INTEGER_SCENARIO_FIELDS:
+            _need(float(value).is_integer(), f"scenario.{key}", "a whole number", value)
         items.append((key, float(value)))
-    return Config(scenario=tuple(sorted(items)), **sections).validate()
+    ranges = []
+    for key, pair in randomize.items():
+        where = f"scenario.randomize.{key}"
+        _need(key in RANDOMIZABLE, where, f"one of {', '.join(RANDOMIZABLE)}", key)
+        number = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+        ok = isinstance(pair, list) and len(pair) == 2 and all(number(x) for x in pair) and pair[0] <= pair[1]
+        _need(ok, where, "[low, high], two finite numbers with low <= high", pair)
+        ranges.append((key, (float(pair[0]), float(pair[1]))))
+    return Config(scenario=tuple(sorted(items)), randomize=tuple(sorted(ranges)), **sections).validate()
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:
@@ -666,6 +704,8 @@ def to_dict(cfg: Config) -> dict:
         for name in SECTIONS
     }
     out["scenario"] = dict(cfg.scenario)
+    if cfg.randomize:
+        out["scenario"]["randomize"] = {k: list(v) for k, v in cfg.randomize}
     return out
 
 
@@ -728,10 +768,17 @@ def dumps_toml(cfg: Config, header: str = HEADER) -> str:
             doc = "EnvParams overrides (jaxlc.sim.params), SI units: m, s, m/s"
         lines += [f"# {line}".rstrip() for line in (doc or "").splitlines()]
         notes = field_comments(cls) if cls is not None else {}
+        randomize = table.pop("randomize", None) if name == "scenario" else None
         for k, v in table.items():
             above, after = notes.get(k, ([], ""))
             lines += [f"# {c}".rstrip() for c in above]
             lines.append(f"{k} = {_toml_value(v)}" + (f"  # {after}" if after else ""))
+        if randomize:
+            lines += [
+                "\n[scenario.randomize]",
+                "# Drawn anew at every reset: [low, high] (jaxlc.sim.params.ScenarioRanges)",
+            ]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in randomize.items()]
     return "\n".join(lines) + "\n"
 
 

@@ -5,6 +5,10 @@
     obs, state = env.reset(key, params)
     obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
 
+``params`` describe the scenarios: each reset draws the episode's own from them
+(``EnvParams.randomize``; by default it is ``params`` itself) and keeps it in
+``state.scenario``, which every later step of the episode simulates.
+
 ``step`` resets finished episodes itself; ``info["final_observation"]`` keeps the
 observation the episode ended on, and every other ``info`` entry describes the step
 that was taken (before the reset). While an episode goes on it equals the returned
@@ -50,7 +54,7 @@ from jaxlc.framestack import push_frame, push_or_restart, repeat_frame
 from jaxlc.render import render_bev, render_rgb
 from jaxlc.sim.dynamics import apply_ego_action, integrate_decision, traffic_collisions
 from jaxlc.sim.params import EnvConfig, EnvParams
-from jaxlc.sim.scenario import spawn_vehicles
+from jaxlc.sim.scenario import draw_scenario, spawn_vehicles
 from jaxlc.sim.state import EGO, EnvState, VehicleState
 from jaxlc.sim.traffic import find_leaders, lane_of, mobil_lane_changes
 from jaxlc.sim.ttc import ttc_front_rear
@@ -99,60 +103,71 @@ class LaneChangeEnv:
     ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, dict[str, Any]]:
         """One decision; finished episodes restart from a fresh scene drawn from ``key``."""
         params = self.default_params if params is None else params
-        stepped, frame, reward, terminated, truncated, info = self._decide(state, action, params)
+        stepped, frame, reward, terminated, truncated, info = self._decide(state, action)
         done = terminated | truncated
         # The decision is deterministic; the key draws the scene that replaces a finished
         # episode. It is drawn every step (under vmap both branches run anyway), only its
         # first frame is rendered, and the stack is pushed or restarted in one pass.
-        fresh_vehicles, fresh_frame = self._initial_scene(key, params)
-        fresh = self._episode_start(fresh_vehicles, stepped.frames)  # its stack is set below
+        scenario, fresh_vehicles, fresh_frame = self._initial_scene(key, params)
+        fresh = self._episode_start(scenario, fresh_vehicles, stepped.frames)  # its stack is set below
         next_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), fresh, stepped)
         next_state = next_state.replace(frames=push_or_restart(state.frames, frame, done, fresh_frame))
         info["final_observation"] = stepped.frames
         return next_state.frames, next_state, reward, terminated, truncated, info
 
     def reset_env(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, EnvState]:
-        vehicles, frame = self._initial_scene(key, params)
-        state = self._episode_start(vehicles, repeat_frame(frame, self.config.frame_stack))
+        scenario, vehicles, frame = self._initial_scene(key, params)
+        state = self._episode_start(scenario, vehicles, repeat_frame(frame, self.config.frame_stack))
         return state.frames, state
 
-    def _initial_scene(self, key: jax.Array, params: EnvParams) -> tuple[VehicleState, jax.Array]:
-        """A freshly spawned scene and its first frame (H, W) (everyone is lane-centred)."""
-        vehicles = spawn_vehicles(key, params, self.config)
-        return vehicles, render_bev(vehicles, params, self.config, lane_aligned=True)
+    def _initial_scene(self, key: jax.Array, params: EnvParams) -> tuple[EnvParams, VehicleState, jax.Array]:
+        """An episode's scenario, its freshly spawned scene and first frame (H, W)
+        (everyone is lane-centred)."""
+        # The scene takes ``key`` itself, so a scenario with nothing to draw spawns the
+        # same scenes as before ranges existed.
+        scenario = draw_scenario(jax.random.fold_in(key, 2), params)
+        vehicles = spawn_vehicles(key, scenario, self.config)
+        return scenario, vehicles, render_bev(vehicles, scenario, self.config, lane_aligned=True)
 
     @staticmethod
-    def _episode_start(vehicles: VehicleState, frames: jax.Array) -> EnvState:
+    def _episode_start(scenario: EnvParams, vehicles: VehicleState, frames: jax.Array) -> EnvState:
         zero = jnp.zeros((), jnp.int32)
         return EnvState(
-            vehicles=vehicles, pid_integral=jnp.zeros((), jnp.float32), frames=frames, step=zero, ego_lane_index=zero
+            vehicles=vehicles,
+            scenario=scenario,
+            pid_integral=jnp.zeros((), jnp.float32),
+            frames=frames,
+            step=zero,
+            ego_lane_index=zero,
         )
 
     def step_env(
         self, key: jax.Array, state: EnvState, action: jax.Array, params: EnvParams
     ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, jax.Array, dict[str, Any]]:
-        """One decision without the automatic reset (``key`` is unused: the step is deterministic)."""
-        del key
-        next_state, _, reward, terminated, truncated, info = self._decide(state, action, params)
+        """One decision without the automatic reset (``key`` and ``params`` are unused: the
+        step is deterministic, and simulates the episode's ``state.scenario``)."""
+        del key, params
+        next_state, _, reward, terminated, truncated, info = self._decide(state, action)
         return next_state.frames, next_state, reward, terminated, truncated, info
 
-    def _decide(self, state: EnvState, action: jax.Array, params: EnvParams):
-        """Advance one decision: (next state, its new frame (H, W), reward, terminated,
-        truncated, info). The next state's stack already holds the new frame."""
-        cfg = self.config
+    def _decide(self, state: EnvState, action: jax.Array):
+        """Advance one decision of the episode's scenario: (next state, its new frame
+        (H, W), reward, terminated, truncated, info). The next state's stack already
+        holds the new frame."""
+        cfg, params = self.config, state.scenario
         v = apply_ego_action(state.vehicles, jnp.asarray(action, jnp.int32), params, cfg)
         # MOBIL sides alternate so that no two vehicles enter one lane from both sides at once.
         direction = jnp.where(state.step % 2 == 0, 1, -1)
-        leader, has_leader = find_leaders(v, cfg)
+        leader, has_leader = find_leaders(v, params, cfg)
         v = mobil_lane_changes(v, leader, has_leader, direction, params, cfg)
-        leader, has_leader = find_leaders(v, cfg)  # new reservations are obstacles at once
+        leader, has_leader = find_leaders(v, params, cfg)  # new reservations are obstacles at once
         v, pid_integral, collision = integrate_decision(v, state.pid_integral, leader, has_leader, params, cfg)
 
         frame = render_bev(v, params, cfg)
-        lane = lane_of(v.y[EGO], cfg)
-        ttc_front, ttc_rear = ttc_front_rear(v, cfg)
+        lane = lane_of(v.y[EGO], params, cfg)
+        ttc_front, ttc_rear = ttc_front_rear(v, params, cfg)
         heading = v.heading[EGO]
-        shoulder_y = cfg.shoulder_lane * cfg.lane_width
+        shoulder_y = cfg.shoulder_lane * params.lane_width
         distance = v.x[EGO]  # the ego starts at x = 0
         success = (
             (lane == cfg.shoulder_lane)
@@ -173,7 +188,7 @@ class LaneChangeEnv:
             - params.reward_ttc * (inv_ttc(ttc_front) + inv_ttc(ttc_rear))
         )
         frames = push_frame(state.frames, frame)
-        next_state = EnvState(vehicles=v, pid_integral=pid_integral, frames=frames, step=step, ego_lane_index=lane)
+        next_state = state.replace(vehicles=v, pid_integral=pid_integral, frames=frames, step=step, ego_lane_index=lane)
         info = {
             "collision": collision,
             "success": success,
@@ -184,16 +199,17 @@ class LaneChangeEnv:
             "ego_lateral_speed": v.lateral_speed[EGO],
             "target_speed": v.desired_speed[EGO],
             "lane": lane,
-            "traffic_speed": jnp.mean(v.speed[1:]),
+            "traffic_speed": jnp.sum(jnp.where(v.active, v.speed, 0.0)[1:]) / jnp.sum(v.active[1:]),
             "ttc_front": ttc_front,
             "ttc_rear": ttc_rear,
-            "traffic_collision": traffic_collisions(v, cfg),
+            "traffic_collision": traffic_collisions(v),
             "episode_length": step,
         }
         return next_state, frame, reward, terminated, truncated, info
 
     # --- rendering ---------------------------------------------------------------------------
     def render_rgb(self, state: EnvState, params: EnvParams | None = None, collided=False) -> jax.Array:
-        """Colour scene render, (render_height, render_width, 3) uint8."""
-        params = self.default_params if params is None else params
-        return render_rgb(state.vehicles, params, self.config, collided)
+        """Colour scene render of the episode's scenario, (render_height, render_width, 3)
+        uint8 (``params`` is unused: the state holds its scenario)."""
+        del params
+        return render_rgb(state.vehicles, state.scenario, self.config, collided)

@@ -35,17 +35,17 @@ MARKING_WIDTH, EDGE_WIDTH = 0.3, 0.4  # m, drawn wider than paint so they surviv
 EXIT_MARKER_LENGTH = 2.0  # m, drawn across the shoulder lane just before goal_distance
 
 
-def _road_rows(y_origin, pixel, n, config: EnvConfig):
+def _road_rows(y_origin, pixel, n, params: EnvParams, config: EnvConfig):
     """Row coverages (n,) of the road surface, the dashed markings, the edges and the shoulder lane."""
-    w = config.lane_width
+    w = params.lane_width
     left, right = -0.5 * w, (config.num_lanes - 0.5) * w
     cov = lambda lo, hi: interval_coverage(lo, hi, y_origin, pixel, n)
-    road = cov(jnp.float32(left), jnp.float32(right))
-    band = lambda at, width: cov(jnp.float32(at - 0.5 * width), jnp.float32(at + 0.5 * width))
+    road = cov(left, right)
+    band = lambda at, width: cov(at - 0.5 * width, at + 0.5 * width)
     # Python sums (not jnp.sum): reductions would split XLA's single fused pixel loop.
     markings = sum(band((lane - 0.5) * w, MARKING_WIDTH) for lane in range(1, config.num_lanes))
     edges = band(left, EDGE_WIDTH) + band(right, EDGE_WIDTH)
-    shoulder = cov(jnp.float32(right - w), jnp.float32(right))
+    shoulder = cov(right - w, right)
     return road, markings, edges, shoulder
 
 
@@ -53,18 +53,20 @@ def render_bev(v: VehicleState, params: EnvParams, config: EnvConfig, lane_align
     """One BEV frame, (obs_height, obs_width) uint8.
 
     ``lane_aligned=True`` is a faster path, exact only when every surrounding vehicle is
-    centred in its lane and none is changing lanes (a freshly spawned scene): vehicles of
-    one lane share their row coverage, so the traffic layer takes one rank-1 term per
-    lane instead of per vehicle.
+    centred in its lane, none is changing lanes and each is a car or a long vehicle of
+    ``params`` (a freshly spawned scene): vehicles of one lane and kind share their row
+    coverage, so the traffic layer takes one rank-1 term per lane and kind instead of
+    per vehicle. Vehicles are drawn at their true size: metres per pixel are fixed.
     """
     h, w = config.obs_height, config.obs_width
     px = (config.bev_ahead + config.bev_behind) / w  # m per column
     py = config.bev_lateral / h  # m per row
     x0 = v.x[EGO] - config.bev_behind
     y0 = v.y[EGO] - 0.5 * config.bev_lateral
-    half_l, half_w = 0.5 * config.vehicle_length, 0.5 * config.vehicle_width
+    half_l, half_w = 0.5 * v.length, 0.5 * v.width  # (V,)
 
     cols = interval_coverage(v.x - half_l, v.x + half_l, x0, px, w)  # (V, W)
+    cols = jnp.where(v.active[:, None], cols, 0.0)
     toward = v.target_lane - v.lane  # (V,) < 0 changing toward lane 0, > 0 toward the shoulder
     signal = jnp.where(jnp.arange(v.num) == EGO, 0.0, params.bev_signal_width)  # (V,) m
     lo = v.y - half_w - jnp.where(toward < 0, signal, 0.0)
@@ -74,11 +76,15 @@ def render_bev(v: VehicleState, params: EnvParams, config: EnvConfig, lane_align
     # the whole frame into one pass over the pixels with no (H, W) temporaries. Several
     # times faster on CPU than a reduction or a (45 x 15) @ (15 x 80) matmul per frame.
     if lane_aligned:
-        centres = config.lane_width * jnp.arange(config.num_lanes, dtype=jnp.float32)
-        lane_rows = interval_coverage(centres - half_w, centres + half_w, y0, py, h)  # (L, H)
+        centres = params.lane_width * jnp.arange(config.num_lanes, dtype=jnp.float32)
         in_lane = v.lane[1:, None] == jnp.arange(config.num_lanes)  # (N, L)
-        lane_cols = jnp.max(jnp.where(in_lane[:, :, None], cols[1:, None, :], 0.0), axis=0)  # (L, W)
-        terms = [(lane_rows[lane], lane_cols[lane]) for lane in range(config.num_lanes)]
+        is_long = v.width[1:, None] != params.vehicle_width  # (N, 1)
+        terms = []
+        for kind, width in ((~is_long, params.vehicle_width), (is_long, params.long_vehicle_width)):
+            lane_rows = interval_coverage(centres - 0.5 * width, centres + 0.5 * width, y0, py, h)  # (L, H)
+            mine = (in_lane & kind)[:, :, None]
+            lane_cols = jnp.max(jnp.where(mine, cols[1:, None, :], 0.0), axis=0)  # (L, W)
+            terms += [(lane_rows[lane], lane_cols[lane]) for lane in range(config.num_lanes)]
     else:
         terms = [(rows[i], cols[i]) for i in range(1, v.num)]
     outer = lambda r, c: r[:, None] * c[None, :]
@@ -88,7 +94,7 @@ def render_bev(v: VehicleState, params: EnvParams, config: EnvConfig, lane_align
     ego = outer(rows[EGO], cols[EGO])
     vehicles = jnp.maximum(traffic, ego)
 
-    road, markings, edges, shoulder = _road_rows(y0, py, h, config)
+    road, markings, edges, shoulder = _road_rows(y0, py, h, params, config)
     dashes = periodic_coverage(x0, px, w, DASH_PERIOD, DASH_LENGTH)  # (W,)
     goal = params.goal_distance
     exit_cols = interval_coverage(goal - EXIT_MARKER_LENGTH, goal, x0, px, w)
@@ -127,7 +133,7 @@ def render_rgb(v: VehicleState, params: EnvParams, config: EnvConfig, collided: 
     """
     hh, ww = config.render_height, config.render_width
     scale = ww / (config.render_ahead + config.render_behind)  # px per m
-    road_left, road_right = -0.5 * config.lane_width, (config.num_lanes - 0.5) * config.lane_width
+    road_left, road_right = -0.5 * params.lane_width, (config.num_lanes - 0.5) * params.lane_width
     y_mid = 0.5 * (road_left + road_right)
     xs = v.x[EGO] - config.render_behind + (jnp.arange(ww, dtype=jnp.float32) + 0.5) / scale  # (W,)
     ys = y_mid + (jnp.arange(hh, dtype=jnp.float32) + 0.5 - 0.5 * hh) / scale  # (H,)
@@ -140,9 +146,9 @@ def render_rgb(v: VehicleState, params: EnvParams, config: EnvConfig, collided: 
     full = lambda m: jnp.broadcast_to(m, (hh, ww))
     on_road = full((Y >= road_left) & (Y <= road_right))
     img = paint(img, on_road, RGB_PALETTE["road"])
-    img = paint(img, on_road & (Y >= road_right - config.lane_width), RGB_PALETTE["shoulder"])
+    img = paint(img, on_road & (Y >= road_right - params.lane_width), RGB_PALETTE["shoulder"])
     line = 1.0 / scale  # one pixel
-    bounds = config.lane_width * (jnp.arange(1, config.num_lanes, dtype=jnp.float32) - 0.5)
+    bounds = params.lane_width * (jnp.arange(1, config.num_lanes, dtype=jnp.float32) - 0.5)
     dash = jnp.mod(X, DASH_PERIOD) < DASH_LENGTH
     near_bound = jnp.any(jnp.abs(Y[..., None] - bounds) <= 0.75 * line + 0.075, axis=-1)
     img = paint(img, near_bound & dash, RGB_PALETTE["marking"])
@@ -157,7 +163,8 @@ def render_rgb(v: VehicleState, params: EnvParams, config: EnvConfig, collided: 
     dy = Y[None] - v.y[:, None, None]
     along = dx * c[:, None, None] + dy * s[:, None, None]
     across = -dx * s[:, None, None] + dy * c[:, None, None]
-    inside = (jnp.abs(along) <= 0.5 * config.vehicle_length) & (jnp.abs(across) <= 0.5 * config.vehicle_width)
+    half = lambda size: 0.5 * size[:, None, None]
+    inside = (jnp.abs(along) <= half(v.length)) & (jnp.abs(across) <= half(v.width)) & v.active[:, None, None]
     traffic = inside[1:]
     changing = v.changing[1:, None, None]
     img = paint(img, jnp.any(traffic & ~changing, axis=0), RGB_PALETTE["vehicle"])

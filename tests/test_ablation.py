@@ -14,7 +14,7 @@ from PIL import Image
 
 from jaxlc.analysis.ablation import learning_summary, parse_arms, parse_values, study_config
 from jaxlc.analysis.caution import caution_curve
-from jaxlc.analysis.robustness import evaluate_robustness
+from jaxlc.analysis.robustness import ROAD_GRID, evaluate_robustness
 from jaxlc.cli import main as jaxlc
 from jaxlc.config import ConfigError, load_config
 from jaxlc.demos import format as demo_format
@@ -198,6 +198,7 @@ def test_collision_diagnosis_of_a_study_replays_its_evaluation(study_run, tmp_pa
 @pytest.mark.slow
 def test_robustness_on_unseen_traffic(study_run, tmp_path, capsys):
     conditions = {"as trained": (), "dense (25 vehicles)": ("env.num_vehicles=25",)}
+    conditions |= {name: ROAD_GRID[name] for name in ("lanes 3.0 m", "short headways (IDM T = 1 s)")}
     out = str(tmp_path / "robustness")
     result = evaluate_robustness(study_run, episodes=4, conditions=conditions, out_dir=out)  # the study's eval size
     assert list(result["conditions"]) == list(conditions)

@@ -25,6 +25,7 @@ from jaxlc.config import (
     dump_toml,
     dumps_toml,
     field_comments,
+    from_dict,
     load_config,
     parse_override,
     to_dict,
@@ -149,6 +150,25 @@ def test_a_config_of_an_earlier_version_means_what_it_meant():
     assert config_changes(load_config(None, ["train.env_steps=40000"]), saved) == ["bc.max_steps"]
 
 
+def test_road_geometry_that_was_static_once_moves_to_the_scenario():
+    """A run directory written when lane and vehicle sizes were [env] fields loads: the
+    defaults vanish, other values become [scenario] overrides with the same meaning."""
+    old = {"env": {"lane_width": 3.5, "vehicle_length": 4.5, "vehicle_width": 1.8, "num_vehicles": 15}}
+    assert from_dict(old) == load_config(None)
+    moved = from_dict({"env": {"lane_width": 3.25}})
+    assert moved.scenario == (("lane_width", 3.25),) and float(moved.env_params().lane_width) == 3.25
+
+
+def test_randomize_ranges_reach_the_params_and_survive_a_round_trip(tmp_path):
+    cfg = load_config("smoke", ["scenario.randomize.lane_width=[3.0, 3.75]", "scenario.randomize.num_vehicles=[8, 15]"])
+    assert cfg.randomize == (("lane_width", (3.0, 3.75)), ("num_vehicles", (8.0, 15.0)))
+    assert cfg.env_params().randomize.active() == {"lane_width": (3.0, 3.75), "num_vehicles": (8.0, 15.0)}
+    dump_toml(cfg, tmp_path / "c.toml")
+    assert "[scenario.randomize]" in (tmp_path / "c.toml").read_text()
+    assert load_config(tmp_path / "c.toml") == cfg
+    assert load_config(None).env_params().randomize.active() == {}
+
+
 def test_a_run_saved_before_pretraining_existed_resumes_without_it():
     cfg = load_config(None)
     saved = to_dict(cfg)
@@ -193,6 +213,12 @@ def write(tmp_path, text):
         ("[replay]\nalpha = nan\n", ["replay.alpha", "a finite number"]),
         ("[hyper]\nepsilon_decay_fraction = inf\n", ["hyper.epsilon_decay_fraction", "a finite number"]),
         ("[scenario]\ngoal_distance = inf\n", ["scenario.goal_distance", "a finite number"]),
+        ("[scenario]\nnum_vehicles = 9.5\n", ["scenario.num_vehicles", "a whole number"]),
+        ("[scenario.randomize]\nlane_widht = [3.0, 3.5]\n", ["scenario.randomize.lane_widht", "lane_width"]),
+        ("[scenario.randomize]\nlane_width = [3.5, 3.0]\n", ["scenario.randomize.lane_width", "low <= high"]),
+        ("[scenario.randomize]\nlane_width = 3.0\n", ["scenario.randomize.lane_width", "[low, high]"]),
+        ("[scenario.randomize]\nlane_width = [1.0, 3.0]\n", ["randomize.lane_width", "widest vehicle"]),
+        ("[scenario.randomize]\nnum_vehicles = [8, 30]\n", ["randomize.num_vehicles", "EnvConfig.num_vehicles = 15"]),
         ("[train]\nbatch_size = 64\n[replay]\ncapacity = 32\n", ["replay.capacity", "train.batch_size = 64"]),
     ],
 )

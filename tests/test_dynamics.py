@@ -125,20 +125,20 @@ def test_ttc_front_rear(env, params, reset):
     cfg = env.config
     # Slower vehicle 24.5 m ahead in the ego's lane: TTC = (24.5 - 4.5) / (v_ego - 5).
     s = place_vehicle(state, 1, x=24.5, lane=0, speed=5.0)
-    front, rear = ttc_front_rear(s.vehicles, cfg)
+    front, rear = ttc_front_rear(s.vehicles, params, cfg)
     assert float(front) == pytest.approx(20.0 / (ego_speed - 5.0), rel=1e-5)
     assert np.isinf(float(rear))
     # Faster vehicle ahead (not closing): infinite. Faster one behind: finite.
     s = place_vehicle(
         place_vehicle(state, 1, x=24.5, lane=0, speed=ego_speed + 3), 2, x=-14.5, lane=0, speed=ego_speed + 2
     )
-    front, rear = ttc_front_rear(s.vehicles, cfg)
+    front, rear = ttc_front_rear(s.vehicles, params, cfg)
     assert np.isinf(float(front)) and float(rear) == pytest.approx(10.0 / 2.0, rel=1e-4)
     # A slower vehicle in lane 1 counts only while the ego changes into lane 1.
     s = place_vehicle(state, 1, x=24.5, lane=1, speed=5.0)
-    assert np.isinf(float(ttc_front_rear(s.vehicles, cfg)[0]))
+    assert np.isinf(float(ttc_front_rear(s.vehicles, params, cfg)[0]))
     v = s.vehicles
     changing = s.vehicles.replace(
         target_lane=v.target_lane.at[0].set(1), lane_change_elapsed=v.lane_change_elapsed.at[0].set(0.0)
     )
-    assert float(ttc_front_rear(changing, cfg)[0]) == pytest.approx(20.0 / (ego_speed - 5.0), rel=1e-5)
+    assert float(ttc_front_rear(changing, params, cfg)[0]) == pytest.approx(20.0 / (ego_speed - 5.0), rel=1e-5)

@@ -40,7 +40,7 @@ def test_human_like_expert_is_safe_too(outcomes, episodes):
 def test_expert_is_vmappable_and_only_uses_env_actions(env, params):
     keys = jax.random.split(jax.random.key(0), 32)
     _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-    a = jax.jit(jax.vmap(lambda s: expert_action(s, params, env.config)))(states)
+    a = jax.jit(jax.vmap(lambda s: expert_action(s, env.config)))(states)
     assert a.dtype == jnp.int32 and a.shape == (32,)
     assert set(np.unique(np.asarray(a))) <= set(range(actions.NUM_ACTIONS))
 
@@ -54,10 +54,10 @@ def test_no_lane_change_command_while_one_is_under_way(env, params):
         )
     )
     far = changing.replace(vehicles=changing.vehicles.replace(x=changing.vehicles.x.at[1:].add(-1e4)))
-    assert int(expert_action(far, params, env.config)) != actions.LANE_RIGHT
+    assert int(expert_action(far, env.config)) != actions.LANE_RIGHT
     # The same scene with the change finished and an empty road: it goes right at once.
     clear = state.replace(vehicles=v.replace(x=v.x.at[1:].add(-1e4), speed=v.speed.at[1:].set(1.0)))
-    assert int(expert_action(clear, params, env.config)) == actions.LANE_RIGHT
+    assert int(expert_action(clear, env.config)) == actions.LANE_RIGHT
 
 
 def test_observing_expert_looks_before_its_first_lane_change(env, params, decide):
@@ -76,16 +76,14 @@ def test_expert_waits_for_a_car_alongside(env, params):
 
     _, state = env.reset(jax.random.key(2), params)
     alongside = place_vehicle(clear_traffic(state), 1, x=1.0, lane=1, speed=float(state.vehicles.speed[0]))
-    assert int(expert_action(alongside, params, env.config)) != actions.LANE_RIGHT
+    assert int(expert_action(alongside, env.config)) != actions.LANE_RIGHT
 
 
 def test_human_like_option_changes_decisions(env, params):
     keys = jax.random.split(jax.random.key(3), 256)
     _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-    plain = jax.jit(jax.vmap(lambda s: expert_action(s, params, env.config)))(states)
-    human = jax.jit(jax.vmap(lambda s, k: expert_action(s, params, env.config, ExpertParams.human_like(), k)))(
-        states, keys
-    )
+    plain = jax.jit(jax.vmap(lambda s: expert_action(s, env.config)))(states)
+    human = jax.jit(jax.vmap(lambda s, k: expert_action(s, env.config, ExpertParams.human_like(), k)))(states, keys)
     assert np.mean(np.asarray(plain) != np.asarray(human)) > 0.05
 
 
@@ -99,10 +97,8 @@ def test_speed_noise_alone_leaves_every_lane_change_decision_alone(env, params):
         step=jnp.ones_like(states.step), vehicles=v.replace(desired_speed=v.desired_speed.at[:, 0].set(6.0))
     )
     noisy_expert = ExpertParams.default().replace(speed_noise=jnp.float32(1.0))
-    plain = np.asarray(jax.jit(jax.vmap(lambda s: expert_action(s, params, env.config)))(states))
-    noisy = np.asarray(
-        jax.jit(jax.vmap(lambda s, k: expert_action(s, params, env.config, noisy_expert, k)))(states, keys)
-    )
+    plain = np.asarray(jax.jit(jax.vmap(lambda s: expert_action(s, env.config)))(states))
+    noisy = np.asarray(jax.jit(jax.vmap(lambda s, k: expert_action(s, env.config, noisy_expert, k)))(states, keys))
     assert (plain == actions.LANE_RIGHT).any() and (plain == actions.MAINTAIN).any()
     np.testing.assert_array_equal(noisy == actions.LANE_RIGHT, plain == actions.LANE_RIGHT)
     assert set(noisy[plain == actions.MAINTAIN]) <= {actions.ACCELERATE, actions.BRAKE}
@@ -112,7 +108,7 @@ def test_speed_noise_alone_leaves_every_lane_change_decision_alone(env, params):
 @pytest.fixture(scope="module")
 def decide(env, params):
     """The expert's decision in one state, compiled once for the tests that build states."""
-    return jax.jit(lambda s, e: expert_action(s, params, env.config, e))
+    return jax.jit(lambda s, e: expert_action(s, env.config, e))
 
 
 def _two_lanes_over(env, params, changing: bool):

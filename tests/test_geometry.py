@@ -4,7 +4,8 @@ import pytest
 
 from jaxlc.sim.geometry import boxes_overlap, heading_direction, interval_coverage, periodic_coverage
 
-HL, HW = 2.25, 0.9
+CAR = jnp.array([2.25, 0.9])  # half length, half width
+TRUCK = jnp.array([6.0, 1.25])
 
 
 def direction(angle):
@@ -25,19 +26,37 @@ def direction(angle):
     ],
 )
 def test_boxes_overlap(dx, dy, angle_b, expected):
-    got = boxes_overlap(jnp.zeros(2), direction(0.0), jnp.array([dx, dy]), direction(angle_b), HL, HW)
+    got = boxes_overlap(jnp.zeros(2), direction(0.0), CAR, jnp.array([dx, dy]), direction(angle_b), CAR)
     assert bool(got) is expected
     # symmetric in its arguments
-    back = boxes_overlap(jnp.array([dx, dy]), direction(angle_b), jnp.zeros(2), direction(0.0), HL, HW)
+    back = boxes_overlap(jnp.array([dx, dy]), direction(angle_b), CAR, jnp.zeros(2), direction(0.0), CAR)
     assert bool(back) is expected
+
+
+@pytest.mark.parametrize(
+    "dx, dy, angle_b, expected",
+    [
+        (8.2, 0.0, 0.0, True),  # a car 0.05 m into a truck's back (6 + 2.25 = 8.25)
+        (8.3, 0.0, 0.0, False),
+        (0.0, 2.1, 0.0, True),  # alongside: 1.25 + 0.9 = 2.15
+        (0.0, 2.2, 0.0, False),
+        (6.8, 0.0, np.pi / 2, True),  # a car crosswise in front of the truck: 6 + 0.9 = 6.9
+        (7.0, 0.0, np.pi / 2, False),
+        (-3.0, 2.1, 0.0, True),  # alongside its rear half
+    ],
+)
+def test_boxes_of_different_sizes(dx, dy, angle_b, expected):
+    got = boxes_overlap(jnp.zeros(2), direction(0.0), TRUCK, jnp.array([dx, dy]), direction(angle_b), CAR)
+    back = boxes_overlap(jnp.array([dx, dy]), direction(angle_b), CAR, jnp.zeros(2), direction(0.0), TRUCK)
+    assert bool(got) is expected and bool(back) is expected
 
 
 def test_rotation_matters_where_axis_aligned_would_not():
     # Diagonal offset that an axis-aligned test would call an overlap, but the rotated
     # box's corner misses: the separating axis is one of b's normals.
     centre_b = jnp.array([3.6, 1.6])
-    aligned = boxes_overlap(jnp.zeros(2), direction(0.0), centre_b, direction(0.0), HL, HW)
-    rotated = boxes_overlap(jnp.zeros(2), direction(0.0), centre_b, direction(-0.6), HL, HW)
+    aligned = boxes_overlap(jnp.zeros(2), direction(0.0), CAR, centre_b, direction(0.0), CAR)
+    rotated = boxes_overlap(jnp.zeros(2), direction(0.0), CAR, centre_b, direction(-0.6), CAR)
     assert bool(aligned) and not bool(rotated)
 
 

@@ -4,6 +4,7 @@ import jax.numpy as jnp
 import pytest
 
 from jaxlc import EnvConfig, EnvParams, LaneChangeEnv
+from jaxlc.sim.params import ScenarioRanges
 
 
 @pytest.mark.parametrize(
@@ -11,7 +12,6 @@ from jaxlc import EnvConfig, EnvParams, LaneChangeEnv
     [
         ({"num_vehicles": 200}, "num_vehicles"),
         ({"num_lanes": 1}, "num_lanes"),
-        ({"vehicle_width": 4.0}, "vehicle_width"),
         ({"obs_height": 0}, "obs_height"),
         ({"dt": -0.1}, "dt"),
         ({"min_vehicles_per_lane": 5}, "min_vehicles_per_lane"),
@@ -21,6 +21,10 @@ from jaxlc import EnvConfig, EnvParams, LaneChangeEnv
 def test_bad_config_names_the_field(change, field):
     with pytest.raises(ValueError, match=field):
         LaneChangeEnv(dataclasses.replace(EnvConfig(), **change))
+
+
+def with_ranges(params, **ranges):
+    return params.replace(randomize=ScenarioRanges.none(**ranges))
 
 
 @pytest.mark.parametrize(
@@ -37,6 +41,17 @@ def test_bad_config_names_the_field(change, field):
         (lambda p: p.replace(spawn_ego_clearance=jnp.float32(200.0)), "spawn_ego_clearance"),
         (lambda p: p.replace(bev_signal_width=jnp.float32(-0.5)), "bev_signal_width"),
         (lambda p: p.replace(bev_signal_width=jnp.float32(5.0)), "bev_signal_width"),
+        (lambda p: p.replace(vehicle_width=jnp.float32(4.0)), "lane_width"),
+        (lambda p: p.replace(num_vehicles=jnp.int32(20)), "num_vehicles"),
+        (lambda p: p.replace(num_vehicles=jnp.int32(5)), "num_vehicles"),
+        (lambda p: p.replace(long_vehicle_share=jnp.float32(1.5)), "long_vehicle_share"),
+        (lambda p: p.replace(long_vehicle_share=jnp.float32(0.2), long_vehicle_length=jnp.float32(30.0)), "long"),
+        (lambda p: with_ranges(p, lane_width=(1.5, 3.5)), "randomize.lane_width"),
+        (lambda p: with_ranges(p, lane_width=(3.5, 3.0)), "randomize.lane_width"),
+        (lambda p: with_ranges(p, num_vehicles=(8.5, 15)), "randomize.num_vehicles"),
+        (lambda p: with_ranges(p, num_vehicles=(8, 25)), "randomize.num_vehicles"),
+        (lambda p: with_ranges(p, long_vehicle_share=(0.0, 0.3), long_vehicle_length=(8.0, 30.0)), "long_vehicle"),
+        (lambda p: with_ranges(p, vehicle_length=(4.0, 12.0)), "vehicle_length"),
     ],
 )
 def test_bad_params_name_the_field(change, field):
@@ -51,4 +66,4 @@ def test_defaults_validate_and_match_the_paper():
     assert cfg.num_lanes == 4 and cfg.num_vehicles == 15 and cfg.obs_shape == (45, 80, 4)
     assert cfg.decision_period == pytest.approx(0.5) and cfg.dt == pytest.approx(0.02)
     assert float(p.goal_distance) == 240.0
-    assert float(p.peak_ego_lateral_speed(cfg)) < 1.3
+    assert float(p.peak_ego_lateral_speed()) < 1.3

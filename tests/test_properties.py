@@ -103,7 +103,7 @@ def traffic_alone_stays_safe_on_the_road_and_within_speed_bounds(
     run = _ROLLOUTS.setdefault("traffic", _traffic_rollout(env))
     collided, y_min, y_max, v_min, over, accel = jax.tree.map(np.asarray, run(jax.random.key(seed), p))
     assert not collided.any(), "two surrounding vehicles overlapped"
-    road_edge = (env.config.num_lanes - 1) * env.config.lane_width
+    road_edge = (env.config.num_lanes - 1) * float(params.lane_width)
     assert y_min.min() >= -1e-4 and y_max.max() <= road_edge + 1e-4  # lane centres stay within the road
     assert v_min.min() >= 0.0  # nobody reverses
     assert over.max() <= 1e-3  # nobody drives faster than its desired speed
@@ -144,7 +144,7 @@ def ego_lateral_position_moves_monotonically_during_a_lane_change(env, params, s
     assert changing[0] and not changing[-1]  # the change started and finished within 8 s
     steps = np.diff(np.concatenate([[0.0], y]))
     assert steps.min() >= -1e-3, f"the ego moved back toward the left by {-steps.min():.4f} m"
-    assert abs(y[-1] - env.config.lane_width) < 0.05  # it ends on the next lane's centre
+    assert abs(y[-1] - float(params.lane_width)) < 0.05  # it ends on the next lane's centre
 
 
 test_ego_lateral_position_moves_monotonically_during_a_lane_change = SETTINGS(

@@ -54,9 +54,9 @@ def test_each_transition_is_labelled_with_the_experts_action_in_its_state(demo_s
     cfg = smoke('["d3qn_dagger"]')
     sweep = build_sweep(cfg, demo_set)
     state = sweep.init()
-    env, params = sweep.program.env, sweep.env_params
+    env = sweep.program.env
     teacher = ExpertParams.default(observe_steps=1)
-    label = jax.jit(jax.vmap(jax.vmap(lambda s: expert_action(s, params, env.config, teacher))))
+    label = jax.jit(jax.vmap(jax.vmap(lambda s: expert_action(s, env.config, teacher))))
     want = []
     for _ in range(12):  # one vector step at a time: the label is the expert's on the state acted in
         want.append(np.asarray(label(state.env_state)))

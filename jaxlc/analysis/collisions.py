@@ -78,8 +78,8 @@ def trace_episodes(
     obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(k_reset, num_episodes), params)
     step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
     act = jax.vmap(policy, in_axes=(0, 0, 0, None))
-    expert_go = jax.vmap(lambda s: expert_action(s, params, env.config, expert) == actions.LANE_RIGHT)
-    expert_fails = jax.vmap(lambda s: gap_checks(s, params, env.config, expert))
+    expert_go = jax.vmap(lambda s: expert_action(s, env.config, expert) == actions.LANE_RIGHT)
+    expert_fails = jax.vmap(lambda s: gap_checks(s, env.config, expert))
 
     def body(carry, k):
         obs, state, done = carry

@@ -75,7 +75,7 @@ def plot_robustness(result: dict, path: str) -> None:
     plt = pyplot()
     conditions = list(result["conditions"])
     policies = [k for k in result["conditions"][conditions[0]] if k != "overrides"]
-    fig, axes = plt.subplots(1, 2, figsize=(14, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(max(14.0, 1.6 * len(conditions)), 4.8))
     width = 0.8 / len(policies)
     for ax, (key, label) in zip(axes, [("success", "success %"), ("collision", "collision %")]):
         for j, p in enumerate(policies):
@@ -92,7 +92,7 @@ def plot_robustness(result: dict, path: str) -> None:
                 color=policy_colour(p, j),
                 label=LABELS.get(p, p),
             )
-        ax.set_xticks(np.arange(len(conditions)), conditions, rotation=12, ha="right")
+        ax.set_xticks(np.arange(len(conditions)), conditions, rotation=12 if len(conditions) <= 5 else 30, ha="right")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3, axis="y")
     axes[1].legend(fontsize=8, loc="upper left")  # the collision bars leave that corner free

@@ -2,9 +2,13 @@
 
     result = evaluate_robustness("runs/default", episodes=600)
 
-Each condition is a set of config overrides applied to the run's own config: denser
-traffic (25 vehicles instead of 15: a different EnvConfig, so its own compiled
-evaluation) and slower or faster traffic (the IDM desired-speed range). Every policy of
+Each condition is a set of config overrides applied to the run's own config, on one
+fixed road: a run trained with [scenario.randomize] plays without it, but under "as
+trained". Two sets
+(``CONDITION_SETS``): "traffic", denser traffic (25 vehicles instead of 15: a different
+EnvConfig, so its own compiled evaluation) and slower or faster traffic (the IDM
+desired-speed range); "road", ``ROAD_GRID``: lane width, long vehicles, goal distance,
+traffic size, IDM headway and MOBIL politeness one at a time. Every policy of
 the run (its D3QN members, BC, and the expert as the reference) plays the same held-out
 scenarios of each condition. Writes robustness.json, robustness.png and
 robustness.md into the run directory, or into ``out_dir`` (a new or empty directory);
@@ -19,7 +23,7 @@ import os
 import time
 
 from jaxlc.analysis.figures import plot_robustness, robustness_table
-from jaxlc.config import ConfigError, load_config
+from jaxlc.config import ConfigError, apply_overrides, load_config
 from jaxlc.errors import RunError
 from jaxlc.files import write_text
 from jaxlc.training.report import margin_note
@@ -28,17 +32,41 @@ from jaxlc.training.rundir import CONFIG_FILE, check_out_dir
 from jaxlc.training.trained import load_trained
 
 KMH = 1.0 / 3.6
+AS_TRAINED = "as trained"  # the run's own scenarios, its randomisation included
 CONDITIONS: dict[str, tuple[str, ...]] = {
-    "as trained": (),
+    AS_TRAINED: (),
     "dense (25 vehicles)": ("env.num_vehicles=25",),
     "slow traffic (10-30 km/h)": (f"scenario.traffic_speed_min={10 * KMH}", f"scenario.traffic_speed_max={30 * KMH}"),
     "fast traffic (40-70 km/h)": (f"scenario.traffic_speed_min={40 * KMH}", f"scenario.traffic_speed_max={70 * KMH}"),
 }
+# The road and its traffic one quantity at a time, at the ends of the ranges real roads
+# span (and [scenario.randomize] can train on). A grid point fixes its values: a range of
+# one value sets the traffic's IDM headway, which [scenario] cannot.
+ROAD_GRID: dict[str, tuple[str, ...]] = {
+    "default road": (),
+    "lanes 3.0 m": ("scenario.lane_width=3.0",),
+    "lanes 3.75 m": ("scenario.lane_width=3.75",),
+    "30 % long vehicles": ("scenario.long_vehicle_share=0.3",),
+    "goal at 180 m": ("scenario.goal_distance=180.0",),
+    "goal at 300 m": ("scenario.goal_distance=300.0",),
+    "8 vehicles": ("scenario.num_vehicles=8",),
+    "25 vehicles": ("env.num_vehicles=25",),
+    "short headways (IDM T = 1 s)": ("scenario.randomize.traffic_time_headway=[1.0, 1.0]",),
+    "impolite lane changes (MOBIL p = 0)": ("scenario.mobil_politeness=0.0",),
+}
+CONDITION_SETS = {
+    "traffic": CONDITIONS,
+    "road": ROAD_GRID,
+    "all": {**CONDITIONS, **{k: v for k, v in ROAD_GRID.items() if not v or v not in CONDITIONS.values()}},
+}
 
 
-def condition_config(run_dir: str, overrides: tuple[str, ...]):
+def condition_config(run_dir: str, overrides: tuple[str, ...], as_trained: bool = False):
+    """The run's config under a condition: one fixed road, the run's [scenario.randomize]
+    left out (kept only ``as_trained``), then ``overrides``."""
     try:
-        return load_config(os.path.join(run_dir, CONFIG_FILE), list(overrides))
+        cfg = load_config(os.path.join(run_dir, CONFIG_FILE))
+        return apply_overrides(cfg if as_trained else dataclasses.replace(cfg, randomize=()), list(overrides))
     except ConfigError as err:
         raise RunError(f"robustness condition {list(overrides)}: {err}") from None
 
@@ -46,9 +74,9 @@ def condition_config(run_dir: str, overrides: tuple[str, ...]):
 def evaluate_robustness(
     run_dir: str, episodes: int | None = None, conditions: dict | None = None, out_dir: str | None = None
 ) -> dict:
-    """Every policy of the run under every condition; ``episodes`` per policy (split
-    over the seeds, default eval.episodes). The outputs go to ``out_dir`` (a new or
-    empty directory) when given, else into the run directory."""
+    """Every policy of the run under every condition (default: the "traffic" set);
+    ``episodes`` per policy (split over the seeds, default eval.episodes). The outputs go
+    to ``out_dir`` (a new or empty directory) when given, else into the run directory."""
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     check_out_dir(out_dir)
@@ -62,7 +90,7 @@ def evaluate_robustness(
         "timings_s": {},
     }
     for name, overrides in conditions.items():
-        cfg = condition_config(run_dir, overrides)
+        cfg = condition_config(run_dir, overrides, as_trained=name == AS_TRAINED)
         ev = dataclasses.replace(cfg.eval, baselines=("expert",), ensembles=(), episodes=episodes or cfg.eval.episodes)
         cfg = dataclasses.replace(cfg, eval=ev)
         t0 = time.time()

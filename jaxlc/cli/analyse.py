@@ -38,11 +38,13 @@ COLLISIONS_EXAMPLES = """examples:
   jaxlc analyse collisions runs/default --episodes 200 --out collisions
 """
 ROBUSTNESS = """A trained run on scenarios it was not trained on, without retraining: denser traffic (25
-vehicles) and slower or faster traffic. Writes robustness.json, robustness.png and
-robustness.md."""
+vehicles) and slower or faster traffic, or (--conditions road) other roads: lane widths,
+long vehicles, goal distances, vehicle counts, IDM headways and MOBIL politeness. Writes
+robustness.json, robustness.png and robustness.md."""
 ROBUSTNESS_EXAMPLES = """examples:
   jaxlc analyse robustness runs/default
   jaxlc analyse robustness runs/default --episodes 600 --out robustness
+  jaxlc analyse robustness runs/default --conditions road --out robustness-road
 """
 TRADEOFF = """Compare trained settings on the safety / success plane. Each --setting is a LABEL and one or
 more RUN_DIR[:METHOD]: the eval.json (or a study's ablation.json) of each RUN_DIR, for the
@@ -160,22 +162,29 @@ def collisions(args: argparse.Namespace) -> int:
 def add_robustness(sub) -> None:
     p = sub.add_parser(
         "robustness",
-        help="a run's policies in denser, slower and faster traffic",
+        help="a run's policies in other traffic and on other roads",
         description=ROBUSTNESS,
         epilog=ROBUSTNESS_EXAMPLES,
     )
     _run_dir(p)
     add_episodes_flag(p, "held-out episodes per policy and condition, split over its seeds (default: eval.episodes)")
+    p.add_argument(
+        "--conditions",
+        choices=("traffic", "road", "all"),
+        default="traffic",
+        help="traffic: denser, slower, faster; road: lane width, long vehicles, goal distance, vehicle count, "
+        "IDM headway, MOBIL politeness (default: traffic)",
+    )
     add_out_flag(p, "robustness.json, robustness.png and robustness.md, a new or empty one", default_text="RUN_DIR")
     p.set_defaults(func=robustness)
 
 
 def robustness(args: argparse.Namespace) -> int:
     from jaxlc.analysis.figures import robustness_table
-    from jaxlc.analysis.robustness import evaluate_robustness
+    from jaxlc.analysis.robustness import CONDITION_SETS, evaluate_robustness
 
     t0 = time.time()
-    result = evaluate_robustness(args.run_dir, args.episodes, out_dir=args.out)
+    result = evaluate_robustness(args.run_dir, args.episodes, CONDITION_SETS[args.conditions], out_dir=args.out)
     print(robustness_table(result))
     print(f"\n{time.time() - t0:.0f} s; report: {os.path.join(args.out or args.run_dir, 'robustness.md')}")
     return 0

@@ -22,9 +22,10 @@ Each decision it looks at the lane to its right (the next lane toward the should
   its target lane only once the box overlaps it, as an image shows it (with the exact
   speeds still), which tells how much of the learners' collisions that alone explains;
 * no new command while a change is under way; in the shoulder lane and during changes
-  it only steers its target speed toward ``cruise_speed``. When the distance left
-  before the 240 m deadline gets short for the lanes still to cross, it slows down to
-  buy time.
+  it only steers its target speed toward ``cruise_speed``, or ``goal_distance /
+  cruise_time`` where that is slower (a short road leaves fewer metres per gap). When the
+  distance left before the deadline gets short for the lanes still to cross, it slows
+  down to buy time.
 
 It only returns the five environment actions; ``env.step`` does the rest. With
 ``hesitation`` > 0 an acceptable change is postponed with that probability at each
@@ -42,7 +43,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxlc import actions
-from jaxlc.sim.params import KMH, EnvConfig, EnvParams
+from jaxlc.sim.params import KMH, EnvConfig
 from jaxlc.sim.state import EGO, EnvState
 from jaxlc.sim.traffic import footprint_lanes, occupancy
 
@@ -55,6 +56,7 @@ DEFAULTS = MappingProxyType(
         "headway": 0.3,
         "min_ttc": 3.0,
         "cruise_speed": 6.0,
+        "cruise_time": 40.0,
         "min_speed": 12.0 * KMH,
         "max_speed": 46.0 * KMH,
         "deadline_margin": 20.0,
@@ -76,7 +78,8 @@ class ExpertParams:
     rear_margin: jax.Array  # () m kept to its rear vehicle
     headway: jax.Array  # () s, gaps grow with speed by this much
     min_ttc: jax.Array  # () s, both TTCs in the target lane must stay above it
-    cruise_speed: jax.Array  # () m/s, target speed when nothing else matters
+    cruise_speed: jax.Array  # () m/s, target speed when nothing else matters ...
+    cruise_time: jax.Array  # () s: ... but at most goal_distance / cruise_time (slower on shorter roads)
     min_speed: jax.Array  # () m/s, it never brakes below this
     max_speed: jax.Array  # () m/s, nor accelerates above this
     deadline_margin: jax.Array  # () m kept in hand before the goal distance
@@ -113,22 +116,24 @@ def target_lane_gaps(state: EnvState, config: EnvConfig, lanes_over: int = 1, re
     Returns (front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear); gaps in
     metres bumper to bumper (negative when alongside).
     """
-    v = state.vehicles
+    v, params = state.vehicles, state.scenario
     lane = v.lane[EGO] + lanes_over
     exists = lane < config.num_lanes
-    seen = jnp.where(jnp.asarray(reads_intent) > 0, occupancy(v, config)["seen"], footprint_lanes(v.y, config))
+    seen = jnp.where(
+        jnp.asarray(reads_intent) > 0, occupancy(v, params, config)["seen"], footprint_lanes(v, params, config)
+    )
     in_lane = seen[1:, jnp.clip(lane, 0, config.num_lanes - 1)] & exists  # (N,)
     dx = v.x[1:] - v.x[EGO]
     front = in_lane & (dx >= 0)
     rear = in_lane & (dx < 0)
     i_front = jnp.argmin(jnp.where(front, dx, jnp.inf))
     i_rear = jnp.argmax(jnp.where(rear, dx, -jnp.inf))
-    speed = v.speed[1:]
+    speed, reach = v.speed[1:], 0.5 * (v.length[EGO] + v.length[1:])  # (N,), centre to centre at contact
     return (
-        dx[i_front] - config.vehicle_length,
+        dx[i_front] - reach[i_front],
         speed[i_front],
         jnp.any(front),
-        -dx[i_rear] - config.vehicle_length,
+        -dx[i_rear] - reach[i_rear],
         speed[i_rear],
         jnp.any(rear),
     )
@@ -137,22 +142,20 @@ def target_lane_gaps(state: EnvState, config: EnvConfig, lanes_over: int = 1, re
 GAP_CHECKS = ("front gap", "front gap over the change", "front TTC", "rear gap", "rear gap over the change", "rear TTC")
 
 
-def gap_checks(
-    state: EnvState, params: EnvParams, config: EnvConfig, expert: ExpertParams, lanes_over: int = 1
-) -> jax.Array:
+def gap_checks(state: EnvState, config: EnvConfig, expert: ExpertParams, lanes_over: int = 1) -> jax.Array:
     """(6,) bool, which gap-acceptance checks (``GAP_CHECKS``) fail in the lane to the right
     (or, with ``lanes_over`` = 2, against the vehicles of the lane beyond it).
 
     A gap is accepted when none fails: the front and rear bumper gaps above their margins
     now, and above margin + headway * speed over one lane change at constant speeds, and
     both TTCs above ``min_ttc``. A check of a missing neighbour never fails."""
-    return _gaps_and_checks(state, params, config, expert, lanes_over)[1]
+    return _gaps_and_checks(state, config, expert, lanes_over)[1]
 
 
-def _gaps_and_checks(state: EnvState, params: EnvParams, config: EnvConfig, expert: ExpertParams, lanes_over: int):
+def _gaps_and_checks(state: EnvState, config: EnvConfig, expert: ExpertParams, lanes_over: int):
     """``target_lane_gaps`` of that lane and its failed ``gap_checks``, the gaps found once."""
     speed = state.vehicles.speed[EGO]
-    horizon = params.ego_lane_change_duration
+    horizon = state.scenario.ego_lane_change_duration
     gaps = target_lane_gaps(state, config, lanes_over, expert.reads_intent)
     front_gap, front_speed, has_front, rear_gap, rear_speed, has_rear = gaps
     # Constant-speed extrapolation over one lane change: the smallest gap it reaches.
@@ -178,23 +181,23 @@ def _gaps_and_checks(state: EnvState, params: EnvParams, config: EnvConfig, expe
 
 def expert_action(
     state: EnvState,
-    params: EnvParams,
     config: EnvConfig = EnvConfig(),
     expert: ExpertParams | None = None,
     key: jax.Array | None = None,
 ) -> jax.Array:
-    """The expert's decision (int32 in [0, 5)). ``key`` is needed only when the expert is
-    human-like (hesitation or speed noise); without it those options are off."""
+    """The expert's decision (int32 in [0, 5)) in the episode's scenario (``state.scenario``).
+    ``key`` is needed only when the expert is human-like (hesitation or speed noise);
+    without it those options are off."""
     expert = ExpertParams.default() if expert is None else expert
-    v = state.vehicles
+    v, params = state.vehicles, state.scenario
     speed = v.speed[EGO]
     target_speed = v.desired_speed[EGO]
     horizon = params.ego_lane_change_duration
-    (_, front_speed, _, _, rear_speed, _), fails = _gaps_and_checks(state, params, config, expert, 1)
+    (_, front_speed, _, _, rear_speed, _), fails = _gaps_and_checks(state, config, expert, 1)
     front_ok, rear_ok = ~jnp.any(fails[:3]), ~jnp.any(fails[3:])
     # The lane beyond the target lane: a vehicle there may begin its own change into the
     # same gap at the same decision, before the image shows any lateral motion.
-    (_, far_front_speed, _, _, far_rear_speed, _), far_fails = _gaps_and_checks(state, params, config, expert, 2)
+    (_, far_front_speed, _, _, far_rear_speed, _), far_fails = _gaps_and_checks(state, config, expert, 2)
     far_fails = far_fails & (expert.watch_far_lane > 0)
     far_front_ok, far_rear_ok = ~jnp.any(far_fails[:3]), ~jnp.any(far_fails[3:])
     # Where only the far lane blocks, the speed rules below react to its vehicle.
@@ -217,8 +220,9 @@ def expert_action(
     distance_left = params.goal_distance - v.x[EGO] - expert.deadline_margin
     short_of_room = can_change & (lanes_left * horizon * speed > distance_left)
     want_brake = want_brake | short_of_room
-    cruise_brake = target_speed > expert.cruise_speed + 0.5 * step
-    cruise_accel = target_speed < expert.cruise_speed - 0.5 * step
+    cruise = jnp.minimum(expert.cruise_speed, params.goal_distance / expert.cruise_time)
+    cruise_brake = target_speed > cruise + 0.5 * step
+    cruise_accel = target_speed < cruise - 0.5 * step
     free = ~want_brake & ~want_accel
     speed_action = jnp.select(
         [want_brake & slower(), want_accel & faster(), free & cruise_brake, free & cruise_accel & faster()],

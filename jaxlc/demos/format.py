@@ -59,6 +59,8 @@ _ARRAYS = {
     "collision": (np.bool_, 1),
 }
 # EnvConfig fields that change what a demonstration means (not just how it is drawn).
+# Files recorded before lane and vehicle sizes were scenario parameters hold them here.
+MOVED_TO_SCENARIO = ("lane_width", "vehicle_length", "vehicle_width")
 _SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(EnvConfig) if not f.name.startswith("render_"))
 
 
@@ -287,10 +289,15 @@ def check_scenario(demos: DemoSet, config: EnvConfig, params: EnvParams | None =
     if params is not None and "env_params" in demos.metadata:
         mine = _params_dict(params)
         # A field the file does not record did not exist yet: it was recorded with that
-        # field's default (new fields default to the behaviour from before they existed).
-        recorded_params = {**_params_dict(EnvParams.default()), **demos.metadata["env_params"]}
+        # field's default (new fields default to the behaviour from before they existed),
+        # or, for the geometry that was static once, with its env_config value.
+        legacy = {f".{name}": recorded[name] for name in MOVED_TO_SCENARIO if name in recorded}
+        recorded_params = {**_params_dict(EnvParams.default()), **legacy, **demos.metadata["env_params"]}
         for name, value in recorded_params.items():
-            if name in mine and not np.allclose(np.asarray(value), np.asarray(mine[name]), rtol=1e-6):
+            same = np.allclose(
+                np.asarray(value, float), np.asarray(mine.get(name, value), float), rtol=1e-6, equal_nan=True
+            )
+            if name in mine and not same:
                 raise DemoFormatError(
                     f"{where}: recorded with env_params{name} = {value}, but the training config has {mine[name]}"
                 )

@@ -22,7 +22,7 @@ def _record_chunk(
     """
     k_reset, k_run = jax.random.split(key)
     obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(k_reset, num), params)
-    act = jax.vmap(lambda s, k: expert_action(s, params, env.config, expert, k if stochastic else None))
+    act = jax.vmap(lambda s, k: expert_action(s, env.config, expert, k if stochastic else None))
     step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
 
     def body(carry, k):

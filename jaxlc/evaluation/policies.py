@@ -48,7 +48,7 @@ def expert_policy(
 
     def policy(key, obs, state, params):
         del obs
-        return expert_action(state, params, env.config, expert, key if human_like else None)
+        return expert_action(state, env.config, expert, key if human_like else None)
 
     return policy
 

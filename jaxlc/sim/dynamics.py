@@ -63,13 +63,13 @@ def integrate_decision(
 
     def substep(carry, _):
         v, integral, collided = carry
-        gap, closing = gap_to(v, leader, has_leader, config)
+        gap, closing = gap_to(v, leader, has_leader)
         accel = idm_acceleration(v.speed, v.desired_speed, gap, closing, idm)
         speed = jnp.maximum(v.speed + accel * dt, 0.0)
         x = v.x + 0.5 * (v.speed + speed) * dt
 
         elapsed = v.lane_change_elapsed + dt
-        lane_w = config.lane_width
+        lane_w = params.lane_width
         y_ref, vy_ref, ay_ref = lane_change_reference(
             v.lane.astype(jnp.float32) * lane_w, v.target_lane.astype(jnp.float32) * lane_w, elapsed, duration
         )
@@ -95,7 +95,7 @@ def integrate_decision(
         lane = jnp.where(finished, v.target_lane, v.lane)
         v = v.replace(x=x, y=y, speed=speed, lateral_speed=vy, lane=lane, lane_change_elapsed=elapsed)
 
-        return (v, integral, collided | jnp.any(ego_collisions(v, config))), None
+        return (v, integral, collided | jnp.any(ego_collisions(v))), None
 
     (v, pid_integral, collided), _ = jax.lax.scan(
         substep, (v, pid_integral, jnp.zeros((), bool)), None, length=config.substeps
@@ -103,31 +103,23 @@ def integrate_decision(
     return v, pid_integral, collided
 
 
-def traffic_collisions(v: VehicleState, config: EnvConfig) -> jax.Array:
-    """() bool: any two surrounding vehicles overlap (should never happen)."""
+def traffic_collisions(v: VehicleState) -> jax.Array:
+    """() bool: any two active surrounding vehicles overlap (should never happen)."""
     centres = jnp.stack([v.x, v.y], axis=-1)[1:]
     direction = v.direction[1:]
+    half = 0.5 * jnp.stack([v.length, v.width], axis=-1)[1:]  # (N, 2)
     overlap = boxes_overlap(
-        centres[:, None],
-        direction[:, None],
-        centres[None, :],
-        direction[None, :],
-        0.5 * config.vehicle_length,
-        0.5 * config.vehicle_width,
+        centres[:, None], direction[:, None], half[:, None], centres[None, :], direction[None, :], half
     )
     n = centres.shape[0]
-    return jnp.any(overlap & ~jnp.eye(n, dtype=bool))
+    both = v.active[1:, None] & v.active[None, 1:]
+    return jnp.any(overlap & both & ~jnp.eye(n, dtype=bool))
 
 
-def ego_collisions(v: VehicleState, config: EnvConfig) -> jax.Array:
-    """(N,) bool: the ego overlaps traffic vehicle i (for tests and diagnostics)."""
+def ego_collisions(v: VehicleState) -> jax.Array:
+    """(N,) bool: the ego overlaps active traffic vehicle i."""
     centres = jnp.stack([v.x, v.y], axis=-1)
     direction = v.direction
-    return boxes_overlap(
-        centres[EGO],
-        direction[EGO],
-        centres[1:],
-        direction[1:],
-        0.5 * config.vehicle_length,
-        0.5 * config.vehicle_width,
-    )
+    half = 0.5 * jnp.stack([v.length, v.width], axis=-1)  # (V, 2)
+    overlap = boxes_overlap(centres[EGO], direction[EGO], half[EGO], centres[1:], direction[1:], half[1:])
+    return overlap & v.active[1:]

@@ -9,12 +9,12 @@ import jax.numpy as jnp
 def boxes_overlap(
     center_a: jax.Array,  # (..., 2) m
     direction_a: jax.Array,  # (..., 2) unit vector along box a's length
+    half_a: jax.Array,  # (..., 2) m, half length and half width of box a
     center_b: jax.Array,  # (..., 2) m
     direction_b: jax.Array,  # (..., 2) unit vector along box b's length
-    half_length: float | jax.Array,  # m
-    half_width: float | jax.Array,  # m
+    half_b: jax.Array,  # (..., 2) m
 ) -> jax.Array:
-    """Separating-axis test for two oriented rectangles of the same size.
+    """Separating-axis test for two oriented rectangles.
 
     Two convex rectangles are disjoint iff their projections onto one of the four edge
     normals do not overlap. Touching boxes (distance exactly zero) count as disjoint.
@@ -23,18 +23,18 @@ def boxes_overlap(
     d = center_b - center_a
     ax, ay = direction_a[..., 0], direction_a[..., 1]
     bx, by = direction_b[..., 0], direction_b[..., 1]
+    la, wa = half_a[..., 0], half_a[..., 1]
+    lb, wb = half_b[..., 0], half_b[..., 1]
     # With unit axes u and normals n = perp(u), the extent of one box along the other's
     # axes only needs |cos| and |sin| of the angle between them: six dot products in all.
     cos = jnp.abs(ax * bx + ay * by)
     sin = jnp.abs(ax * by - ay * bx)
-    along_extent = half_length + half_length * cos + half_width * sin  # on a length axis
-    across_extent = half_width + half_length * sin + half_width * cos  # on a width axis
     dx, dy = d[..., 0], d[..., 1]
     separated = (
-        (jnp.abs(dx * ax + dy * ay) >= along_extent)
-        | (jnp.abs(dy * ax - dx * ay) >= across_extent)
-        | (jnp.abs(dx * bx + dy * by) >= along_extent)
-        | (jnp.abs(dy * bx - dx * by) >= across_extent)
+        (jnp.abs(dx * ax + dy * ay) >= la + lb * cos + wb * sin)  # on a's length axis
+        | (jnp.abs(dy * ax - dx * ay) >= wa + lb * sin + wb * cos)  # on a's width axis
+        | (jnp.abs(dx * bx + dy * by) >= lb + la * cos + wa * sin)
+        | (jnp.abs(dy * bx - dx * by) >= wb + la * sin + wa * cos)
     )
     return ~separated
 

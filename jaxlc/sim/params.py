@@ -31,10 +31,9 @@ class EnvConfig:
     """Static sizes of the scenario. Changing any field recompiles."""
 
     num_lanes: int = 4  # lane 0 is the leftmost, num_lanes - 1 the shoulder lane (the goal)
-    lane_width: float = 3.5  # m
-    num_vehicles: int = 15  # surrounding vehicles (the ego is extra)
-    vehicle_length: float = 4.5  # m, every vehicle
-    vehicle_width: float = 1.8  # m
+    # Surrounding vehicles the arrays hold (the ego is extra): EnvParams.num_vehicles of
+    # them drive, the rest are parked off the road.
+    num_vehicles: int = 15
     dt: float = 0.02  # s, low-level step
     substeps: int = 25  # low-level steps per decision (0.5 s)
     obs_height: int = 45  # pixels across the road
@@ -80,9 +79,6 @@ class EnvConfig:
             if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"EnvConfig.{name} must be a positive integer, got {value!r}")
         positive = (
-            "lane_width",
-            "vehicle_length",
-            "vehicle_width",
             "dt",
             "bev_ahead",
             "bev_behind",
@@ -96,10 +92,6 @@ class EnvConfig:
                 raise ValueError(f"EnvConfig.{name} must be a positive finite number, got {value!r}")
         if self.num_lanes < 2:
             raise ValueError(f"EnvConfig.num_lanes must be at least 2 for a lane change, got {self.num_lanes}")
-        if self.vehicle_width >= self.lane_width:
-            raise ValueError(
-                f"EnvConfig.vehicle_width ({self.vehicle_width} m) must be less than lane_width ({self.lane_width} m)"
-            )
         if self.min_vehicles_per_lane < 0 or self.min_vehicles_per_lane * self.num_lanes > self.num_vehicles:
             raise ValueError(
                 f"EnvConfig.min_vehicles_per_lane={self.min_vehicles_per_lane} times num_lanes={self.num_lanes} "
@@ -121,10 +113,65 @@ class EnvConfig:
         return self
 
 
+# The scenario quantities that ScenarioRanges can draw per episode (EnvParams field names,
+# and two of the traffic's IDM and MOBIL behaviour).
+RANDOMIZABLE = (
+    "lane_width",
+    "vehicle_length",
+    "goal_distance",
+    "num_vehicles",
+    "long_vehicle_share",
+    "long_vehicle_length",
+    "traffic_time_headway",
+    "mobil_politeness",
+)
+
+
+@struct.dataclass
+class ScenarioRanges:
+    """Per-episode randomisation: each field is (2,) float32 [low, high], drawn uniformly
+    at every reset (``num_vehicles``: an integer in [low, high]); NaN (the default) keeps
+    the EnvParams value. ``traffic_time_headway`` draws the IDM headway T of all traffic."""
+
+    lane_width: jax.Array  # (2,) m
+    vehicle_length: jax.Array  # (2,) m, cars (the ego included)
+    goal_distance: jax.Array  # (2,) m
+    num_vehicles: jax.Array  # (2,) active surrounding vehicles, integers
+    long_vehicle_share: jax.Array  # (2,) probability that a surrounding vehicle is long
+    long_vehicle_length: jax.Array  # (2,) m
+    traffic_time_headway: jax.Array  # (2,) s
+    mobil_politeness: jax.Array  # (2,)
+
+    @classmethod
+    def none(cls, **ranges: tuple[float, float]) -> ScenarioRanges:
+        """Nothing drawn, but for ``ranges`` by field name: (low, high) pairs."""
+        unknown = sorted(set(ranges) - set(RANDOMIZABLE))
+        if unknown:
+            raise TypeError(f"ScenarioRanges has no field {unknown[0]!r}; fields: {', '.join(RANDOMIZABLE)}")
+        pair = lambda name: jnp.asarray(ranges.get(name, (math.nan, math.nan)), jnp.float32).reshape(2)
+        return cls(**{name: pair(name) for name in RANDOMIZABLE})
+
+    def active(self) -> dict[str, tuple[float, float]]:
+        """The ranges that draw (concrete values only): {name: (low, high)}."""
+        out = {}
+        for name in RANDOMIZABLE:
+            lo, hi = np.asarray(getattr(self, name), np.float64).reshape(-1, 2)[0]
+            if not (math.isnan(lo) and math.isnan(hi)):
+                out[name] = (float(lo), float(hi))
+        return out
+
+
 @struct.dataclass
 class EnvParams:
     """Traced scenario parameters (all float32/int32 arrays; vmappable)."""
 
+    lane_width: jax.Array  # () m
+    vehicle_length: jax.Array  # () m, cars: the ego, and the traffic that is not long
+    vehicle_width: jax.Array  # () m
+    long_vehicle_share: jax.Array  # () probability that a surrounding vehicle is long (truck, bus)
+    long_vehicle_length: jax.Array  # () m
+    long_vehicle_width: jax.Array  # () m
+    num_vehicles: jax.Array  # () int32 surrounding vehicles on the road, at most EnvConfig.num_vehicles; -1: all
     traffic_idm: IDMParams  # IDM of the surrounding vehicles, fields () or (num_vehicles,)
     ego_idm: IDMParams  # IDM that tracks the ego's target speed, fields ()
     traffic_speed_min: jax.Array  # () m/s, desired speeds are uniform in [min, max]
@@ -157,13 +204,21 @@ class EnvParams:
     ttc_inverse_cap: jax.Array  # () 1/s, 1/TTC is capped at this value
     bev_signal_width: jax.Array  # () m, a lane-changing traffic box is drawn this much wider toward its
     # target lane in the BEV (its turn signal); 0 = the paper's BEV, which shows no intentions
+    randomize: ScenarioRanges  # what every reset draws anew (default: nothing)
 
     @classmethod
-    def default(cls, **overrides: float | IDMParams) -> EnvParams:
+    def default(cls, **overrides: float | IDMParams | ScenarioRanges) -> EnvParams:
         """The paper's scenario, with ``overrides`` by field name: numbers are cast to the
         field's dtype (the run config's [scenario] goes through here)."""
         f = lambda v: jnp.asarray(v, jnp.float32)
         params = cls(
+            lane_width=f(3.5),
+            vehicle_length=f(4.5),
+            vehicle_width=f(1.8),
+            long_vehicle_share=f(0.0),
+            long_vehicle_length=f(12.0),
+            long_vehicle_width=f(2.5),
+            num_vehicles=jnp.asarray(-1, jnp.int32),
             traffic_idm=IDMParams.default(),
             ego_idm=IDMParams.default(),
             traffic_speed_min=f(20.0 * KMH),
@@ -195,18 +250,26 @@ class EnvParams:
             reward_ttc=f(0.2),
             ttc_inverse_cap=f(1.0),
             bev_signal_width=f(0.0),
+            randomize=ScenarioRanges.none(),
         )
-        cast = lambda name, v: v if isinstance(v, IDMParams) else jnp.asarray(v, getattr(params, name).dtype)
+        structured = (IDMParams, ScenarioRanges)
+        cast = lambda name, v: v if isinstance(v, structured) else jnp.asarray(v, getattr(params, name).dtype)
         return params.replace(**{name: cast(name, v) for name, v in overrides.items()})
 
     def validate(self, config: EnvConfig) -> EnvParams:
         """Check concrete (not traced) values; raise ValueError naming the field."""
-        leaves = jax.tree_util.tree_flatten_with_path(self)[0]
+        leaves = jax.tree_util.tree_flatten_with_path(self.replace(randomize=None))[0]
         for path, leaf in leaves:
             name = jax.tree_util.keystr(path)
             arr = np.asarray(leaf)
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"EnvParams{name} must be finite, got {arr}")
+        for name in RANDOMIZABLE:
+            pair = np.asarray(getattr(self.randomize, name))
+            lo, hi = pair[..., 0], pair[..., 1]
+            off = np.isnan(lo) & np.isnan(hi)
+            if pair.shape[-1:] != (2,) or not np.all(off | (np.isfinite(lo) & np.isfinite(hi) & (lo <= hi))):
+                raise ValueError(f"EnvParams.randomize.{name} must be NaN (not drawn) or [low, high], got {pair}")
         for idm_name in ("traffic_idm", "ego_idm"):
             idm = getattr(self, idm_name)
             for field in ("max_accel", "comfort_decel", "time_headway", "min_gap", "delta", "max_decel"):
@@ -225,6 +288,12 @@ class EnvParams:
             if not bool(np.all(ok)):
                 raise ValueError(f"EnvParams.{name} must be {expected}, got {np.asarray(getattr(self, name))}")
 
+        def check_span(name, ok, expected):
+            if not bool(np.all(ok)):
+                lo, hi = self.span(name)
+                where = "randomize." if name in self.randomize.active() else ""
+                raise ValueError(f"EnvParams.{where}{name} must be {expected}, got values in [{lo}, {hi}]")
+
         check("traffic_speed_min", self.traffic_speed_min > 0, "> 0")
         check("traffic_speed_max", self.traffic_speed_max >= self.traffic_speed_min, ">= traffic_speed_min")
         check(
@@ -233,14 +302,41 @@ class EnvParams:
             "in [0, 1)",
         )
         check("spawn_behind", self.spawn_behind >= 0, ">= 0")
+        # Geometry must hold across every value the ranges can draw: (lowest, highest).
+        span = self.span
+        for name in ("vehicle_length", "vehicle_width", "long_vehicle_length", "long_vehicle_width", "goal_distance"):
+            check_span(name, span(name)[0] > 0, "> 0")
+        share = span("long_vehicle_share")
+        check_span("long_vehicle_share", (share[0] >= 0) & (share[1] <= 1), "in [0, 1]")
+        check_span("traffic_time_headway", span("traffic_time_headway")[0] > 0, "> 0")
+        widest = np.maximum(self.vehicle_width, np.where(share[1] > 0, self.long_vehicle_width, 0.0))
+        check_span("lane_width", span("lane_width")[0] > widest, f"wider than the widest vehicle ({widest} m)")
+        count = span("num_vehicles")
+        fewest = config.min_vehicles_per_lane * config.num_lanes
+        whole = lambda a: np.all(np.asarray(a) == np.round(a))
+        all_of_them = (np.asarray(self.num_vehicles) == -1) & np.isnan(np.asarray(self.randomize.num_vehicles)[..., 0])
+        check_span(
+            "num_vehicles",
+            all_of_them
+            | ((count[0] >= fewest) & (count[1] <= config.num_vehicles) & whole(count[0]) & whole(count[1])),
+            f"-1 (all) or whole numbers in [min_vehicles_per_lane * num_lanes = {fewest}, "
+            f"EnvConfig.num_vehicles = {config.num_vehicles}]",
+        )
         window = np.asarray(self.spawn_behind + self.spawn_ahead)
         slot = window / config.spawn_slots_per_lane
-        if np.any(slot < config.vehicle_length + 2.0):
+        longest_car = span("vehicle_length")[1]
+        if np.any(slot < longest_car + 2.0):
             raise ValueError(
                 f"EnvParams.spawn_behind + spawn_ahead = {window} m gives spawn slots of {slot} m, shorter than "
-                f"vehicle_length + 2 m; widen the window or lower EnvConfig.spawn_slots_per_lane"
+                f"vehicle_length ({longest_car} m) + 2 m; widen the window or lower EnvConfig.spawn_slots_per_lane"
             )
-        check("spawn_ego_clearance", self.spawn_ego_clearance >= config.vehicle_length, ">= vehicle_length")
+        longest = np.where(share[1] > 0, span("long_vehicle_length")[1], 0.0)
+        if np.any(2.0 * slot < longest + 2.0):
+            raise ValueError(
+                f"EnvParams.long_vehicle_length ({longest} m) + 2 m must fit in two spawn slots of {slot} m "
+                f"(spawn_behind + spawn_ahead over EnvConfig.spawn_slots_per_lane)"
+            )
+        check("spawn_ego_clearance", self.spawn_ego_clearance >= longest_car, f">= vehicle_length ({longest_car} m)")
         # Slots of lane 0 closed around the ego (the same rule as jaxlc.sim.scenario).
         start = -np.asarray(self.spawn_behind) + slot[..., None] * np.arange(config.spawn_slots_per_lane)
         clear = np.asarray(self.spawn_ego_clearance)[..., None]
@@ -282,11 +378,26 @@ class EnvParams:
         check("max_steps", self.max_steps >= 1, ">= 1")
         check(
             "bev_signal_width",
-            (self.bev_signal_width >= 0) & (self.bev_signal_width <= config.lane_width),
-            f"in [0, lane_width = {config.lane_width}] m",
+            (self.bev_signal_width >= 0) & (self.bev_signal_width <= span("lane_width")[0]),
+            "in [0, lane_width] m",
         )
         return self
 
-    def peak_ego_lateral_speed(self, config: EnvConfig) -> jax.Array:
+    def span(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(lowest, highest) value a reset can give the quantity ``name`` (concrete values
+        only): its range where one is set, else its value here."""
+        if name not in RANDOMIZABLE:
+            value = np.asarray(getattr(self, name))
+            return value, value
+        pair = np.asarray(getattr(self.randomize, name), np.float64)
+        off = np.isnan(pair[..., 0])
+        if name == "traffic_time_headway":  # () or (num_vehicles,): its extremes
+            lo = hi = np.asarray(self.traffic_idm.time_headway)
+            lo, hi = lo.min(), hi.max()
+        else:
+            lo = hi = np.asarray(getattr(self, name))
+        return np.where(off, lo, pair[..., 0]), np.where(off, hi, pair[..., 1])
+
+    def peak_ego_lateral_speed(self) -> jax.Array:
         """Peak lateral speed (m/s) of the ego's reference lane change."""
-        return PEAK_SPEED_FACTOR * config.lane_width / self.ego_lane_change_duration
+        return PEAK_SPEED_FACTOR * self.lane_width / self.ego_lane_change_duration

@@ -8,6 +8,13 @@ crosses), and a random position inside their slot that keeps 2 m between boxes.
 Desired speeds are uniform in [traffic_speed_min, traffic_speed_max]; start speeds are
 near them but lowered where needed so that every follower can match its leader's
 speed with comfortable braking: traffic never starts on a collision course.
+
+Only ``EnvParams.num_vehicles`` of the vehicles drive (all by default); they take the
+best-scored slots, so the per-lane minimum holds among them, and the rest are parked.
+A driving vehicle is long (``long_vehicle_length`` x ``long_vehicle_width``) with
+probability ``long_vehicle_share`` where the slot ahead of its own is open and free,
+and spans both; every other vehicle is a car. ``draw_scenario`` draws an episode's
+ScenarioRanges before the scene.
 """
 
 from __future__ import annotations
@@ -17,11 +24,12 @@ import math
 import jax
 import jax.numpy as jnp
 
-from jaxlc.sim.params import EnvConfig, EnvParams
+from jaxlc.sim.params import RANDOMIZABLE, EnvConfig, EnvParams
 from jaxlc.sim.state import EGO, VehicleState
-from jaxlc.sim.traffic import find_leaders, vehicle_idm
+from jaxlc.sim.traffic import bumper_gap, find_leaders, vehicle_idm
 
 _SLOT_MARGIN = 1.0  # m kept free at each end of a slot
+PARKED_X = -1.0e4  # m, where inactive vehicles wait, far behind the road's start
 
 
 def spawn_vehicles(key: jax.Array, params: EnvParams, config: EnvConfig) -> VehicleState:
@@ -44,8 +52,21 @@ def spawn_vehicles(key: jax.Array, params: EnvParams, config: EnvConfig) -> Vehi
     lane = (chosen // slots).astype(jnp.int32)
     slot = chosen % slots
 
-    free = slot_len - config.vehicle_length - 2.0 * _SLOT_MARGIN
-    x = slot_start[slot] + _SLOT_MARGIN + 0.5 * config.vehicle_length + free * jax.random.uniform(k_pos, (n,))
+    count = jnp.where(params.num_vehicles < 0, n, jnp.minimum(params.num_vehicles, n))
+    active = jnp.arange(n) < count  # _top_indices lists the best-scored slots first
+    # Long vehicles also take the slot ahead of their own where it is open and free.
+    flat_open = open_slot.reshape(-1)
+    taken = jnp.zeros(num_lanes * slots, bool).at[chosen].set(active)
+    ahead = jnp.minimum(chosen + 1, num_lanes * slots - 1)
+    room = (slot < slots - 1) & flat_open[ahead] & ~taken[ahead]
+    is_long = active & room & jax.random.bernoulli(jax.random.fold_in(key, 1), params.long_vehicle_share, (n,))
+    length = jnp.where(is_long, params.long_vehicle_length, params.vehicle_length)
+    width = jnp.where(is_long, params.long_vehicle_width, params.vehicle_width)
+    span = jnp.where(is_long, 2.0, 1.0)
+
+    free = slot_len * span - length - 2.0 * _SLOT_MARGIN
+    x = slot_start[slot] + _SLOT_MARGIN + 0.5 * length + free * jax.random.uniform(k_pos, (n,))
+    x = jnp.where(active, x, PARKED_X)
     desired = jax.random.uniform(k_v0, (n,), minval=params.traffic_speed_min, maxval=params.traffic_speed_max)
     jitter = jax.random.uniform(k_v, (n,), minval=1.0 - params.traffic_initial_speed_jitter, maxval=1.0)
 
@@ -53,13 +74,16 @@ def spawn_vehicles(key: jax.Array, params: EnvParams, config: EnvConfig) -> Vehi
     lane_all = cat(0, lane)
     v = VehicleState(
         x=cat(0.0, x),
-        y=lane_all.astype(jnp.float32) * config.lane_width,
+        y=lane_all.astype(jnp.float32) * params.lane_width,
         speed=cat(params.ego_initial_speed, desired * jitter),
         lateral_speed=jnp.zeros(n + 1, jnp.float32),
         desired_speed=cat(params.ego_initial_speed, desired),
         lane=lane_all,
         target_lane=lane_all,
         lane_change_elapsed=jnp.full(n + 1, 1e3, jnp.float32),
+        length=cat(params.vehicle_length, length),
+        width=cat(params.vehicle_width, width),
+        active=cat(True, active),
     )
     return _consistent_speeds(v, params, config)
 
@@ -83,9 +107,9 @@ def _consistent_speeds(v: VehicleState, params: EnvParams, config: EnvConfig) ->
     maps keep that form, so pointer jumping settles chains of any length in
     ceil(log2 V) rounds. The ego keeps its start speed (its IDM brakes if it must).
     """
-    leader, has_leader = find_leaders(v, config)
+    leader, has_leader = find_leaders(v, params, config)
     idm = vehicle_idm(params, config)
-    gap = v.x[leader] - v.x - config.vehicle_length
+    gap = bumper_gap(v, jnp.arange(v.num), leader)
     limited = has_leader & (jnp.arange(v.num) != EGO)
     a = v.speed
     b = jnp.where(limited, jnp.sqrt(2.0 * idm.comfort_decel * jnp.maximum(gap - idm.min_gap, 0.0)), jnp.inf)
@@ -95,3 +119,25 @@ def _consistent_speeds(v: VehicleState, params: EnvParams, config: EnvConfig) ->
         b = b + b[ptr]
         ptr = ptr[ptr]
     return v.replace(speed=a)
+
+
+def draw_scenario(key: jax.Array, params: EnvParams) -> EnvParams:
+    """An episode's scenario: ``params`` with every range of ``params.randomize`` drawn
+    (uniform; ``num_vehicles`` a uniform integer of [low, high]). Unset ranges (NaN)
+    leave their field exactly as it is."""
+    keys = dict(zip(RANDOMIZABLE, jax.random.split(key, len(RANDOMIZABLE))))
+
+    def draw(name, base):
+        lo, hi = getattr(params.randomize, name)
+        u = jax.random.uniform(keys[name])
+        if name == "num_vehicles":
+            value = jnp.minimum(jnp.floor(lo + (hi - lo + 1.0) * u), hi).astype(base.dtype)
+        else:
+            value = (lo + (hi - lo) * u).astype(base.dtype)
+        return jnp.where(jnp.isnan(lo), base, value)
+
+    fields = [name for name in RANDOMIZABLE if name != "traffic_time_headway"]
+    drawn = {name: draw(name, getattr(params, name)) for name in fields}
+    idm = params.traffic_idm
+    headway = draw("traffic_time_headway", jnp.asarray(idm.time_headway))
+    return params.replace(**drawn, traffic_idm=idm.replace(time_headway=headway))

@@ -13,6 +13,10 @@ Lane occupancy comes in three views (boolean arrays of shape (V, num_lanes)):
 * ``intent`` - what MOBIL checks before a traffic vehicle changes lane: every vehicle's
   own and target lanes, the ego's physical lanes too.
 
+Long vehicles (trucks, buses) keep their lane: a lane change here follows a quintic in
+time, and at low speed a 12 m box turned to that path swings its corners into the lane
+beyond its target lane.
+
 MOBIL (Kesting, Treiber and Helbing, 2007) changes lane when the vehicle's advantage
 plus politeness times its neighbours' advantage exceeds a threshold and the new
 follower need not brake harder than ``mobil_safe_decel``. Changes to the left and to
@@ -30,16 +34,21 @@ from jaxlc.sim.params import EnvConfig, EnvParams
 from jaxlc.sim.state import EGO, VehicleState
 
 
-def lane_of(y: jax.Array, config: EnvConfig) -> jax.Array:
+def lane_of(y: jax.Array, params: EnvParams, config: EnvConfig) -> jax.Array:
     """Index of the lane that contains lateral position y (int32, clipped to the road)."""
-    return jnp.clip(jnp.round(y / config.lane_width), 0, config.num_lanes - 1).astype(jnp.int32)
+    return jnp.clip(jnp.round(y / params.lane_width), 0, config.num_lanes - 1).astype(jnp.int32)
 
 
-def footprint_lanes(y: jax.Array, config: EnvConfig) -> jax.Array:
-    """(..., num_lanes) bool: lanes that a vehicle box centred at y overlaps."""
-    centres = config.lane_width * jnp.arange(config.num_lanes, dtype=jnp.float32)
-    half = 0.5 * (config.lane_width + config.vehicle_width)
-    return jnp.abs(y[..., None] - centres) < half
+def footprint_lanes(v: VehicleState, params: EnvParams, config: EnvConfig) -> jax.Array:
+    """(V, num_lanes) bool: lanes that each active vehicle's box overlaps."""
+    centres = params.lane_width * jnp.arange(config.num_lanes, dtype=jnp.float32)
+    half = 0.5 * (params.lane_width + v.width)
+    return (jnp.abs(v.y[:, None] - centres) < half[:, None]) & v.active[:, None]
+
+
+def bumper_gap(v: VehicleState, follower: jax.Array, leader: jax.Array) -> jax.Array:
+    """m from the front of ``follower`` to the back of ``leader`` (index arrays that broadcast)."""
+    return v.x[leader] - v.x[follower] - 0.5 * (v.length[leader] + v.length[follower])
 
 
 def vehicle_idm(params: EnvParams, config: EnvConfig) -> IDMParams:
@@ -56,12 +65,13 @@ def _one_hot(lane: jax.Array, config: EnvConfig) -> jax.Array:
     return jax.nn.one_hot(lane, config.num_lanes, dtype=bool)
 
 
-def occupancy(v: VehicleState, config: EnvConfig) -> dict[str, jax.Array]:
-    """The lane views described in the module docstring, each (V, num_lanes) bool."""
-    own = _one_hot(v.lane, config)
-    target = _one_hot(v.target_lane, config) & v.changing[:, None]
+def occupancy(v: VehicleState, params: EnvParams, config: EnvConfig) -> dict[str, jax.Array]:
+    """The lane views described in the module docstring, each (V, num_lanes) bool (no
+    lanes at all for an inactive vehicle)."""
+    own = _one_hot(v.lane, config) & v.active[:, None]
+    target = _one_hot(v.target_lane, config) & (v.changing & v.active)[:, None]
     is_ego = (jnp.arange(v.num) == EGO)[:, None]
-    physical = footprint_lanes(v.y, config)
+    physical = footprint_lanes(v, params, config)
     reserved = own | target
     return {
         "follow_own": own,
@@ -76,13 +86,13 @@ def _shares(a: jax.Array, b: jax.Array) -> jax.Array:
     return (a.astype(jnp.float32) @ b.astype(jnp.float32).T) > 0
 
 
-def find_leaders(v: VehicleState, config: EnvConfig) -> tuple[jax.Array, jax.Array]:
+def find_leaders(v: VehicleState, params: EnvParams, config: EnvConfig) -> tuple[jax.Array, jax.Array]:
     """Leader index (V,) int32 and whether there is one (V,) bool."""
-    occ = occupancy(v, config)
+    occ = occupancy(v, params, config)
     idx = jnp.arange(v.num)
     dx = v.x[None, :] - v.x[:, None]  # [i, j] = x_j - x_i
     ahead = (dx > 0) | ((dx == 0) & (idx[None, :] > idx[:, None]))
-    fully_ahead = dx > config.vehicle_length
+    fully_ahead = dx > 0.5 * (v.length[:, None] + v.length[None, :])
     candidate = (_shares(occ["follow_own"], occ["seen"]) & ahead) | (
         _shares(occ["follow_target"], occ["seen"]) & fully_ahead
     )
@@ -91,17 +101,17 @@ def find_leaders(v: VehicleState, config: EnvConfig) -> tuple[jax.Array, jax.Arr
     return jnp.argmin(dist, axis=1).astype(jnp.int32), jnp.any(candidate, axis=1)
 
 
-def gap_to(v: VehicleState, leader: jax.Array, has_leader: jax.Array, config: EnvConfig):
+def gap_to(v: VehicleState, leader: jax.Array, has_leader: jax.Array):
     """Bumper gap (m) and closing speed (m/s) of every vehicle to its leader."""
-    gap = jnp.where(has_leader, v.x[leader] - v.x - config.vehicle_length, NO_LEADER_GAP)
+    gap = jnp.where(has_leader, bumper_gap(v, jnp.arange(v.num), leader), NO_LEADER_GAP)
     closing = jnp.where(has_leader, v.speed - v.speed[leader], 0.0)
     return gap, closing
 
 
-def _idm_pair(v: VehicleState, idm: IDMParams, follower, leader, valid, config: EnvConfig) -> jax.Array:
+def _idm_pair(v: VehicleState, idm: IDMParams, follower, leader, valid) -> jax.Array:
     """IDM acceleration of vehicle `follower` behind `leader` (free road where not valid)."""
     p = jax.tree.map(lambda a: a[follower], idm)
-    gap = jnp.where(valid, v.x[leader] - v.x[follower] - config.vehicle_length, NO_LEADER_GAP)
+    gap = jnp.where(valid, bumper_gap(v, follower, leader), NO_LEADER_GAP)
     closing = jnp.where(valid, v.speed[follower] - v.speed[leader], 0.0)
     return idm_acceleration(v.speed[follower], v.desired_speed[follower], gap, closing, p)
 
@@ -118,11 +128,13 @@ def mobil_lane_changes(
     n = v.num
     idx = jnp.arange(n)
     idm = vehicle_idm(params, config)
-    occ = occupancy(v, config)["intent"]
+    occ = occupancy(v, params, config)["intent"]
 
     new_lane = v.lane + direction
     eligible = (
         (idx != EGO)
+        & v.active
+        & (v.length <= params.vehicle_length)  # long vehicles keep their lane (module docstring)
         & ~v.changing
         & (v.lane_change_elapsed >= params.mobil_cooldown)
         & (new_lane >= 0)
@@ -139,24 +151,24 @@ def mobil_lane_changes(
     has_new_follower = jnp.any(back, axis=1)
 
     # The vehicle's own gain.
-    a_self_now = _idm_pair(v, idm, idx, leader, has_leader, config)
-    a_self_new = _idm_pair(v, idm, idx, new_leader, has_new_leader, config)
+    a_self_now = _idm_pair(v, idm, idx, leader, has_leader)
+    a_self_new = _idm_pair(v, idm, idx, new_leader, has_new_leader)
     # New follower: behind its current leader (our new leader) now, behind us after.
-    a_nf_now = _idm_pair(v, idm, new_follower, new_leader, has_new_leader, config)
-    a_nf_new = _idm_pair(v, idm, new_follower, idx, jnp.ones_like(eligible), config)
+    a_nf_now = _idm_pair(v, idm, new_follower, new_leader, has_new_leader)
+    a_nf_new = _idm_pair(v, idm, new_follower, idx, jnp.ones_like(eligible))
     # Old follower: the nearest vehicle whose leader we are; it gets our leader after.
     is_follower = has_leader[None, :] & (leader[None, :] == idx[:, None])  # [i, j]: j follows i
     old_follower = jnp.argmax(jnp.where(is_follower, dx, -jnp.inf), axis=1)
     has_old_follower = jnp.any(is_follower, axis=1)
-    a_of_now = _idm_pair(v, idm, old_follower, idx, jnp.ones_like(eligible), config)
-    a_of_new = _idm_pair(v, idm, old_follower, leader, has_leader, config)
+    a_of_now = _idm_pair(v, idm, old_follower, idx, jnp.ones_like(eligible))
+    a_of_new = _idm_pair(v, idm, old_follower, leader, has_leader)
 
     gain_nf = jnp.where(has_new_follower, a_nf_new - a_nf_now, 0.0)
     gain_of = jnp.where(has_old_follower, a_of_new - a_of_now, 0.0)
     incentive = a_self_new - a_self_now + params.mobil_politeness * (gain_nf + gain_of)
 
-    gap_front = jnp.where(has_new_leader, dx[idx, new_leader] - config.vehicle_length, NO_LEADER_GAP)
-    gap_back = jnp.where(has_new_follower, -dx[idx, new_follower] - config.vehicle_length, NO_LEADER_GAP)
+    gap_front = jnp.where(has_new_leader, bumper_gap(v, idx, new_leader), NO_LEADER_GAP)
+    gap_back = jnp.where(has_new_follower, bumper_gap(v, new_follower, idx), NO_LEADER_GAP)
     safe = (
         (gap_front > idm.min_gap)
         & (gap_back > idm.min_gap[new_follower])

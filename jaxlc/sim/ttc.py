@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxlc.sim.params import EnvConfig
+from jaxlc.sim.params import EnvConfig, EnvParams
 from jaxlc.sim.state import EGO, VehicleState
 from jaxlc.sim.traffic import occupancy
 
@@ -20,14 +20,14 @@ def _ttc(gap: jax.Array, closing: jax.Array) -> jax.Array:
     return jnp.where(closing > 0, jnp.maximum(gap, 0.0) / jnp.where(closing > 0, closing, 1.0), jnp.inf)
 
 
-def ttc_front_rear(v: VehicleState, config: EnvConfig) -> tuple[jax.Array, jax.Array]:
+def ttc_front_rear(v: VehicleState, params: EnvParams, config: EnvConfig) -> tuple[jax.Array, jax.Array]:
     """TTC (s) to the front and the rear vehicle: two () float32, inf when none closes."""
-    occ = occupancy(v, config)
+    occ = occupancy(v, params, config)
     ego_lanes = occ["follow_own"][EGO] | occ["follow_target"][EGO]  # (L,)
     traffic_lanes = occ["seen"][1:]  # (N, L)
     in_lane = traffic_lanes & ego_lanes[None, :]  # (N, L)
     dx = (v.x[1:] - v.x[EGO])[:, None]  # (N, 1)
-    gap = jnp.abs(dx) - config.vehicle_length
+    gap = jnp.abs(dx) - 0.5 * (v.length[EGO] + v.length[1:])[:, None]
 
     def nearest(mask):  # (L,) index of the nearest vehicle in each lane, and whether any
         dist = jnp.where(mask, jnp.abs(dx), jnp.inf)

@@ -166,7 +166,7 @@ def train_step(
     action = d3qn.epsilon_greedy(k_act, state.agent.params, state.obs, eps, program.agent)
     teacher_action = None
     if program.agent.teacher_margin:  # what the expert would do in s_t (exact state, deterministic)
-        label = lambda s: expert_action(s, env_params, program.env.config, hyper.teacher)
+        label = lambda s: expert_action(s, program.env.config, hyper.teacher)
         teacher_action = jax.vmap(label)(state.env_state)
     obs, env_state, reward, terminated, truncated, info = jax.vmap(program.env.step, in_axes=(0, 0, 0, None))(
         jax.random.split(k_env, n), state.env_state, action, env_params
