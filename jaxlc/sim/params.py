@@ -127,10 +127,16 @@ RANDOMIZABLE = (
 )
 
 
+# An empty range: nothing drawn. Not NaN: values must compare equal to themselves (a
+# multi-process run checks that every process replicates the same params).
+OFF = (math.inf, -math.inf)
+
+
 @struct.dataclass
 class ScenarioRanges:
     """Per-episode randomisation: each field is (2,) float32 [low, high], drawn uniformly
-    at every reset (``num_vehicles``: an integer in [low, high]); NaN (the default) keeps
+    at every reset (``num_vehicles``: an integer in [low, high]); [inf, -inf] (the default)
+    keeps
     the EnvParams value. ``traffic_time_headway`` draws the IDM headway T of all traffic."""
 
     lane_width: jax.Array  # (2,) m
@@ -148,7 +154,7 @@ class ScenarioRanges:
         unknown = sorted(set(ranges) - set(RANDOMIZABLE))
         if unknown:
             raise TypeError(f"ScenarioRanges has no field {unknown[0]!r}; fields: {', '.join(RANDOMIZABLE)}")
-        pair = lambda name: jnp.asarray(ranges.get(name, (math.nan, math.nan)), jnp.float32).reshape(2)
+        pair = lambda name: jnp.asarray(ranges.get(name, OFF), jnp.float32).reshape(2)
         return cls(**{name: pair(name) for name in RANDOMIZABLE})
 
     def active(self) -> dict[str, tuple[float, float]]:
@@ -156,7 +162,7 @@ class ScenarioRanges:
         out = {}
         for name in RANDOMIZABLE:
             lo, hi = np.asarray(getattr(self, name), np.float64).reshape(-1, 2)[0]
-            if not (math.isnan(lo) and math.isnan(hi)):
+            if lo <= hi:
                 out[name] = (float(lo), float(hi))
         return out
 
@@ -267,9 +273,11 @@ class EnvParams:
         for name in RANDOMIZABLE:
             pair = np.asarray(getattr(self.randomize, name))
             lo, hi = pair[..., 0], pair[..., 1]
-            off = np.isnan(lo) & np.isnan(hi)
+            off = (lo == math.inf) & (hi == -math.inf)
             if pair.shape[-1:] != (2,) or not np.all(off | (np.isfinite(lo) & np.isfinite(hi) & (lo <= hi))):
-                raise ValueError(f"EnvParams.randomize.{name} must be NaN (not drawn) or [low, high], got {pair}")
+                raise ValueError(
+                    f"EnvParams.randomize.{name} must be [inf, -inf] (not drawn) or [low, high], got {pair}"
+                )
         for idm_name in ("traffic_idm", "ego_idm"):
             idm = getattr(self, idm_name)
             for field in ("max_accel", "comfort_decel", "time_headway", "min_gap", "delta", "max_decel"):
@@ -314,7 +322,9 @@ class EnvParams:
         count = span("num_vehicles")
         fewest = config.min_vehicles_per_lane * config.num_lanes
         whole = lambda a: np.all(np.asarray(a) == np.round(a))
-        all_of_them = (np.asarray(self.num_vehicles) == -1) & np.isnan(np.asarray(self.randomize.num_vehicles)[..., 0])
+        all_of_them = (np.asarray(self.num_vehicles) == -1) & (
+            np.asarray(self.randomize.num_vehicles)[..., 0] > np.asarray(self.randomize.num_vehicles)[..., 1]
+        )
         check_span(
             "num_vehicles",
             all_of_them
@@ -390,7 +400,7 @@ class EnvParams:
             value = np.asarray(getattr(self, name))
             return value, value
         pair = np.asarray(getattr(self.randomize, name), np.float64)
-        off = np.isnan(pair[..., 0])
+        off = pair[..., 0] > pair[..., 1]
         if name == "traffic_time_headway":  # () or (num_vehicles,): its extremes
             lo = hi = np.asarray(self.traffic_idm.time_headway)
             lo, hi = lo.min(), hi.max()

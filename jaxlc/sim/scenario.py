@@ -123,8 +123,8 @@ def _consistent_speeds(v: VehicleState, params: EnvParams, config: EnvConfig) ->
 
 def draw_scenario(key: jax.Array, params: EnvParams) -> EnvParams:
     """An episode's scenario: ``params`` with every range of ``params.randomize`` drawn
-    (uniform; ``num_vehicles`` a uniform integer of [low, high]). Unset ranges (NaN)
-    leave their field exactly as it is."""
+    (uniform; ``num_vehicles`` a uniform integer of [low, high]). Unset ranges (empty:
+    low > high) leave their field exactly as it is."""
     keys = dict(zip(RANDOMIZABLE, jax.random.split(key, len(RANDOMIZABLE))))
 
     def draw(name, base):
@@ -134,7 +134,7 @@ def draw_scenario(key: jax.Array, params: EnvParams) -> EnvParams:
             value = jnp.minimum(jnp.floor(lo + (hi - lo + 1.0) * u), hi).astype(base.dtype)
         else:
             value = (lo + (hi - lo) * u).astype(base.dtype)
-        return jnp.where(jnp.isnan(lo), base, value)
+        return jnp.where(lo > hi, base, value)
 
     fields = [name for name in RANDOMIZABLE if name != "traffic_time_headway"]
     drawn = {name: draw(name, getattr(params, name)) for name in fields}
