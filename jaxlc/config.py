@@ -586,9 +586,10 @@ def from_dict(data: dict) -> Config:
         _need(key in _SCENARIO_FIELDS, f"scenario.{key}", f"a field of EnvParams: {', '.join(_SCENARIO_FIELDS)}", key)
         _need(isinstance(value, (int, float)) and not isinstance(value, bool), f"scenario.{key}", "a number", value)
         _need(math.isfinite(value), f"scenario.{key}", "a finite number", value)
-        if key in _INTEGER_SCENARIO_FIELDS:
+        whole = key in _INTEGER_SCENARIO_FIELDS
+        if whole:
             _need(float(value).is_integer(), f"scenario.{key}", "a whole number", value)
-        items.append((key, float(value)))
+        items.append((key, int(value) if whole else float(value)))
     ranges = []
     for key, pair in randomize.items():
         where = f"scenario.randomize.{key}"
@@ -596,7 +597,11 @@ def from_dict(data: dict) -> Config:
         number = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
         ok = isinstance(pair, list) and len(pair) == 2 and all(number(x) for x in pair) and pair[0] <= pair[1]
         _need(ok, where, "[low, high], two finite numbers with low <= high", pair)
-        ranges.append((key, (float(pair[0]), float(pair[1]))))
+        if key in _INTEGER_SCENARIO_FIELDS:
+            _need(all(float(x).is_integer() for x in pair), where, "[low, high], two whole numbers", pair)
+            ranges.append((key, (int(pair[0]), int(pair[1]))))
+        else:
+            ranges.append((key, (float(pair[0]), float(pair[1]))))
     return Config(scenario=tuple(sorted(items)), randomize=tuple(sorted(ranges)), **sections).validate()
 
 

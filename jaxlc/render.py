@@ -78,7 +78,7 @@ def render_bev(v: VehicleState, params: EnvParams, config: EnvConfig, lane_align
     if lane_aligned:
         centres = params.lane_width * jnp.arange(config.num_lanes, dtype=jnp.float32)
         in_lane = v.lane[1:, None] == jnp.arange(config.num_lanes)  # (N, L)
-        is_long = v.width[1:, None] != params.vehicle_width  # (N, 1)
+        is_long = v.long[1:, None]  # (N, 1)
         terms = []
         for kind, width in ((~is_long, params.vehicle_width), (is_long, params.long_vehicle_width)):
             lane_rows = interval_coverage(centres - 0.5 * width, centres + 0.5 * width, y0, py, h)  # (L, H)

@@ -164,7 +164,8 @@ def test_randomize_ranges_reach_the_params_and_survive_a_round_trip(tmp_path):
     assert cfg.randomize == (("lane_width", (3.0, 3.75)), ("num_vehicles", (8.0, 15.0)))
     assert cfg.env_params().randomize.active() == {"lane_width": (3.0, 3.75), "num_vehicles": (8.0, 15.0)}
     dump_toml(cfg, tmp_path / "c.toml")
-    assert "[scenario.randomize]" in (tmp_path / "c.toml").read_text()
+    text = (tmp_path / "c.toml").read_text()
+    assert "[scenario.randomize]" in text and "num_vehicles = [8, 15]\n" in text  # counts stay whole numbers
     assert load_config(tmp_path / "c.toml") == cfg
     assert load_config(None).env_params().randomize.active() == {}
 
@@ -218,6 +219,7 @@ def write(tmp_path, text):
         ("[scenario.randomize]\nlane_width = [3.5, 3.0]\n", ["scenario.randomize.lane_width", "low <= high"]),
         ("[scenario.randomize]\nlane_width = 3.0\n", ["scenario.randomize.lane_width", "[low, high]"]),
         ("[scenario.randomize]\nlane_width = [1.0, 3.0]\n", ["randomize.lane_width", "widest vehicle"]),
+        ("[scenario.randomize]\nnum_vehicles = [8.5, 15]\n", ["scenario.randomize.num_vehicles", "whole numbers"]),
         ("[scenario.randomize]\nnum_vehicles = [8, 30]\n", ["randomize.num_vehicles", "EnvConfig.num_vehicles = 15"]),
         ("[train]\nbatch_size = 64\n[replay]\ncapacity = 32\n", ["replay.capacity", "train.batch_size = 64"]),
     ],

@@ -52,6 +52,16 @@ def with_ranges(params, **ranges):
         (lambda p: with_ranges(p, num_vehicles=(8, 25)), "randomize.num_vehicles"),
         (lambda p: with_ranges(p, long_vehicle_share=(0.0, 0.3), long_vehicle_length=(8.0, 30.0)), "long_vehicle"),
         (lambda p: with_ranges(p, vehicle_length=(4.0, 12.0)), "vehicle_length"),
+        (
+            lambda p: p.replace(long_vehicle_share=jnp.float32(0.2), long_vehicle_length=jnp.float32(4.0)),
+            "longer than the longest car",
+        ),
+        (
+            lambda p: with_ranges(
+                p, long_vehicle_share=(0.0, 0.3), vehicle_length=(4.0, 6.0), long_vehicle_length=(5.0, 9.0)
+            ),
+            "randomize.long_vehicle_length",
+        ),
     ],
 )
 def test_bad_params_name_the_field(change, field):

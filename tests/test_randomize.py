@@ -76,7 +76,8 @@ def test_the_scene_follows_its_scenario(env, resets):
     y, lane = np.asarray(v.y), np.asarray(v.lane)
     np.testing.assert_allclose(y, lane * np.asarray(s.lane_width)[:, None], rtol=1e-6)
     length, width = np.asarray(v.length), np.asarray(v.width)
-    is_long = length > np.asarray(s.vehicle_length)[:, None] + 1e-6
+    is_long = np.asarray(v.long)
+    np.testing.assert_array_equal(is_long, length > np.asarray(s.vehicle_length)[:, None] + 1e-6)
     np.testing.assert_allclose(length, np.where(is_long, s.long_vehicle_length[:, None], s.vehicle_length[:, None]))
     np.testing.assert_allclose(width, np.where(is_long, s.long_vehicle_width[:, None], s.vehicle_width[:, None]))
     assert not is_long[:, EGO].any() and not is_long[~active].any()
@@ -129,6 +130,17 @@ def test_vehicles_and_lanes_are_drawn_at_true_scale(env, lane_width, length, wid
     column = frame[:, 2]
     on_road = np.sum(column > BEV_PALETTE["offroad"])
     assert cfg.num_lanes * lane_width / py <= on_road <= cfg.num_lanes * lane_width / py + 2
+
+
+def test_the_reset_frame_fast_path_draws_random_roads_like_the_general_render(env, resets):
+    """The reset's lane-aligned render (one term per lane and kind) on drawn lanes, cars and
+    long vehicles, against the per-vehicle render of the same scenes."""
+    v, s = jax.tree.map(lambda a: a[:128], (resets.vehicles, resets.scenario))
+    assert np.asarray(v.long).any() and not np.asarray(v.long).all()
+    draw = lambda aligned: jax.jit(jax.vmap(lambda v, p: render_bev(v, p, env.config, lane_aligned=aligned)))(v, s)
+    general, fast = np.asarray(draw(False), int), np.asarray(draw(True), int)
+    assert np.abs(general - fast).max() <= 1
+    assert np.mean(general == fast) > 0.999
 
 
 def test_parked_vehicles_are_not_drawn_and_cannot_collide(env):

@@ -346,6 +346,13 @@ class EnvParams:
                 f"EnvParams.long_vehicle_length ({longest} m) + 2 m must fit in two spawn slots of {slot} m "
                 f"(spawn_behind + spawn_ahead over EnvConfig.spawn_slots_per_lane)"
             )
+        # Long vehicles keep their lane (VehicleState.long): one no longer than a car would be
+        # a car that never changes lanes.
+        check_span(
+            "long_vehicle_length",
+            (share[1] <= 0) | (span("long_vehicle_length")[0] > longest_car),
+            f"longer than the longest car ({longest_car} m) where long_vehicle_share > 0",
+        )
         check("spawn_ego_clearance", self.spawn_ego_clearance >= longest_car, f">= vehicle_length ({longest_car} m)")
         # Slots of lane 0 closed around the ego (the same rule as jaxlc.sim.scenario).
         start = -np.asarray(self.spawn_behind) + slot[..., None] * np.arange(config.spawn_slots_per_lane)

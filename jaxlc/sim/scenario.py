@@ -84,6 +84,7 @@ def spawn_vehicles(key: jax.Array, params: EnvParams, config: EnvConfig) -> Vehi
         length=cat(params.vehicle_length, length),
         width=cat(params.vehicle_width, width),
         active=cat(True, active),
+        long=cat(False, is_long),
     )
     return _consistent_speeds(v, params, config)
 

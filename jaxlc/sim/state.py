@@ -35,6 +35,7 @@ class VehicleState:
     length: jax.Array  # (V,) m, of the box
     width: jax.Array  # (V,) m
     active: jax.Array  # (V,) bool, on the road (the ego always)
+    long: jax.Array  # (V,) bool, a long vehicle (EnvParams.long_vehicle_*): keeps its lane
 
     @property
     def changing(self) -> jax.Array:  # (V,) bool

@@ -134,7 +134,7 @@ def mobil_lane_changes(
     eligible = (
         (idx != EGO)
         & v.active
-        & (v.length <= params.vehicle_length)  # long vehicles keep their lane (module docstring)
+        & ~v.long  # long vehicles keep their lane (module docstring)
         & ~v.changing
         & (v.lane_change_elapsed >= params.mobil_cooldown)
         & (new_lane >= 0)
