@@ -132,12 +132,16 @@ RANDOMIZABLE = (
 OFF = (math.inf, -math.inf)
 
 
+def undrawn(pair):
+    """Whether a (..., 2) [low, high] range is empty (OFF): nothing drawn. NumPy or traced."""
+    return pair[..., 0] > pair[..., 1]
+
+
 @struct.dataclass
 class ScenarioRanges:
     """Per-episode randomisation: each field is (2,) float32 [low, high], drawn uniformly
-    at every reset (``num_vehicles``: an integer in [low, high]); [inf, -inf] (the default)
-    keeps
-    the EnvParams value. ``traffic_time_headway`` draws the IDM headway T of all traffic."""
+    at every reset (``num_vehicles``: an integer in [low, high]); [inf, -inf] (the default,
+    ``OFF``) keeps the EnvParams value. ``traffic_time_headway`` draws the IDM headway T of all traffic."""
 
     lane_width: jax.Array  # (2,) m
     vehicle_length: jax.Array  # (2,) m, cars (the ego included)
@@ -161,9 +165,9 @@ class ScenarioRanges:
         """The ranges that draw (concrete values only): {name: (low, high)}."""
         out = {}
         for name in RANDOMIZABLE:
-            lo, hi = np.asarray(getattr(self, name), np.float64).reshape(-1, 2)[0]
-            if lo <= hi:
-                out[name] = (float(lo), float(hi))
+            pair = np.asarray(getattr(self, name), np.float64).reshape(-1, 2)[0]
+            if not undrawn(pair):
+                out[name] = (float(pair[0]), float(pair[1]))
         return out
 
 
@@ -322,9 +326,7 @@ class EnvParams:
         count = span("num_vehicles")
         fewest = config.min_vehicles_per_lane * config.num_lanes
         whole = lambda a: np.all(np.asarray(a) == np.round(a))
-        all_of_them = (np.asarray(self.num_vehicles) == -1) & (
-            np.asarray(self.randomize.num_vehicles)[..., 0] > np.asarray(self.randomize.num_vehicles)[..., 1]
-        )
+        all_of_them = (np.asarray(self.num_vehicles) == -1) & undrawn(np.asarray(self.randomize.num_vehicles))
         check_span(
             "num_vehicles",
             all_of_them
@@ -407,7 +409,7 @@ class EnvParams:
             value = np.asarray(getattr(self, name))
             return value, value
         pair = np.asarray(getattr(self.randomize, name), np.float64)
-        off = pair[..., 0] > pair[..., 1]
+        off = undrawn(pair)
         if name == "traffic_time_headway":  # () or (num_vehicles,): its extremes
             lo = hi = np.asarray(self.traffic_idm.time_headway)
             lo, hi = lo.min(), hi.max()

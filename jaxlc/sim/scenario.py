@@ -24,7 +24,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from jaxlc.sim.params import RANDOMIZABLE, EnvConfig, EnvParams
+from jaxlc.sim.params import RANDOMIZABLE, EnvConfig, EnvParams, undrawn
 from jaxlc.sim.state import EGO, VehicleState
 from jaxlc.sim.traffic import bumper_gap, find_leaders, vehicle_idm
 
@@ -129,13 +129,14 @@ def draw_scenario(key: jax.Array, params: EnvParams) -> EnvParams:
     keys = dict(zip(RANDOMIZABLE, jax.random.split(key, len(RANDOMIZABLE))))
 
     def draw(name, base):
-        lo, hi = getattr(params.randomize, name)
+        pair = getattr(params.randomize, name)
+        lo, hi = pair
         u = jax.random.uniform(keys[name])
         if name == "num_vehicles":
             value = jnp.minimum(jnp.floor(lo + (hi - lo + 1.0) * u), hi).astype(base.dtype)
         else:
             value = (lo + (hi - lo) * u).astype(base.dtype)
-        return jnp.where(lo > hi, base, value)
+        return jnp.where(undrawn(pair), base, value)
 
     fields = [name for name in RANDOMIZABLE if name != "traffic_time_headway"]
     drawn = {name: draw(name, getattr(params, name)) for name in fields}
