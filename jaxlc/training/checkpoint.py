@@ -6,8 +6,10 @@ continues exactly where the saved one stood. orbax lists only finished checkpoin
 ``restore_latest`` additionally reports and skips one that cannot be read (and, resuming,
 moves it aside to ``<step>.damaged``, so that step can be saved again), and refuses when
 none can (rather than letting a resumed run start over on top of them). A checkpoint
-written before a replay-buffer field existed (``ADDED_BUFFER_FIELDS``) is restored with
-that field left out and then taken from the fresh state passed as ``like``.
+written before a state field existed (``ADDED_FIELDS``: a replay-buffer field, or a
+vehicle field) is restored with that field left out, which is then filled in: the
+buffer's from the fresh state passed as ``like``, the vehicles' derived from what the
+checkpoint holds.
 """
 
 from __future__ import annotations
@@ -24,10 +26,13 @@ import orbax.checkpoint as ocp
 
 from jaxlc.files import DiskFullError, is_disk_full
 from jaxlc.replay import ReplayState
+from jaxlc.sim.state import VehicleState
 
-# ReplayState fields newer than some checkpoints, and what an older checkpoint gets instead
-# (the value in ``like``, a fresh state): teacher_action -1, no teacher labels.
-ADDED_BUFFER_FIELDS = ("teacher_action",)
+# MemberState fields newer than some checkpoints, by the part that holds them. What an
+# older checkpoint gets instead: the buffer's teacher_action from ``like`` (-1, no teacher
+# labels); the vehicles' ``long`` from their lengths, as the code before the field told a
+# long vehicle (longer than its episode's cars).
+ADDED_FIELDS = {"buffer": ("teacher_action",), "env_state.vehicles": ("long",)}
 
 
 class CheckpointError(RuntimeError):
@@ -84,19 +89,19 @@ class Checkpoints:
         try:
             return self._restore(step, like)
         except Exception as err:
-            older = _without_added_fields(like)
-            if older is None:
-                raise
-            try:
-                state, meta = self._restore(step, older)
-            except Exception:  # noqa: BLE001 (orbax raises many kinds; report the first)
-                raise err from None
-            print(
-                f"note: checkpoint {step} in {self.directory} predates the replay fields "
-                f"{', '.join(ADDED_BUFFER_FIELDS)}; they start fresh",
-                file=sys.stderr,
-            )
-            return state.replace(buffer=like.buffer.replace(**state.buffer)), meta
+            for parts in _older_layouts(like):  # the checkpoint may predate some of ADDED_FIELDS
+                try:
+                    state, meta = self._restore(step, _without(like, parts))
+                except Exception:  # noqa: BLE001, S112 (orbax raises many kinds; the first is reported)
+                    continue
+                fields = [f"{part}.{name}" for part in parts for name in ADDED_FIELDS[part]]
+                print(
+                    f"note: checkpoint {step} in {self.directory} predates the state fields {', '.join(fields)}; "
+                    "filled in",
+                    file=sys.stderr,
+                )
+                return _filled(state, like, parts), meta
+            raise err from None
 
     def restore_latest(self, like: Any, set_aside: bool = False) -> tuple[int, Any, dict] | None:
         """The newest checkpoint that reads back; None if there is none. With ``set_aside``,
@@ -141,17 +146,42 @@ class Checkpoints:
         self.manager.close()
 
 
-def _without_added_fields(like: Any) -> Any:
-    """``like`` with its buffer as a dict of the fields an older checkpoint holds, or None."""
-    buffer = getattr(like, "buffer", None)
-    if not isinstance(buffer, ReplayState):
-        return None
-    kept = {
-        f.name: getattr(buffer, f.name)
-        for f in dataclasses.fields(buffer)
-        if f.metadata.get("pytree_node", True) and f.name not in ADDED_BUFFER_FIELDS
+def _older_layouts(like: Any) -> list[tuple[str, ...]]:
+    """Every non-empty set of ``ADDED_FIELDS`` parts that ``like`` (a MemberState) has."""
+    if not isinstance(getattr(like, "buffer", None), ReplayState):
+        return []
+    parts = tuple(ADDED_FIELDS)
+    return [tuple(p for i, p in enumerate(parts) if mask >> i & 1) for mask in range(1, 2 ** len(parts))]
+
+
+def _fields(node: Any, leave_out: tuple[str, ...]) -> dict:
+    return {
+        f.name: getattr(node, f.name)
+        for f in dataclasses.fields(node)
+        if f.metadata.get("pytree_node", True) and f.name not in leave_out
     }
-    return like.replace(buffer=kept)
+
+
+def _without(like: Any, parts: tuple[str, ...]) -> Any:
+    """``like`` with each of ``parts`` as a dict of its fields less the added ones."""
+    state = like
+    if "buffer" in parts:
+        state = state.replace(buffer=_fields(like.buffer, ADDED_FIELDS["buffer"]))
+    if "env_state.vehicles" in parts:
+        vehicles = _fields(like.env_state.vehicles, ADDED_FIELDS["env_state.vehicles"])
+        state = state.replace(env_state=state.env_state.replace(vehicles=vehicles))
+    return state
+
+
+def _filled(state: Any, like: Any, parts: tuple[str, ...]) -> Any:
+    """A state restored with ``_without(like, parts)``, its added fields filled in."""
+    if "buffer" in parts:
+        state = state.replace(buffer=like.buffer.replace(**state.buffer))
+    if "env_state.vehicles" in parts:
+        v = state.env_state.vehicles  # (..., V) per field; the scenario's car length (...,)
+        long = v["length"] > state.env_state.scenario.vehicle_length[..., None]
+        state = state.replace(env_state=state.env_state.replace(vehicles=VehicleState(**v, long=long)))
+    return state
 
 
 def save_params(directory: str | os.PathLike, params: Any) -> None:
