@@ -200,11 +200,21 @@ def test_robustness_on_unseen_traffic(study_run, tmp_path, capsys):
     conditions = {"as trained": (), "dense (25 vehicles)": ("env.num_vehicles=25",)}
     conditions |= {name: ROAD_GRID[name] for name in ("lanes 3.0 m", "short headways (IDM T = 1 s)")}
     out = str(tmp_path / "robustness")
-    result = evaluate_robustness(study_run, episodes=4, conditions=conditions, out_dir=out)  # the study's eval size
+    # the study's eval size; each arm's 2 seeds deciding together by the mean rule too
+    result = evaluate_robustness(study_run, episodes=4, conditions=conditions, out_dir=out, ensemble_rules=["mean"])
     assert list(result["conditions"]) == list(conditions)
+    together = {f"{arm}, 2 seeds together (mean)": arm for arm in ("1 episodes", "3 episodes")}
+    assert result["ensembles"] == together
     for cond in result["conditions"].values():
-        assert set(cond) == {"overrides", "1 episodes", "3 episodes", "expert"}
-        for name in ("1 episodes", "3 episodes", "expert"):
+        assert list(cond) == [
+            "overrides",
+            "1 episodes",
+            *list(together)[:1],
+            "3 episodes",
+            *list(together)[1:],
+            "expert",
+        ]
+        for name in ("1 episodes", "3 episodes", "expert", *together):
             assert cond[name]["episodes"] == 4 and 0 <= cond[name]["collision_rate"] <= 1
     assert result["conditions"]["dense (25 vehicles)"]["overrides"] == ["env.num_vehicles=25"]
     assert os.path.exists(os.path.join(out, "robustness.png"))
@@ -213,6 +223,7 @@ def test_robustness_on_unseen_traffic(study_run, tmp_path, capsys):
     with pytest.raises(RunError, match="env.num_vehicles"):
         evaluate_robustness(study_run, 2, {"too dense": ("env.num_vehicles=500",)})
     assert jaxlc(["analyse", "robustness", study_run, "--episodes", "0"]) == 2
+    assert jaxlc(["analyse", "robustness", study_run, "--ensemble", "median", "--out", str(tmp_path / "x")]) == 2
     assert jaxlc(["analyse", "robustness", study_run, "--out", out]) == 2  # never overwrites an earlier result
 
 

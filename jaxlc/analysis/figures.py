@@ -71,10 +71,12 @@ def plot_tradeoff(settings: list, path: str, title: str) -> None:
 
 
 def plot_robustness(result: dict, path: str) -> None:
-    """Success and collision rates of every policy under every condition (grouped bars)."""
+    """Success and collision rates of every policy under every condition (grouped bars;
+    a method's seeds deciding together hatched in its colour)."""
     plt = pyplot()
     conditions = list(result["conditions"])
     policies = [k for k in result["conditions"][conditions[0]] if k != "overrides"]
+    ensembles = result.get("ensembles", {})
     fig, axes = plt.subplots(1, 2, figsize=(max(14.0, 1.6 * len(conditions)), 4.8))
     width = 0.8 / len(policies)
     for ax, (key, label) in zip(axes, [("success", "success %"), ("collision", "collision %")]):
@@ -83,13 +85,16 @@ def plot_robustness(result: dict, path: str) -> None:
             rate = np.array([100 * r[f"{key}_rate"] for r in rows])
             ci = np.array([[100 * v for v in r[f"{key}_ci95"]] for r in rows])
             x = np.arange(len(conditions)) + (j - (len(policies) - 1) / 2) * width
+            method = ensembles.get(p)  # a method's seeds deciding together: its colour, hatched
             ax.bar(
                 x,
                 rate,
                 width,
                 yerr=np.stack([rate - ci[:, 0], ci[:, 1] - rate]),
                 capsize=3,
-                color=policy_colour(p, j),
+                color=policy_colour(method or p, j),
+                hatch="//" if method else None,
+                edgecolor="white" if method else None,
                 label=LABELS.get(p, p),
             )
         ax.set_xticks(np.arange(len(conditions)), conditions, rotation=12 if len(conditions) <= 5 else 30, ha="right")

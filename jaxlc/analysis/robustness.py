@@ -9,7 +9,8 @@ trained". Two sets
 EnvConfig, so its own compiled evaluation) and slower or faster traffic (the IDM
 desired-speed range); "road", ``ROAD_GRID``: lane width, long vehicles, goal distance,
 traffic size, IDM headway and MOBIL politeness one at a time. Every policy of
-the run (its D3QN members, BC, and the expert as the reference) plays the same held-out
+the run (its D3QN members, BC, each Q-network method's seeds deciding together by the
+run's ``eval.ensembles`` rules, and the expert as the reference) plays the same held-out
 scenarios of each condition. Writes robustness.json, robustness.png and
 robustness.md into the run directory, or into ``out_dir`` (a new or empty directory);
 the run's own outputs are left as they are.
@@ -22,9 +23,11 @@ import json
 import os
 import time
 
+from jaxlc.analysis.caution import check_rules
 from jaxlc.analysis.figures import plot_robustness, robustness_table
 from jaxlc.config import ConfigError, apply_overrides, load_config
 from jaxlc.errors import RunError
+from jaxlc.evaluation.decisions import ensemble_name
 from jaxlc.files import write_text
 from jaxlc.training.report import margin_note
 from jaxlc.training.results import evaluate_run
@@ -72,37 +75,55 @@ def condition_config(run_dir: str, overrides: tuple[str, ...], as_trained: bool 
 
 
 def evaluate_robustness(
-    run_dir: str, episodes: int | None = None, conditions: dict | None = None, out_dir: str | None = None
+    run_dir: str,
+    episodes: int | None = None,
+    conditions: dict | None = None,
+    out_dir: str | None = None,
+    ensemble_rules=None,
 ) -> dict:
     """Every policy of the run under every condition (default: the "traffic" set);
-    ``episodes`` per policy (split over the seeds, default eval.episodes). The outputs go
+    ``episodes`` per policy (split over the seeds, default eval.episodes). Each Q-network
+    method with >= 2 seeds also plays as its seeds deciding together, by every rule of
+    ``ensemble_rules`` (default: the run's eval.ensembles; () for none). The outputs go
     to ``out_dir`` (a new or empty directory) when given, else into the run directory."""
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     check_out_dir(out_dir)
     conditions = CONDITIONS if conditions is None else conditions
     run = load_trained(run_dir)
+    rules = run.cfg.eval.ensembles if ensemble_rules is None else check_rules(ensemble_rules)
     result = {
         "episodes_per_seed": None,
         "eval_seed": run.cfg.eval.scenario_seed,
         "change_margin": run.cfg.eval.change_margin,
         "conditions": {},
+        "ensembles": {},  # an ensemble's label in "conditions" -> its method
         "timings_s": {},
     }
     for name, overrides in conditions.items():
         cfg = condition_config(run_dir, overrides, as_trained=name == AS_TRAINED)
-        ev = dataclasses.replace(cfg.eval, baselines=("expert",), ensembles=(), episodes=episodes or cfg.eval.episodes)
+        ev = dataclasses.replace(
+            cfg.eval, baselines=("expert",), ensembles=rules, episodes=episodes or cfg.eval.episodes
+        )
         cfg = dataclasses.replace(cfg, eval=ev)
         t0 = time.time()
         out = evaluate_run(cfg, run.rl_params, run.bc_params, cfg.eval_episodes_per_seed, run.members)
-        result["conditions"][name] = {"overrides": list(overrides), **out["methods"], **out["baselines"]}
+        policies = {}
+        for method, summary in out["methods"].items():  # each method, then its seeds deciding together
+            policies[method] = summary
+            for rule, e in out.get("ensembles", {}).get(method, {}).items():
+                label = ensemble_name(method, rule, len(e["seeds"]))
+                policies[label] = e
+                result["ensembles"][label] = method
+        policies |= out["baselines"]
+        result["conditions"][name] = {"overrides": list(overrides), **policies}
         result["episodes_per_seed"] = cfg.eval_episodes_per_seed
         result["timings_s"][name] = time.time() - t0
         print(
             f"{name}: "
             + ", ".join(
                 f"{m} {100 * r['success_rate']:.1f} % success / {100 * r['collision_rate']:.1f} % collisions"
-                for m, r in {**out["methods"], **out["baselines"]}.items()
+                for m, r in policies.items()
             ),
             flush=True,
         )

@@ -39,12 +39,15 @@ COLLISIONS_EXAMPLES = """examples:
 """
 ROBUSTNESS = """A trained run on scenarios it was not trained on, without retraining: denser traffic (25
 vehicles) and slower or faster traffic, or (--conditions road) other roads: lane widths,
-long vehicles, goal distances, vehicle counts, IDM headways and MOBIL politeness. Writes
-robustness.json, robustness.png and robustness.md."""
+long vehicles, goal distances, vehicle counts, IDM headways and MOBIL politeness. Every
+policy plays: the D3QN and BC networks, each method's seeds deciding together (the run's
+eval.ensembles unless --ensemble), and the scripted expert. Writes robustness.json,
+robustness.png and robustness.md."""
 ROBUSTNESS_EXAMPLES = """examples:
   jaxlc analyse robustness runs/default
   jaxlc analyse robustness runs/default --episodes 600 --out robustness
   jaxlc analyse robustness runs/default --conditions road --out robustness-road
+  jaxlc analyse robustness runs/default --conditions road --ensemble none --out robustness-road-single
 """
 TRADEOFF = """Compare trained settings on the safety / success plane. Each --setting is a LABEL and one or
 more RUN_DIR[:METHOD]: the eval.json (or a study's ablation.json) of each RUN_DIR, for the
@@ -175,6 +178,13 @@ def add_robustness(sub) -> None:
         help="traffic: denser, slower, faster; road: lane width, long vehicles, goal distance, vehicle count, "
         "IDM headway, MOBIL politeness (default: traffic)",
     )
+    p.add_argument(
+        "--ensemble",
+        default=None,
+        metavar="mean,unanimous",
+        help="comma-separated rules of each method's seeds deciding together, or none (default: the run's "
+        "eval.ensembles)",
+    )
     add_out_flag(p, "robustness.json, robustness.png and robustness.md, a new or empty one", default_text="RUN_DIR")
     p.set_defaults(func=robustness)
 
@@ -184,7 +194,10 @@ def robustness(args: argparse.Namespace) -> int:
     from jaxlc.analysis.robustness import CONDITION_SETS, evaluate_robustness
 
     t0 = time.time()
-    result = evaluate_robustness(args.run_dir, args.episodes, CONDITION_SETS[args.conditions], out_dir=args.out)
+    rules = None if args.ensemble is None else [] if args.ensemble.strip() == "none" else comma_list(args.ensemble)
+    result = evaluate_robustness(
+        args.run_dir, args.episodes, CONDITION_SETS[args.conditions], out_dir=args.out, ensemble_rules=rules
+    )
     print(robustness_table(result))
     print(f"\n{time.time() - t0:.0f} s; report: {os.path.join(args.out or args.run_dir, 'robustness.md')}")
     return 0
