@@ -184,6 +184,38 @@ def test_evaluate_out_leaves_the_run_directory_untouched(smoke_run, tmp_path, ca
     assert json.loads((out / "eval.json").read_text()) == evaluation
 
 
+def test_a_run_trained_on_random_roads_plays_them_or_with_fixed_road_the_one_road(smoke_run, tmp_path, capsys):
+    """The smoke run's networks, its config given a lane-width range: a re-evaluation draws
+    the lanes (eval.json's "roads"), and --fixed-road plays exactly the one-road run's
+    scenarios, with the same outcomes."""
+    run_dir = tmp_path / "random-roads"
+    shutil.copytree(smoke_run, run_dir)
+    config = run_dir / "config.toml"
+    config.write_text(config.read_text() + "\n[scenario.randomize]\nlane_width = [3.0, 3.75]\n")
+    from jaxlc.demos import format as demo_format  # the demos say which roads they were recorded on
+
+    cfg, demos = load_config(str(config)), demo_format.load(run_dir / "demos.npz")
+    meta = demo_format.make_metadata(cfg.make_env().config, cfg.env_params(), demos.metadata["source"])
+    demo_format.save(dataclasses.replace(demos, metadata=meta), run_dir / "demos.npz")
+    argv = ["--episodes", "3", "--set", "eval.baselines=[]", "--set", "eval.ensembles=[]"]
+    for name, extra in [("one-road", []), ("drawn", []), ("fixed", ["--fixed-road"])]:
+        source = smoke_run if name == "one-road" else str(run_dir)
+        assert jaxlc(["evaluate", source, *argv, *extra, "--out", str(tmp_path / name)]) == 0
+    read = lambda name: json.loads((tmp_path / name / "eval.json").read_text())
+    one_road, drawn, fixed = read("one-road"), read("drawn"), read("fixed")
+    assert (one_road["roads"], drawn["roads"], fixed["roads"]) == ("fixed", "randomized", "fixed")
+    assert fixed["randomize_left_out"] == ["lane_width"] and "randomize_left_out" not in drawn
+    for method, result in one_road["methods"].items():
+        for key in ("success_rate", "collision_rate", "return_mean", "length_mean"):
+            assert fixed["methods"][method][key] == pytest.approx(result[key], abs=1e-6), (method, key)
+    assert "`lane_width`" in (tmp_path / "drawn" / "report.md").read_text()
+    assert "--fixed-road" in (tmp_path / "fixed" / "report.md").read_text()
+    capsys.readouterr()
+    path = os.path.join(smoke_run, "policies", "d3qn_demo_seed1.msgpack")
+    assert jaxlc(["evaluate", "--policy", path, "--fixed-road"]) == 2
+    assert "--fixed-road" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_collision_diagnosis_replays_the_evaluation(smoke_run, tmp_path):
     run_dir = str(tmp_path / "copy")  # a copy: the 2-process test compares the smoke run's file list

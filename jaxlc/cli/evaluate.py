@@ -14,7 +14,9 @@ policies on held-out scenarios, and eval.json, report.md and the figures of RUN_
 rewritten (training metrics are read from train_metrics.csv, not recomputed), or written to
 --out DIR, leaving RUN_DIR as it was. A validation evaluation on other scenarios that way
 keeps the held-out eval.json that `jaxlc analyse collisions` replays. Only [eval] can change:
-the networks are trained.
+the networks are trained. A run trained on randomised roads ([scenario.randomize]) plays
+roads drawn the same way, or with --fixed-road the config's one road ([scenario]); `jaxlc
+analyse robustness --conditions road` plays a grid of other fixed roads.
 
 With --policy PATH instead of RUN_DIR: one exported policy (RUN/policies/<method>_seed<seed>.msgpack)
 plays its seed's held-out scenarios (the run's split and change margin unless given; --episodes:
@@ -24,6 +26,7 @@ EXAMPLES = """examples:
   jaxlc evaluate runs/default --episodes 200
   jaxlc evaluate runs/default --split validation --out validation   # other scenarios; runs/default unchanged
   jaxlc evaluate runs/default --change-margin 0.05 --set eval.baselines=[] --out cautious
+  jaxlc evaluate runs/randomized --fixed-road --out default-road   # a randomised run on [scenario]'s road
   jaxlc evaluate --policy runs/default/policies/d3qn_demo_seed0.msgpack --episodes 500
 """
 
@@ -55,6 +58,11 @@ def add_parser(sub) -> None:
         metavar="M",
         help="decision-time caution of the Q-network methods (eval.change_margin; jaxlc analyse caution sweeps it)",
     )
+    p.add_argument(
+        "--fixed-road",
+        action="store_true",
+        help="play [scenario]'s one road, without the run's [scenario.randomize] (a run trained on random roads)",
+    )
     add_set_flag(p, "eval.* value of the run's config", "eval.baselines=[]")
     add_out_flag(p, "eval.json, report.md and the figures, a new or empty one", default_text="RUN_DIR, rewritten")
     p.set_defaults(func=main)
@@ -77,6 +85,7 @@ def main(args: argparse.Namespace) -> int:
         args.change_margin,
         overrides=args.overrides,
         split=args.split,
+        fixed_road=args.fixed_road,
     )
     print(table(evaluation))
     print(f"\nevaluated in {time.time() - t0:.1f} s; report: {os.path.join(args.out or args.run_dir, 'report.md')}")
@@ -93,8 +102,9 @@ def evaluate_policy_file(args: argparse.Namespace) -> int:
     from jaxlc.training.policy_file import evaluate_policy
     from jaxlc.training.report import table
 
-    if args.overrides:
-        raise CliError("--set changes a run's config; with --policy use --episodes, --eval-seed and --change-margin")
+    if args.overrides or args.fixed_road:
+        flag = "--set" if args.overrides else "--fixed-road"
+        raise CliError(f"{flag} changes a run's config; with --policy use --episodes, --eval-seed and --change-margin")
     if args.episodes is not None and args.episodes < 1:
         raise CliError(f"--episodes must be >= 1, got {args.episodes}")
     if args.change_margin is not None and not is_change_margin(args.change_margin):

@@ -193,6 +193,21 @@ def per_seed_table(evaluation: dict) -> str:
     return "\n".join(lines)
 
 
+def roads_note(cfg: Config, evaluation: dict) -> str:
+    """report.md's sentence on the roads played: drawn per episode, or the fixed road of a
+    run trained on random ones (``jaxlc evaluate --fixed-road``); none for a one-road run."""
+    if evaluation.get("roads") == "randomized":
+        drawn = ", ".join(f"`{name}`" for name, _ in cfg.randomize)
+        return f" Every episode draws its road and traffic from `[scenario.randomize]` ({drawn}), as in training."
+    left_out = evaluation.get("randomize_left_out")
+    if left_out:
+        return (
+            f" Roads: `[scenario]`'s one road; the run trained on roads drawn from `[scenario.randomize]` "
+            f"({', '.join(f'`{n}`' for n in left_out)}), left out here (`--fixed-road`)."
+        )
+    return ""
+
+
 def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, best: str | None) -> None:
     t = cfg.train
     lines = [
@@ -213,6 +228,7 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
             "surrounding vehicles, mean +- std over episodes. Reference policies: `maintain` never changes lane, "
             "`random` is uniform over the 5 actions, `expert` is the scripted demonstrator (privileged state)."
             + margin_note(evaluation.get("change_margin", 0.0))
+            + roads_note(cfg, evaluation)
         ),
         "",
         (

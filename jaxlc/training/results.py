@@ -42,6 +42,8 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
         "episodes_per_seed": episodes,
         "change_margin": cfg.eval.change_margin,
         "ci_seeds": ci_seeds_method(len(seeds)),
+        # "randomized": every episode draws its road from [scenario.randomize]; "fixed": [scenario]'s one road
+        "roads": "randomized" if cfg.randomize else "fixed",
     }
     groups = []
     if rl_params is not None:
@@ -167,12 +169,15 @@ def reevaluate(
     change_margin: float | None = None,
     overrides=(),
     split: str | None = None,
+    fixed_road: bool = False,
 ) -> dict:
     """Evaluate a saved run again (its newest checkpoint) and rewrite its outputs, or
     write them to ``out_dir`` (a new or empty directory) and leave the run's untouched:
     a validation evaluation on other scenarios then keeps the held-out one. ``overrides``:
     ``eval.key=value`` changes of the run's [eval] (``episodes``, ``split``, ``eval_seed`` (a
-    custom scenario seed: split "custom") and ``change_margin``, when given, are applied after them)."""
+    custom scenario seed: split "custom") and ``change_margin``, when given, are applied after them).
+    ``fixed_road``: a run trained on randomised roads plays [scenario]'s one road, without
+    its [scenario.randomize] (eval.json's "roads" says which)."""
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     if change_margin is not None and not is_change_margin(change_margin):
@@ -185,6 +190,8 @@ def reevaluate(
     check_eval_overrides(overrides)
     run = load_trained(run_dir)
     cfg = apply_overrides(run.cfg, overrides) if overrides else run.cfg
+    if fixed_road:
+        cfg = dataclasses.replace(cfg, randomize=())
     if split is not None:
         cfg = dataclasses.replace(cfg, eval=dataclasses.replace(cfg.eval, split=split, seed=EvalSection.seed))
     if eval_seed is not None:
@@ -196,6 +203,8 @@ def reevaluate(
     t0 = time.time()
     evaluation = evaluate_run(cfg, run.rl_params, run.bc_params, cfg.eval_episodes_per_seed, run.members)
     evaluation["demos"] = {"summary": demo_summary(run.demos)}
+    if fixed_road and run.cfg.randomize:
+        evaluation["randomize_left_out"] = sorted(name for name, _ in run.cfg.randomize)
     old = os.path.join(run_dir, "eval.json")
     timings = {}
     if os.path.exists(old):
