@@ -60,6 +60,23 @@ def test_floor_counts_the_updates_flops_and_the_runs_stages(tmp_path):
     assert "| batch 2 |" in floor.cheaper_markdown(rows, r["members"], cfg.train.batch_size)
 
 
+@pytest.mark.slow  # seven programs compiled: over two minutes on 2 CPU cores
+def test_step_parts_take_the_training_step_apart(tmp_path, capsys):
+    from benchmarks import step_parts
+
+    assert step_parts.main(["--quick", "--out", str(tmp_path)]) == 0
+    data = json.loads(next(tmp_path.glob("step_parts_*_quick.json")).read_text())
+    ms, derived = data["ms_per_step"], data["derived_ms_per_step"]
+    assert set(ms) == set(step_parts.MEASURED) and all(v > 0 for v in ms.values())
+    assert data["members"] == 4 and data["config"] == "smoke"  # 2 methods x 2 seeds
+    assert derived["store"] == pytest.approx(ms["collect"] - ms["act"] - ms["env"])
+    assert derived["rest"] == pytest.approx(ms["step"] - ms["collect"] - ms["learn"])
+    out = capsys.readouterr().out
+    assert "| update: d3qn.update |" in out and "| **the step (measured)** |" in out
+    with pytest.raises(SystemExit):  # a usage error, before anything compiles
+        step_parts.main(["--repeats", "0"])
+
+
 @pytest.mark.slow  # two training programs compiled: over a minute on 2 CPU cores
 def test_gpu_benchmark_quick_measures_every_section_and_skips_past_its_budget(tmp_path, capsys):
     from benchmarks import gpu
