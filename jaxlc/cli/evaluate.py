@@ -23,7 +23,6 @@ plays its seed's held-out scenarios (the run's split and change margin unless gi
 the run's episodes per seed by default); prints its success and collision rates, and with --out DIR
 writes DIR/eval_<method>_seed<seed>.json. No checkpoint or run directory is read."""
 EXAMPLES = """examples:
-  jaxlc evaluate runs/default --episodes 200
   jaxlc evaluate runs/default --split validation --out validation   # other scenarios; runs/default unchanged
   jaxlc evaluate runs/default --change-margin 0.05 --set eval.baselines=[] --out cautious
   jaxlc evaluate runs/randomized --fixed-road --out default-road   # a randomised run on [scenario]'s road
