@@ -67,11 +67,12 @@ def time_compiled(fn, *args, repeats: int) -> tuple[float, list[float]]:
 
 
 def make_rollout(env: LaneChangeEnv, num_envs: int, steps: int):
-    """Jitted: reset num_envs envs, then ``steps`` random decisions with auto-reset."""
-    params = env.default_params
+    """Jitted: reset num_envs envs, then ``steps`` random decisions with auto-reset. The
+    params are an argument, as in the training program: captured, XLA would fold whatever
+    depends on them alone (lane markings, sizes) into constants, and time a different program."""
     step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
 
-    def rollout(key, state):
+    def rollout(key, state, params):
         def body(state, k):
             k_act, k_step = jax.random.split(k)
             action = jax.random.randint(k_act, (num_envs,), 0, env.num_actions)
@@ -83,20 +84,22 @@ def make_rollout(env: LaneChangeEnv, num_envs: int, steps: int):
         state, episodes = jax.lax.scan(body, state, jax.random.split(key, steps))
         return state, jnp.sum(episodes)
 
-    init = jax.jit(lambda key: jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(key, num_envs), params)[1])
+    reset = jax.vmap(env.reset, in_axes=(0, None))
+    init = jax.jit(lambda key, params: reset(jax.random.split(key, num_envs), params)[1])
     return init, jax.jit(rollout, donate_argnums=1)
 
 
 def bench_env(env: LaneChangeEnv, num_envs: int, steps: int, repeats: int) -> dict:
     init, rollout = make_rollout(env, num_envs, steps)
-    state = init(jax.random.key(0))
+    params = env.default_params
+    state = init(jax.random.key(0), params)
     t0 = time.perf_counter()
-    state, _ = jax.block_until_ready(rollout(jax.random.key(1), state))
+    state, _ = jax.block_until_ready(rollout(jax.random.key(1), state, params))
     compile_s = time.perf_counter() - t0
     rates, episodes = [], 0
     for r in range(repeats):
         t0 = time.perf_counter()
-        state, done = jax.block_until_ready(rollout(jax.random.key(2 + r), state))
+        state, done = jax.block_until_ready(rollout(jax.random.key(2 + r), state, params))
         rates.append(num_envs * steps / (time.perf_counter() - t0))
         episodes += int(done)
     return {
@@ -112,8 +115,8 @@ def bench_render(env: LaneChangeEnv, num_envs: int, repeats: int) -> dict:
     params = env.default_params
     keys = jax.random.split(jax.random.key(0), num_envs)
     _, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
-    render = jax.jit(jax.vmap(lambda v: render_bev(v, params, env.config)))
-    compile_s, times = time_compiled(render, state.vehicles, repeats=repeats)
+    render = jax.jit(jax.vmap(lambda v, p: render_bev(v, p, env.config), in_axes=(0, None)))
+    compile_s, times = time_compiled(render, state.vehicles, params, repeats=repeats)
     return {"num_envs": num_envs, "compile_s": compile_s, "frames_per_s": summary([num_envs / t for t in times])}
 
 
@@ -153,7 +156,7 @@ def markdown(results: dict) -> str:
     r = results["render"]
     lines += ["", f"BEV renderer alone, {r['num_envs']} envs: {r['frames_per_s']['median']:,.0f} frames/s (median)"]
     if not results["peer"]:
-        lines.append("highway-env not installed (pip install -e '.[bench]'): no peer figures")
+        lines.append("no highway-env figures: --no-peer, or highway-env not installed (pip install -e '.[bench]')")
     return "\n".join(lines)
 
 

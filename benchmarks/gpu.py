@@ -101,7 +101,7 @@ def _measure(section: str, size: int, budget: Budget, prev: dict | None, fn) -> 
 # --- measurements -------------------------------------------------------------------------------
 def env_row(env: LaneChangeEnv, num_envs: int, steps: int, repeats: int) -> dict:
     init, _ = make_rollout(env, num_envs, steps)
-    state_bytes = tree_bytes(jax.eval_shape(init, jax.random.key(0)))
+    state_bytes = tree_bytes(jax.eval_shape(init, jax.random.key(0), env.default_params))
     have, source = device_memory_bytes()
     if have and ENV_HEADROOM * state_bytes > have:
         raise MemoryError(

@@ -38,7 +38,6 @@ import jax.numpy as jnp
 
 from benchmarks.env_throughput import RESULTS_DIR, machine_info
 from benchmarks.suite import _fake_demos
-from jaxlc import replay
 from jaxlc.agent import d3qn
 from jaxlc.config import load_config
 from jaxlc.files import write_text
@@ -46,22 +45,6 @@ from jaxlc.training import program as prog
 from jaxlc.training.sweep import build_sweep, run_members
 
 MEASURED = ("step", "collect", "act", "env", "learn", "sample", "update")
-
-
-def _sample(state, hyper, demos, program, key):
-    prioritized = program.mode == "prioritized"
-    return replay.sample(
-        key,
-        state.buffer,
-        demos,
-        program.batch_size,
-        "prioritized" if prioritized else "ratio",
-        prog._sample_share(state, hyper, demos),
-        hyper.d3qn.gamma,
-        program.n_step,
-        hyper.beta,
-        demo_limit=None if prioritized else hyper.demo_limit,
-    )
 
 
 def _members(fn):
@@ -83,7 +66,7 @@ def _learn_only(s, h, demos, env_params, program):
 
 def _sample_only(s, h, demos, env_params, program):
     def body(total, key):
-        b = _sample(s, h, demos, program, key)
+        b = prog.sample_batch(s, h, program, demos, key)
         return total + jnp.sum(b.obs[..., -1], dtype=jnp.float32) + jnp.sum(
             b.next_obs[..., -1], dtype=jnp.float32
         ), None
@@ -93,7 +76,7 @@ def _sample_only(s, h, demos, env_params, program):
 
 
 def _update_only(s, h, demos, env_params, program):
-    batch = _sample(s, h, demos, program, s.key)
+    batch = prog.sample_batch(s, h, program, demos, s.key)
 
     def body(agent, _):
         agent, _, metrics = d3qn.update(agent, batch, h.d3qn, program.agent)

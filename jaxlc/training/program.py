@@ -128,9 +128,12 @@ def _sample_share(state: MemberState, hyper: MemberHyper, demos: replay.DemoStor
     return jnp.where(hyper.pool_share, jnp.where(hyper.demo_share > 0, pool, 0.0), hyper.demo_share)
 
 
-def _learn(state: MemberState, hyper: MemberHyper, program: Program, demos: replay.DemoStore, key: jax.Array):
+def sample_batch(
+    state: MemberState, hyper: MemberHyper, program: Program, demos: replay.DemoStore, key: jax.Array
+) -> replay.Batch:
+    """One batch of ``program.batch_size`` transitions for the member's next update."""
     prioritized = program.mode == "prioritized"
-    batch = replay.sample(
+    return replay.sample(
         key,
         state.buffer,
         demos,
@@ -142,9 +145,13 @@ def _learn(state: MemberState, hyper: MemberHyper, program: Program, demos: repl
         hyper.beta,
         demo_limit=None if prioritized else hyper.demo_limit,
     )
+
+
+def _learn(state: MemberState, hyper: MemberHyper, program: Program, demos: replay.DemoStore, key: jax.Array):
+    batch = sample_batch(state, hyper, program, demos, key)
     agent, td, metrics = d3qn.update(state.agent, batch, hyper.d3qn, program.agent)
     buffer = state.buffer
-    if prioritized:
+    if program.mode == "prioritized":
         buffer = replay.update_priorities(
             buffer, batch.is_demo, batch.env, batch.index, td, hyper.alpha, hyper.eps_agent, hyper.eps_demo
         )
