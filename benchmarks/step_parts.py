@@ -6,7 +6,9 @@
 
 Every part is the config's own code as the training program runs it: vmapped over the
 sweep's members, scanned over ``train.chunk_steps`` vector steps, compiled first, then
-the median of ``--repeats`` calls. The buffers are first filled past ``learning_starts``
+the median of ``--repeats`` calls, timed in rounds of one call of every part (this
+machine's speed drifts by a third within minutes: in rounds the drift slows every part
+alike, and the differences below stay meaningful). The buffers are first filled past ``learning_starts``
 (a few chunks of the program itself), and a part that changes the state gets it
 donated, as the training program does (a copy of every member's replay buffer per call
 would otherwise be timed too). Parts, per vector step of all members:
@@ -117,17 +119,10 @@ PARTS = {
 }
 
 
-def _median_ms(fn, repeats: int) -> tuple[float, float]:
-    """(compile + first call s, median ms of ``repeats`` calls)."""
+def _timed(fn) -> float:
     t0 = time.perf_counter()
     jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return first, 1000 * statistics.median(times)
+    return time.perf_counter() - t0
 
 
 def step_parts(cfg, repeats: int = 5, fill_chunks: int | None = None) -> dict:
@@ -162,16 +157,24 @@ def step_parts(cfg, repeats: int = 5, fill_chunks: int | None = None) -> dict:
         "sample": lambda: PARTS["sample"](*args()),
         "update": lambda: PARTS["update"](*args())[1],
     }
-    ms, compile_s = {}, {}
-    for name in MEASURED:
-        compile_s[name], total = _median_ms(calls[name], repeats)
-        ms[name] = total / t.chunk_steps
+    compile_s = {name: _timed(calls[name]) for name in MEASURED}  # compile and first call
+    samples = {name: [] for name in MEASURED}
+    for _ in range(repeats):  # rounds: one call of every part each
+        for name in MEASURED:
+            samples[name].append(_timed(calls[name]))
+    ms = {name: 1000 * statistics.median(v) / t.chunk_steps for name, v in samples.items()}
     derived = {
         "store": ms["collect"] - ms["act"] - ms["env"],
         "priorities": ms["learn"] - ms["sample"] - ms["update"],
         "rest": ms["step"] - ms["collect"] - ms["learn"],
     }
-    return {"members": sweep.size, "ms_per_step": ms, "derived_ms_per_step": derived, "compile_s": compile_s}
+    return {
+        "members": sweep.size,
+        "ms_per_step": ms,
+        "derived_ms_per_step": derived,
+        "compile_s": compile_s,
+        "samples_s": samples,  # per part, each round's call (chunk_steps vector steps)
+    }
 
 
 ROWS = (
