@@ -20,9 +20,13 @@ would otherwise be timed too). Parts, per vector step of all members:
     learn    sample + update + priorities, as many as the step does
     sample   replay.sample: the batch, its frames gathered
     update   d3qn.update on one fixed batch
+    sample+update   both, a new batch for every update (no priorities)
+    priorities      replay.update_priorities of one batch, new TD errors each time
 
-and by difference: store = collect - act - env; priorities = learn - sample - update;
-the rest = step - collect - learn (the step's bookkeeping, and noise).
+and by difference: store = collect - act - env; new batches = sample+update - sample -
+update (what an update costs more on new data than on a batch in cache); the rest of
+learn = learn - sample+update - priorities; the rest = step - collect - learn (the step's
+bookkeeping, and noise).
 """
 
 from __future__ import annotations
@@ -40,13 +44,14 @@ import jax.numpy as jnp
 
 from benchmarks.env_throughput import RESULTS_DIR, machine_info
 from benchmarks.suite import _fake_demos
+from jaxlc import replay
 from jaxlc.agent import d3qn
 from jaxlc.config import load_config
 from jaxlc.files import write_text
 from jaxlc.training import program as prog
 from jaxlc.training.sweep import build_sweep, run_members
 
-MEASURED = ("step", "collect", "act", "env", "learn", "sample", "update")
+MEASURED = ("step", "collect", "act", "env", "learn", "sample", "update", "sample+update", "priorities")
 
 
 def _members(fn):
@@ -87,6 +92,38 @@ def _update_only(s, h, demos, env_params, program):
     return jax.lax.scan(body, s.agent, None, length=program.chunk_steps * program.updates_per_step)
 
 
+def _sample_and_update(s, h, demos, env_params, program):
+    """A new batch for every update, as learning draws them, but no priorities."""
+
+    def body(agent, key):
+        batch = prog.sample_batch(s.replace(agent=agent), h, program, demos, key)
+        agent, _, metrics = d3qn.update(agent, batch, h.d3qn, program.agent)
+        return agent, metrics["loss"]
+
+    keys = jax.random.split(s.key, program.chunk_steps * program.updates_per_step)
+    return jax.lax.scan(body, s.agent, keys)
+
+
+def _priorities_only(s, h, demos, env_params, program):
+    """replay.update_priorities of one fixed batch with new TD errors each time; only the
+    sum trees are carried (the frames are not copied)."""
+    batch = prog.sample_batch(s, h, program, demos, s.key)
+    trees = (s.buffer.agent_tree, s.buffer.demo_tree, s.buffer.max_priority)
+
+    def body(trees, key):
+        td = jax.random.normal(key, batch.action.shape)
+        buffer = s.buffer.replace(agent_tree=trees[0], demo_tree=trees[1], max_priority=trees[2])
+        buffer = replay.update_priorities(
+            buffer, batch.is_demo, batch.env, batch.index, td, h.alpha, h.eps_agent, h.eps_demo
+        )
+        return (buffer.agent_tree, buffer.demo_tree, buffer.max_priority), None
+
+    if program.mode != "prioritized":  # no sum trees: nothing to time
+        return jnp.zeros(())
+    keys = jax.random.split(s.key, program.chunk_steps * program.updates_per_step)
+    return jax.lax.scan(body, trees, keys)[0]
+
+
 def _act_only(s, h, demos, env_params, program):
     eps = d3qn.epsilon(s.env_steps.astype(jnp.float32), h.d3qn)
 
@@ -114,6 +151,8 @@ PARTS = {
     "learn": _jit(_members(_learn_only), donate_argnums=0),
     "sample": _jit(_members(_sample_only)),
     "update": _jit(_members(_update_only)),
+    "sample+update": _jit(_members(_sample_and_update)),
+    "priorities": _jit(_members(_priorities_only)),
     "act": _jit(_members(_act_only)),
     "env": _jit(_members(_env_only)),
 }
@@ -156,6 +195,8 @@ def step_parts(cfg, repeats: int = 5, fill_chunks: int | None = None) -> dict:
         "learn": learn_part,
         "sample": lambda: PARTS["sample"](*args()),
         "update": lambda: PARTS["update"](*args())[1],
+        "sample+update": lambda: PARTS["sample+update"](*args())[1],
+        "priorities": lambda: PARTS["priorities"](*args()),
     }
     compile_s = {name: _timed(calls[name]) for name in MEASURED}  # compile and first call
     samples = {name: [] for name in MEASURED}
@@ -165,7 +206,8 @@ def step_parts(cfg, repeats: int = 5, fill_chunks: int | None = None) -> dict:
     ms = {name: 1000 * statistics.median(v) / t.chunk_steps for name, v in samples.items()}
     derived = {
         "store": ms["collect"] - ms["act"] - ms["env"],
-        "priorities": ms["learn"] - ms["sample"] - ms["update"],
+        "new batches": ms["sample+update"] - ms["sample"] - ms["update"],
+        "rest of learn": ms["learn"] - ms["sample+update"] - ms["priorities"],
         "rest": ms["step"] - ms["collect"] - ms["learn"],
     }
     return {
@@ -182,8 +224,10 @@ ROWS = (
     ("env", "env: env.step of every environment"),
     ("store", "store: replay.add (collect - act - env)"),
     ("sample", "sample: the batch and its frames"),
-    ("update", "update: d3qn.update"),
-    ("priorities", "priorities and the rest of learn (learn - sample - update)"),
+    ("update", "update: d3qn.update on one fixed batch"),
+    ("new batches", "an update's extra cost on a new batch each time (sample+update - sample - update)"),
+    ("priorities", "priorities: replay.update_priorities (prioritized replay only)"),
+    ("rest of learn", "the rest of learn (learn - sample+update - priorities)"),
     ("rest", "the rest (step - collect - learn)"),
 )
 

@@ -71,8 +71,9 @@ def test_step_parts_take_the_training_step_apart(tmp_path, capsys):
     assert data["members"] == 4 and data["config"] == "smoke"  # 2 methods x 2 seeds
     assert derived["store"] == pytest.approx(ms["collect"] - ms["act"] - ms["env"])
     assert derived["rest"] == pytest.approx(ms["step"] - ms["collect"] - ms["learn"])
+    assert derived["new batches"] == pytest.approx(ms["sample+update"] - ms["sample"] - ms["update"])
     out = capsys.readouterr().out
-    assert "| update: d3qn.update |" in out and "| **the step (measured)** |" in out
+    assert "| update: d3qn.update on one fixed batch |" in out and "| **the step (measured)** |" in out
     with pytest.raises(SystemExit):  # a usage error, before anything compiles
         step_parts.main(["--repeats", "0"])
 
