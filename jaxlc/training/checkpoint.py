@@ -28,11 +28,20 @@ from jaxlc.files import DiskFullError, is_disk_full
 from jaxlc.replay import ReplayState
 from jaxlc.sim.state import VehicleState
 
-# MemberState fields newer than some checkpoints, by the part that holds them. What an
-# older checkpoint gets instead: the buffer's teacher_action from ``like`` (-1, no teacher
-# labels); the vehicles' ``long`` from their lengths, as the code before the field told a
-# long vehicle (longer than its episode's cars).
-ADDED_FIELDS = {"buffer": ("teacher_action",), "env_state.vehicles": ("long",)}
+# MemberState fields newer than some checkpoints: {dotted part: (fields, fill)}, where
+# fill(the part as restored, a dict of the fields it holds; the restored state; like) gives
+# the whole part. The buffer's teacher_action comes from ``like`` (-1, no teacher labels);
+# the vehicles' ``long`` from their lengths, as the code before the field told a long
+# vehicle (longer than its episode's cars).
+ADDED_FIELDS = {
+    "buffer": (("teacher_action",), lambda old, state, like: like.buffer.replace(**old)),
+    "env_state.vehicles": (
+        ("long",),
+        lambda old, state, like: VehicleState(
+            **old, long=old["length"] > state.env_state.scenario.vehicle_length[..., None]
+        ),
+    ),
+}
 
 
 class CheckpointError(RuntimeError):
@@ -94,7 +103,7 @@ class Checkpoints:
                     state, meta = self._restore(step, _without(like, parts))
                 except Exception:  # noqa: BLE001, S112 (orbax raises many kinds; the first is reported)
                     continue
-                fields = [f"{part}.{name}" for part in parts for name in ADDED_FIELDS[part]]
+                fields = [f"{part}.{name}" for part in parts for name in ADDED_FIELDS[part][0]]
                 print(
                     f"note: checkpoint {step} in {self.directory} predates the state fields {', '.join(fields)}; "
                     "filled in",
@@ -162,25 +171,29 @@ def _fields(node: Any, leave_out: tuple[str, ...]) -> dict:
     }
 
 
+def _get(tree: Any, part: str) -> Any:
+    for name in part.split("."):
+        tree = getattr(tree, name)
+    return tree
+
+
+def _replaced(tree: Any, part: str, value: Any) -> Any:
+    """``tree`` with its dotted ``part`` replaced by ``value``."""
+    head, _, rest = part.partition(".")
+    return tree.replace(**{head: _replaced(getattr(tree, head), rest, value) if rest else value})
+
+
 def _without(like: Any, parts: tuple[str, ...]) -> Any:
     """``like`` with each of ``parts`` as a dict of its fields less the added ones."""
-    state = like
-    if "buffer" in parts:
-        state = state.replace(buffer=_fields(like.buffer, ADDED_FIELDS["buffer"]))
-    if "env_state.vehicles" in parts:
-        vehicles = _fields(like.env_state.vehicles, ADDED_FIELDS["env_state.vehicles"])
-        state = state.replace(env_state=state.env_state.replace(vehicles=vehicles))
-    return state
+    for part in parts:
+        like = _replaced(like, part, _fields(_get(like, part), ADDED_FIELDS[part][0]))
+    return like
 
 
 def _filled(state: Any, like: Any, parts: tuple[str, ...]) -> Any:
     """A state restored with ``_without(like, parts)``, its added fields filled in."""
-    if "buffer" in parts:
-        state = state.replace(buffer=like.buffer.replace(**state.buffer))
-    if "env_state.vehicles" in parts:
-        v = state.env_state.vehicles  # (..., V) per field; the scenario's car length (...,)
-        long = v["length"] > state.env_state.scenario.vehicle_length[..., None]
-        state = state.replace(env_state=state.env_state.replace(vehicles=VehicleState(**v, long=long)))
+    for part in parts:
+        state = _replaced(state, part, ADDED_FIELDS[part][1](_get(state, part), state, like))
     return state
 
 
