@@ -16,8 +16,12 @@ a human demonstrator sees the intention, and the scripted expert reads it from t
 state; without the signal the learner sees only the lateral motion, which a quintic
 change keeps under 0.4 m (about half a row) for its first second.
 
+Goal gauge (``EnvConfig.goal_gauge``, 0 = off, the paper's BEV): row 0 (the lane-0 side
+edge, off the road) is replaced by a bar of the distance left to the goal, lit from the
+left over ``(goal_distance - x) / goal_gauge`` of the width, clipped to the row.
+
 Intensities (``BEV_PALETTE``): off-road 0, road 60, exit marker 100, lane markings
-130 (dashed), road edges 170, ego 200, other vehicles 255.
+130 (dashed), road edges 170, ego 200, goal gauge 220, other vehicles 255.
 """
 
 from __future__ import annotations
@@ -29,10 +33,25 @@ from jaxlc.sim.geometry import interval_coverage, periodic_coverage
 from jaxlc.sim.params import EnvConfig, EnvParams
 from jaxlc.sim.state import EGO, VehicleState
 
-BEV_PALETTE = {"offroad": 0, "road": 60, "exit": 100, "marking": 130, "edge": 170, "ego": 200, "vehicle": 255}
+BEV_PALETTE = {
+    "offroad": 0,
+    "road": 60,
+    "exit": 100,
+    "marking": 130,
+    "edge": 170,
+    "ego": 200,
+    "gauge": 220,
+    "vehicle": 255,
+}
 DASH_LENGTH, DASH_PERIOD = 3.0, 9.0  # m, lane markings
 MARKING_WIDTH, EDGE_WIDTH = 0.3, 0.4  # m, drawn wider than paint so they survive 0.6 m pixels
 EXIT_MARKER_LENGTH = 2.0  # m, drawn across the shoulder lane just before goal_distance
+RGB_GAUGE_ROWS = 4  # pixels of the colour render's goal gauge (EnvConfig.goal_gauge)
+
+
+def _distance_left(v: VehicleState, params: EnvParams, config: EnvConfig) -> jax.Array:
+    """() m the goal gauge shows: the road left to the goal, clipped to [0, goal_gauge]."""
+    return jnp.clip(params.goal_distance - v.x[EGO], 0.0, config.goal_gauge)  # the ego starts at x = 0
 
 
 def _road_rows(y_origin, pixel, n, params: EnvParams, config: EnvConfig):
@@ -106,6 +125,11 @@ def render_bev(v: VehicleState, params: EnvParams, config: EnvConfig, lane_align
     )
     background = background + (p["edge"] - background) * edges[:, None]
     frame = background * (1.0 - vehicles) + jnp.where(ego > traffic, p["ego"], p["vehicle"]) * vehicles
+    if config.goal_gauge > 0:
+        left = _distance_left(v, params, config)
+        bar = interval_coverage(jnp.zeros_like(left), left, 0.0, config.goal_gauge / w, w)  # (W,)
+        # A select, not .at[0].set: the frame stays one elementwise pass over the pixels.
+        frame = jnp.where((jnp.arange(h) == 0)[:, None], p["gauge"] * bar[None, :], frame)
     return jnp.clip(jnp.round(frame), 0, 255).astype(jnp.uint8)
 
 
@@ -129,7 +153,8 @@ def render_rgb(v: VehicleState, params: EnvParams, config: EnvConfig, collided: 
 
     Isotropic scale; ``render_behind`` m behind to ``render_ahead`` m ahead of the ego,
     the whole road width centred vertically. Vehicles are drawn as oriented boxes
-    (headings visible), lane-changing traffic in orange, the goal line in yellow.
+    (headings visible), lane-changing traffic in orange, the goal line in yellow, and
+    with ``EnvConfig.goal_gauge`` the BEV's gauge as a yellow bar along the top edge.
     """
     hh, ww = config.render_height, config.render_width
     scale = ww / (config.render_ahead + config.render_behind)  # px per m
@@ -172,4 +197,7 @@ def render_rgb(v: VehicleState, params: EnvParams, config: EnvConfig, collided: 
     colour = lambda name: jnp.asarray(RGB_PALETTE[name], jnp.float32)
     ego_colour = jnp.where(jnp.asarray(collided), colour("ego_collided"), colour("ego"))
     img = jnp.where(inside[EGO][..., None], ego_colour, img)
+    if config.goal_gauge > 0:  # the learner's gauge, for a human demonstrator: a yellow bar along the top
+        lit = (jnp.arange(ww) + 0.5) * config.goal_gauge / ww < _distance_left(v, params, config)  # (W,)
+        img = paint(img, (jnp.arange(hh) < RGB_GAUGE_ROWS)[:, None] & lit[None, :], RGB_PALETTE["goal"])
     return jnp.clip(jnp.round(img), 0, 255).astype(jnp.uint8)

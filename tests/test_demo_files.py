@@ -138,6 +138,18 @@ def test_a_parameter_the_file_predates_counts_as_its_default(demos, tmp_path, pa
         demo_format.load(path, EnvConfig(), params.replace(bev_signal_width=jnp.float32(1.0)))
 
 
+def test_a_config_field_the_file_predates_counts_as_its_default(demos, tmp_path, params):
+    """A file written before EnvConfig gained goal_gauge was recorded without a gauge."""
+    recorded = {k: v for k, v in demos.metadata["env_config"].items() if k != "goal_gauge"}
+    old = dataclasses.replace(demos, metadata={**demos.metadata, "env_config": recorded})
+    path = tmp_path / "d.npz"
+    demo_format.save(old, path)
+    demo_format.load(path, EnvConfig(), params)  # no gauge, as recorded: accepted
+    with pytest.raises(demo_format.DemoFormatError, match="env_config.goal_gauge"):
+        demo_format.load(path, EnvConfig(goal_gauge=300.0), params)
+    demo_format.merge([demo_format.load(path), demos])  # the same scenario as a new file's
+
+
 def test_a_crash_while_writing_leaves_the_old_file(demos, tmp_path, monkeypatch):
     path = tmp_path / "d.npz"
     demo_format.save(demos, path)

@@ -16,6 +16,7 @@ from jaxlc.sim.params import ScenarioRanges
         ({"dt": -0.1}, "dt"),
         ({"min_vehicles_per_lane": 5}, "min_vehicles_per_lane"),
         ({"substeps": 2.5}, "substeps"),
+        ({"goal_gauge": -1.0}, "goal_gauge"),
     ],
 )
 def test_bad_config_names_the_field(change, field):

@@ -1,3 +1,5 @@
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -5,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import clear_traffic, place_vehicle
 
-from jaxlc.render import BEV_PALETTE, render_bev
+from jaxlc.render import BEV_PALETTE, RGB_PALETTE, render_bev, render_rgb
 
 
 def scene(reset, params):
@@ -72,6 +74,36 @@ def test_bev_shows_the_exit_marker_in_the_shoulder_lane(env, params, reset):
     # Goal at 240 m: columns 68-70 (x 238-240). Shoulder centre y = 10.5: row (10.5 + 14) / (28/45) = 39.4.
     assert frame[39, 69] == BEV_PALETTE["exit"]
     assert frame[22, 69] != BEV_PALETTE["exit"]  # lane 0 has no marker
+
+
+@pytest.mark.parametrize("goal, travelled", [(240.0, 0.0), (180.0, 33.0), (300.0, 0.0), (240.0, 250.0)])
+def test_goal_gauge_row_shows_the_distance_left(env, params, reset, goal, travelled):
+    _, state = reset(jax.random.key(0), params)
+    v = state.vehicles
+    v = v.replace(x=v.x + travelled)  # the whole scene moved on, as driving does
+    params = params.replace(goal_distance=jnp.float32(goal))
+    gauge = dataclasses.replace(env.config, goal_gauge=300.0)
+    plain = np.asarray(render_bev(v, params, env.config))
+    frame = np.asarray(render_bev(v, params, gauge))
+    np.testing.assert_array_equal(frame[1:], plain[1:])  # only row 0 changes
+    # 300 m over 80 columns: 3.75 m per column, lit from the left over the distance left.
+    lit = max(goal - travelled, 0.0) / 3.75
+    full, part = int(lit), lit - int(lit)
+    row = frame[0].astype(float)
+    np.testing.assert_array_equal(row[:full], BEV_PALETTE["gauge"])
+    if full < 80:
+        assert abs(row[full] - part * BEV_PALETTE["gauge"]) <= 0.5
+        np.testing.assert_array_equal(row[full + 1 :], 0)
+
+
+def test_the_colour_render_shows_the_gauge_a_human_demonstrator_needs(env, params, reset):
+    state = scene(reset, params)
+    gauge = dataclasses.replace(env.config, goal_gauge=300.0)
+    plain = np.asarray(render_rgb(state.vehicles, params, env.config))
+    img = np.asarray(render_rgb(state.vehicles, params, gauge))
+    np.testing.assert_array_equal(img[4:], plain[4:])
+    lit = np.all(img[:4] == RGB_PALETTE["goal"], axis=-1)  # (4, 720)
+    assert lit.all(axis=0).sum() == 576 and lit[:, :576].all()  # 240 of 300 m across 720 px
 
 
 def test_render_rgb(env, params, reset):

@@ -64,6 +64,12 @@ MOVED_TO_SCENARIO = ("lane_width", "vehicle_length", "vehicle_width")
 _SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(EnvConfig) if not f.name.startswith("render_"))
 
 
+def recorded_config(metadata: dict) -> dict:
+    """A file's env_config, with the EnvConfig fields newer than the file at their defaults
+    (a new field defaults to the behaviour from before it existed)."""
+    return dataclasses.asdict(EnvConfig()) | metadata["env_config"]
+
+
 class DemoFormatError(ValueError):
     """A demo file is missing something, malformed, or recorded for another scenario."""
 
@@ -278,7 +284,7 @@ def validate(demos: DemoSet, where: str = "demos") -> None:
 
 def check_scenario(demos: DemoSet, config: EnvConfig, params: EnvParams | None = None, where: str = "demos") -> None:
     """The demos were recorded for this scenario: same static config, same parameters."""
-    recorded = demos.metadata["env_config"]
+    recorded = recorded_config(demos.metadata)
     current = dataclasses.asdict(config)
     for name in _SCENARIO_FIELDS:
         if recorded.get(name) != current[name]:
@@ -308,13 +314,11 @@ def merge(sets: list[DemoSet]) -> DemoSet:
     if not sets:
         raise ValueError("merge needs at least one demo set")
     first = sets[0]
+    mine = recorded_config(first.metadata)
     for i, other in enumerate(sets[1:], start=1):
-        if other.metadata["env_config"] != first.metadata["env_config"]:
-            diff = [
-                k
-                for k in first.metadata["env_config"]
-                if first.metadata["env_config"][k] != other.metadata["env_config"].get(k)
-            ]
+        theirs = recorded_config(other.metadata)
+        if theirs != mine:
+            diff = [k for k in mine if mine[k] != theirs.get(k)]
             raise DemoFormatError(f"demo set {i} was recorded for another scenario (env_config differs in {diff})")
     cat = lambda name: np.concatenate([getattr(s, name) for s in sets])
     offsets = np.cumsum([0] + [s.num_episodes for s in sets[:-1]])

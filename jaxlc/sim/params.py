@@ -42,6 +42,11 @@ class EnvConfig:
     bev_ahead: float = 50.0  # m shown ahead of the ego's centre
     bev_behind: float = 30.0  # m shown behind it
     bev_lateral: float = 28.0  # m shown across the road, centred on the ego
+    # Row 0 of the BEV becomes a gauge of the distance left to the goal: lit from the left
+    # over (goal_distance - distance travelled) / goal_gauge of its width. The exit marker
+    # enters the view only bev_ahead m before the goal, so with goal distances that vary
+    # the frame alone does not say how much road is left. 0: no gauge (the paper's BEV).
+    goal_gauge: float = 0.0  # m of distance left that the full row stands for
     spawn_slots_per_lane: int = 16  # spawn positions are slots of the spawn window
     min_vehicles_per_lane: int = 2  # every lane gets at least this many vehicles
     render_width: int = 720  # pixels of the colour scene render
@@ -90,6 +95,10 @@ class EnvConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"EnvConfig.{name} must be a positive finite number, got {value!r}")
+        if not (isinstance(self.goal_gauge, (int, float)) and math.isfinite(self.goal_gauge) and self.goal_gauge >= 0):
+            raise ValueError(
+                f"EnvConfig.goal_gauge must be a finite number >= 0 (0: no gauge), got {self.goal_gauge!r}"
+            )
         if self.num_lanes < 2:
             raise ValueError(f"EnvConfig.num_lanes must be at least 2 for a lane change, got {self.num_lanes}")
         if self.min_vehicles_per_lane < 0 or self.min_vehicles_per_lane * self.num_lanes > self.num_vehicles:
