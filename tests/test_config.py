@@ -82,6 +82,18 @@ def test_docs_configs_pin_what_earlier_defaults_trained():
     assert q3.train == dataclasses.replace(quick.train, pretrain_updates=0)  # Q3 had no pre-training
 
 
+def test_docs_configs_for_many_roads_differ_from_default_randomized_as_they_say():
+    docs = lambda name: load_config(os.path.join(ROOT, "docs", "configs", f"{name}.toml"))
+    randomized, gauge, dagger = (
+        docs("default_randomized"),
+        docs("default_randomized_gauge"),
+        docs("default_randomized_dagger"),
+    )
+    assert randomized.randomize and randomized.env.goal_gauge == 0.0
+    assert gauge == apply_overrides(randomized, ['run.name="default-randomized-gauge"', "env.goal_gauge=300.0"])
+    assert dagger == apply_overrides(gauge, ['run.name="default-randomized-dagger"', 'run.methods=["d3qn_dagger"]'])
+
+
 @pytest.mark.parametrize("name", BUILTIN)
 def test_a_printed_config_loads_back_to_the_same_config(tmp_path, name):
     cfg = load_config(name, ["train.env_steps=5000", "scenario.traffic_speed_max=12.5"])
