@@ -6,9 +6,9 @@
 
 Every part is the config's own code as the training program runs it: vmapped over the
 sweep's members, scanned over ``train.chunk_steps`` vector steps, compiled first, then
-the median of ``--repeats`` calls, timed in rounds of one call of every part (this
-machine's speed drifts by a third within minutes: in rounds the drift slows every part
-alike, and the differences below stay meaningful). The buffers are first filled past ``learning_starts``
+the median of ``--repeats`` calls, timed in rounds of one call of every part (a machine's
+speed can drift within minutes: in rounds the drift slows every part alike, and the
+differences below stay meaningful). The buffers are first filled past ``learning_starts``
 (a few chunks of the program itself), and a part that changes the state gets it
 donated, as the training program does (a copy of every member's replay buffer per call
 would otherwise be timed too). Parts, per vector step of all members:
@@ -107,6 +107,8 @@ def _sample_and_update(s, h, demos, env_params, program):
 def _priorities_only(s, h, demos, env_params, program):
     """replay.update_priorities of one fixed batch with new TD errors each time; only the
     sum trees are carried (the frames are not copied)."""
+    if program.mode != "prioritized":  # no sum trees: nothing to time
+        return jnp.zeros(())
     batch = prog.sample_batch(s, h, program, demos, s.key)
     trees = (s.buffer.agent_tree, s.buffer.demo_tree, s.buffer.max_priority)
 
@@ -118,8 +120,6 @@ def _priorities_only(s, h, demos, env_params, program):
         )
         return (buffer.agent_tree, buffer.demo_tree, buffer.max_priority), None
 
-    if program.mode != "prioritized":  # no sum trees: nothing to time
-        return jnp.zeros(())
     keys = jax.random.split(s.key, program.chunk_steps * program.updates_per_step)
     return jax.lax.scan(body, trees, keys)[0]
 

@@ -96,6 +96,15 @@ def test_goal_gauge_row_shows_the_distance_left(env, params, reset, goal, travel
         np.testing.assert_array_equal(row[full + 1 :], 0)
 
 
+@pytest.mark.parametrize("lane_width, lane", [(3.75, 3), (3.0, 3), (3.75, 0)])
+def test_the_gauge_row_is_off_the_road_on_four_lanes_up_to_3_75_m(env, params, reset, lane_width, lane):
+    params = params.replace(lane_width=jnp.float32(lane_width))
+    _, state = reset(jax.random.key(0), params)
+    v = state.vehicles
+    v = v.replace(y=v.y.at[0].set(lane * lane_width))  # the ego as far from lane 0 as it gets
+    np.testing.assert_array_equal(np.asarray(render_bev(v, params, env.config))[0], BEV_PALETTE["offroad"])
+
+
 def test_the_colour_render_shows_the_gauge_a_human_demonstrator_needs(env, params, reset):
     state = scene(reset, params)
     gauge = dataclasses.replace(env.config, goal_gauge=300.0)
