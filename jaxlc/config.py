@@ -42,7 +42,7 @@ from jaxlc.demos.expert import HUMAN_LIKE, ExpertParams
 from jaxlc.env import LaneChangeEnv
 from jaxlc.evaluation.decisions import ENSEMBLE_RULES
 from jaxlc.evaluation.heldout import SPLITS
-from jaxlc.evaluation.policies import POLICIES
+from jaxlc.evaluation.policies import POLICIES, TEACHER
 from jaxlc.files import write_text
 from jaxlc.replay import MODES
 from jaxlc.sim.params import RANDOMIZABLE, EnvConfig, EnvParams, ScenarioRanges
@@ -90,6 +90,11 @@ class DemoSection:
     # The demonstrator (and d3qn_dagger's teacher) also leaves a gap to the vehicles of the
     # lane beyond its target lane, which may begin changing into the same gap.
     watch_far_lane: bool = True
+    # Its speed plan (d3qn_dagger's teacher drives the same): it cruises at most at
+    # goal_distance / cruise_time (slower on shorter roads), and brakes to buy time once the
+    # room left for the lanes still to cross, less deadline_margin, runs short.
+    cruise_time: float = EXPERT["cruise_time"]  # s
+    deadline_margin: float = EXPERT["deadline_margin"]  # m kept in hand before the goal
     # Noise of the "expert" source (the "human_like" source fixes its own: 0.5 and 0.1).
     hesitation: float = 0.0  # probability of postponing an acceptable lane change, per decision
     # Probability of a random speed command in place of "maintain": more positions relative
@@ -203,7 +208,9 @@ class EvalSection:
 
     episodes: int = 1000  # held-out episodes per method, split evenly over its seeds (rounded up)
     seed: int = 9_000_000  # scenario seed of the held-out episodes with split = "custom" (the same for every method)
-    baselines: tuple[str, ...] = ("maintain", "random", "expert")  # reference policies on the same scenarios
+    # Reference policies on the same scenarios: jaxlc.evaluation.policies' names, or "teacher",
+    # the run's own labelling expert (the noiseless demonstrator with [teacher]'s gaps).
+    baselines: tuple[str, ...] = ("maintain", "random", "expert")
     # Decision-time caution for the Q-network methods (not BC): the greedy policy takes a
     # lane-change action only where its Q-value beats the best decision in lane by this
     # much, and that decision otherwise; 0 is the paper's argmax (jaxlc analyse caution sweeps it).
@@ -224,8 +231,10 @@ class EvalSection:
         return self.seed if self.split == "custom" else SPLITS[self.split]
 
 
-# The [demos] fields that are the "expert" source's ExpertParams of the same name.
-DEMONSTRATOR_FIELDS = ("observe_steps", "watch_far_lane", "hesitation", "speed_noise")
+# The [demos] fields that are the demonstrator's ExpertParams of the same name: how it
+# drives, which d3qn_dagger's teacher shares (and every source), then the "expert" source's noise.
+DRIVING_FIELDS = ("observe_steps", "watch_far_lane", "cruise_time", "deadline_margin")
+DEMONSTRATOR_FIELDS = (*DRIVING_FIELDS, "hesitation", "speed_noise")
 
 # Keys of earlier versions, and what replaced them (an old config names its fix).
 RENAMED = {
@@ -301,19 +310,17 @@ class Config:
 
     def demonstrator_params(self) -> ExpertParams:
         """The scripted demonstrator of [demos]: its source, ``DEMONSTRATOR_FIELDS`` (for the
-        "human_like" source only observe_steps and watch_far_lane: it fixes its own noise)."""
+        "human_like" source only ``DRIVING_FIELDS``: it fixes its own noise)."""
         d = self.demos
         if d.source == "human_like":
-            return ExpertParams.human_like(observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane)
+            return ExpertParams.human_like(**{k: getattr(d, k) for k in DRIVING_FIELDS})
         return ExpertParams.default(**{k: getattr(d, k) for k in DEMONSTRATOR_FIELDS})
 
     def teacher_params(self) -> ExpertParams:
-        """The labelling expert: the noiseless demonstrator, watching ``demos.observe_steps``
-        decisions first (and the far lane with ``demos.watch_far_lane``), with [teacher]'s gaps."""
+        """The labelling expert: the noiseless demonstrator (driving as ``DRIVING_FIELDS``
+        say) with [teacher]'s gaps."""
         d = self.demos
-        return ExpertParams.default(
-            observe_steps=d.observe_steps, watch_far_lane=d.watch_far_lane, **dataclasses.asdict(self.teacher)
-        )
+        return ExpertParams.default(**{k: getattr(d, k) for k in DRIVING_FIELDS}, **dataclasses.asdict(self.teacher))
 
     @property
     def rl_methods(self) -> tuple[str, ...]:
@@ -373,6 +380,18 @@ def _validate(cfg: Config) -> None:
     _need(d.episodes >= 1, "demos.episodes", "an integer >= 1", d.episodes)
     _need(d.source in DEMO_SOURCES, "demos.source", f"one of {DEMO_SOURCES}", d.source)
     _need(d.observe_steps >= 0, "demos.observe_steps", "an integer >= 0", d.observe_steps)
+    _need(
+        math.isfinite(d.cruise_time) and d.cruise_time > 0,
+        "demos.cruise_time",
+        "a number of seconds > 0",
+        d.cruise_time,
+    )
+    _need(
+        math.isfinite(d.deadline_margin) and d.deadline_margin >= 0,
+        "demos.deadline_margin",
+        "a number of metres >= 0",
+        d.deadline_margin,
+    )
     for name in ("hesitation", "speed_noise"):
         p = getattr(d, name)
         _need(0.0 <= p <= 1.0, f"demos.{name}", "a probability in [0, 1]", p)
@@ -450,7 +469,7 @@ def _validate(cfg: Config) -> None:
     _need(e.episodes >= 1, "eval.episodes", "an integer >= 1", e.episodes)
     _need(is_change_margin(e.change_margin), "eval.change_margin", "a finite number >= 0", e.change_margin)
     for name in e.baselines:
-        _need(name in POLICIES, "eval.baselines", f"names from {sorted(POLICIES)}", name)
+        _need(name in (*POLICIES, TEACHER), "eval.baselines", f"names from {sorted([*POLICIES, TEACHER])}", name)
     for name in e.ensembles:
         _need(name in ENSEMBLE_RULES, "eval.ensembles", f"names from {list(ENSEMBLE_RULES)}", name)
     _need(len(set(e.ensembles)) == len(e.ensembles), "eval.ensembles", "no repeated rule", list(e.ensembles))

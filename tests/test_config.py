@@ -91,7 +91,9 @@ def test_docs_configs_for_many_roads_differ_from_default_randomized_as_they_say(
     )
     assert randomized.randomize and randomized.env.goal_gauge == 0.0
     assert gauge == apply_overrides(randomized, ['run.name="default-randomized-gauge"', "env.goal_gauge=300.0"])
-    assert dagger == apply_overrides(gauge, ['run.name="default-randomized-dagger"', 'run.methods=["d3qn_dagger"]'])
+    plan = ["demos.cruise_time=50.0", "demos.deadline_margin=40.0"]
+    dagger_overrides = ['run.name="default-randomized-dagger"', 'run.methods=["d3qn_dagger"]', *plan]
+    assert dagger == apply_overrides(gauge, dagger_overrides)
 
 
 @pytest.mark.parametrize("name", BUILTIN)
@@ -303,6 +305,18 @@ def test_the_teacher_watches_the_far_lane_when_the_demonstrator_does():
     cfg = load_config(None, ["demos.watch_far_lane=true", "demos.observe_steps=2"])
     teacher = cfg.teacher_params()
     assert float(teacher.watch_far_lane) == 1.0 and int(teacher.observe_steps) == 2
+
+
+def test_the_teacher_drives_with_the_demonstrators_speed_plan():
+    plan = ["demos.cruise_time=50", "demos.deadline_margin=40"]
+    for extra in ([], ["demos.source=human_like", "demos.speed_noise=0"]):
+        cfg = load_config(None, plan + extra)
+        for expert in (cfg.demonstrator_params(), cfg.teacher_params()):
+            assert float(expert.cruise_time) == 50.0 and float(expert.deadline_margin) == 40.0
+    with pytest.raises(ConfigError, match=r"demos.cruise_time.*> 0"):
+        load_config(None, ["demos.cruise_time=0"])
+    with pytest.raises(ConfigError, match=r"demos.deadline_margin.*>= 0"):
+        load_config(None, ["demos.deadline_margin=-1"])
 
 
 def test_round_trip_through_toml(tmp_path):

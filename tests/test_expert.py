@@ -157,3 +157,23 @@ def test_far_lane_watch_keeps_the_expert_safe(outcomes, episodes):
     out = outcomes("expert_far_lane", 123, episodes)
     assert out.collision.sum() == 0
     assert out.success.mean() >= 0.93  # 3000-episode figure (benchmarks/policy_baselines.py): 97.0 %
+
+
+def test_the_speed_plan_cruises_slower_on_short_roads_and_brakes_near_the_deadline(env, params, decide):
+    from conftest import clear_traffic, place_vehicle
+
+    _, state = env.reset(jax.random.key(5), params)
+    state = clear_traffic(state)
+    short = state.replace(scenario=state.scenario.replace(goal_distance=jnp.float32(180.0)))
+    # In the shoulder lane at 4.5 m/s: that is 180 m / 40 s, too fast for 180 m / 60 s.
+    done = place_vehicle(short, 0, x=0.0, lane=3, speed=4.5)
+    assert int(decide(done, ExpertParams.default(cruise_time=40.0))) == actions.MAINTAIN
+    assert int(decide(done, ExpertParams.default(cruise_time=60.0))) == actions.BRAKE
+    # Three lanes to cross, a slower car just behind in the target lane: it pulls clear,
+    # unless the room left, less the deadline margin, no longer covers three changes.
+    ego = place_vehicle(short, 0, x=0.0, lane=0, speed=4.5).replace(step=jnp.asarray(1, jnp.int32))
+    blocked = place_vehicle(ego, 1, x=-3.0, lane=1, speed=3.5)
+    needed = 3 * float(params.ego_lane_change_duration) * 4.5
+    at = blocked.replace(scenario=blocked.scenario.replace(goal_distance=jnp.float32(needed + 50.0)))
+    assert int(decide(at, ExpertParams.default(deadline_margin=20.0))) == actions.ACCELERATE
+    assert int(decide(at, ExpertParams.default(deadline_margin=80.0))) == actions.BRAKE

@@ -193,3 +193,11 @@ def test_robustness_conditions_are_fixed_roads_but_as_trained(tmp_path):
     for conditions in CONDITION_SETS.values():  # every condition is a valid config
         for overrides in conditions.values():
             condition_config(str(tmp_path), overrides)
+
+
+def test_robustness_shows_the_teacher_beside_the_expert_where_a_method_learns_from_it():
+    from jaxlc.analysis.robustness import reference_policies
+    from jaxlc.config import load_config
+
+    assert reference_policies(load_config("smoke")) == ("expert",)
+    assert reference_policies(load_config("smoke", ['run.methods=["d3qn_dagger", "bc"]'])) == ("expert", "teacher")

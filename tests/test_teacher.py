@@ -105,3 +105,23 @@ def test_a_checkpoint_from_before_a_state_field_restores_with_it_filled_in(demo_
     np.testing.assert_array_equal(restored.env_state.vehicles.long, long)
     np.testing.assert_array_equal(restored.buffer.frames, state.buffer.frames)
     np.testing.assert_array_equal(restored.agent.step, state.agent.step)
+
+
+def test_the_teacher_baseline_is_the_labelling_expert_on_the_same_scenarios():
+    """eval.baselines' "teacher" is Config.teacher_params as a policy: the smoke config's
+    (no first decisions' wait, no far lane) is the named expert, episode for episode."""
+    from jaxlc.evaluation import heldout as ev
+
+    cfg = load_config("smoke")
+    env, params = cfg.make_env(), cfg.env_params()
+    keys = ev.stack_keys(cfg.eval.scenario_seed, [0, 1])
+    teacher = jax.tree.map(np.asarray, ev.evaluate_expert(env, params, cfg.teacher_params(), keys, 6))
+    named = jax.tree.map(np.asarray, ev.evaluate_baseline(env, params, "expert", keys, 6))
+    np.testing.assert_array_equal(teacher.length, named.length)
+    np.testing.assert_array_equal(teacher.success, named.success)
+    assert teacher.success.any()
+    # A slower speed plan is a different teacher (the same program: the plan is traced).
+    slow = load_config("smoke", ["demos.cruise_time=60"]).teacher_params()
+    slower = jax.tree.map(np.asarray, ev.evaluate_expert(env, params, slow, keys, 6))
+    assert slower.ego_speed.mean() < teacher.ego_speed.mean()
+    assert load_config("smoke", ["eval.baselines=['teacher']"]).eval.baselines == ("teacher",)

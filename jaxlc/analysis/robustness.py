@@ -10,7 +10,8 @@ EnvConfig, so its own compiled evaluation) and slower or faster traffic (the IDM
 desired-speed range); "road", ``ROAD_GRID``: lane width, long vehicles, goal distance,
 traffic size, IDM headway and MOBIL politeness one at a time. Every policy of
 the run (its D3QN members, BC, each Q-network method's seeds deciding together by the
-run's ``eval.ensembles`` rules, and the expert as the reference) plays the same held-out
+run's ``eval.ensembles`` rules, the expert as the reference, and for a run with
+d3qn_dagger its teacher, the expert it learns from) plays the same held-out
 scenarios of each condition. Writes robustness.json, robustness.png and
 robustness.md into the run directory, or into ``out_dir`` (a new or empty directory);
 the run's own outputs are left as they are.
@@ -28,6 +29,7 @@ from jaxlc.analysis.figures import plot_robustness, robustness_table
 from jaxlc.config import ConfigError, apply_overrides, load_config
 from jaxlc.errors import RunError
 from jaxlc.evaluation.decisions import ensemble_name
+from jaxlc.evaluation.policies import TEACHER
 from jaxlc.files import write_text
 from jaxlc.training.report import margin_note
 from jaxlc.training.results import evaluate_run
@@ -74,6 +76,13 @@ def condition_config(run_dir: str, overrides: tuple[str, ...], as_trained: bool 
         raise RunError(f"robustness condition {list(overrides)}: {err}") from None
 
 
+def reference_policies(cfg) -> tuple[str, ...]:
+    """The baselines of every condition: the expert; and for a run where a method learns
+    from its labels (d3qn_dagger) the teacher too, which the far lane and the [demos] speed
+    plan may make more cautious than the expert."""
+    return ("expert", TEACHER) if "d3qn_dagger" in cfg.run.methods else ("expert",)
+
+
 def evaluate_robustness(
     run_dir: str,
     episodes: int | None = None,
@@ -100,11 +109,10 @@ def evaluate_robustness(
         "ensembles": {},  # an ensemble's label in "conditions" -> its method
         "timings_s": {},
     }
+    baselines = reference_policies(run.cfg)
     for name, overrides in conditions.items():
         cfg = condition_config(run_dir, overrides, as_trained=name == AS_TRAINED)
-        ev = dataclasses.replace(
-            cfg.eval, baselines=("expert",), ensembles=rules, episodes=episodes or cfg.eval.episodes
-        )
+        ev = dataclasses.replace(cfg.eval, baselines=baselines, ensembles=rules, episodes=episodes or cfg.eval.episodes)
         cfg = dataclasses.replace(cfg, eval=ev)
         t0 = time.time()
         out = evaluate_run(cfg, run.rl_params, run.bc_params, cfg.eval_episodes_per_seed, run.members)

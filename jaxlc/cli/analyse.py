@@ -41,7 +41,8 @@ ROBUSTNESS = """A trained run on scenarios it was not trained on, without retrai
 vehicles) and slower or faster traffic, or (--conditions road) other roads: lane widths,
 long vehicles, goal distances, vehicle counts, IDM headways and MOBIL politeness. Every
 policy plays: the D3QN and BC networks, each method's seeds deciding together (the run's
-eval.ensembles unless --ensemble), and the scripted expert. Writes robustness.json,
+eval.ensembles unless --ensemble), and the scripted expert; for a run with d3qn_dagger,
+its teacher too (the expert whose labels it learns). Writes robustness.json,
 robustness.png and robustness.md."""
 ROBUSTNESS_EXAMPLES = """examples:
   jaxlc analyse robustness runs/default

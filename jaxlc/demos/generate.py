@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxlc.demos.expert import ExpertParams, expert_action
+from jaxlc.demos.expert import DEFAULTS, ExpertParams, expert_action
 from jaxlc.demos.format import DemoSet, Episode, make_metadata
 from jaxlc.env import LaneChangeEnv
 from jaxlc.sim.params import EnvParams
@@ -99,4 +99,7 @@ def generate_demos(
         notes += f", no lane change in an episode's first {int(expert.observe_steps)} decisions"
     if float(expert.watch_far_lane) > 0:
         notes += ", gaps checked against the lane beyond the target lane too"
+    cruise_time, deadline_margin = float(expert.cruise_time), float(expert.deadline_margin)
+    if (cruise_time, deadline_margin) != (DEFAULTS["cruise_time"], DEFAULTS["deadline_margin"]):
+        notes += f", cruising at most goal_distance / {cruise_time:g} s, {deadline_margin:g} m kept before the goal"
     return DemoSet.from_episodes(episodes, make_metadata(env.config, params, "expert", notes=notes))

@@ -15,9 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlc.agent import d3qn
+from jaxlc.demos.expert import ExpertParams
 from jaxlc.env import LaneChangeEnv
 from jaxlc.evaluation.decisions import cautious_argmax, ensemble_argmax
-from jaxlc.evaluation.policies import Policy, make_policy
+from jaxlc.evaluation.policies import Policy, make_policy, scripted_policy
 from jaxlc.evaluation.rollout import SPEED_BIN, EpisodeOutcomes, episode_outcomes
 from jaxlc.evaluation.stats import seed_interval, wilson
 from jaxlc.sim.params import EnvParams
@@ -99,6 +100,14 @@ def evaluate_ensemble(
 def evaluate_baseline(env: LaneChangeEnv, env_params: EnvParams, name: str, keys: jax.Array, episodes: int):
     """A reference policy (maintain, random, expert...) on the same scenarios: (S, episodes)."""
     policy = make_policy(name, env)
+    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "episodes"))
+def evaluate_expert(env: LaneChangeEnv, env_params: EnvParams, expert: ExpertParams, keys: jax.Array, episodes: int):
+    """The noiseless rule-based driver with ``expert``'s parameters (a run's teacher) on the
+    same scenarios: (S, episodes)."""
+    policy = scripted_policy(env, expert)
     return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
 
 

@@ -44,11 +44,16 @@ def expert_policy(
 ) -> Policy:
     """The rule-based expert of ``jaxlc.demos.expert`` as a policy."""
     preset = ExpertParams.human_like if human_like else ExpertParams.default
-    expert = preset(watch_far_lane=watch_far_lane, reads_intent=reads_intent)
+    return scripted_policy(env, preset(watch_far_lane=watch_far_lane, reads_intent=reads_intent), human_like)
+
+
+def scripted_policy(env: LaneChangeEnv, expert: ExpertParams, noisy: bool = False) -> Policy:
+    """The rule-based driver with ``expert``'s parameters (traced: one program for any
+    values); ``noisy`` passes it the key that hesitation and speed noise draw from."""
 
     def policy(key, obs, state, params):
-        del obs
-        return expert_action(state, env.config, expert, key if human_like else None)
+        del obs, params
+        return expert_action(state, env.config, expert, key if noisy else None)
 
     return policy
 
@@ -65,6 +70,11 @@ POLICIES: dict[str, Callable[[LaneChangeEnv], Policy]] = {
     "expert_no_intent": lambda env: expert_policy(env, reads_intent=False),
     "expert_far_lane_no_intent": lambda env: expert_policy(env, watch_far_lane=True, reads_intent=False),
 }
+
+
+# The baseline that is a run's own labelling expert (``Config.teacher_params``: the noiseless
+# demonstrator with [teacher]'s gaps), built from the run's config rather than by name.
+TEACHER = "teacher"
 
 
 def make_policy(name: str, env: LaneChangeEnv) -> Policy:

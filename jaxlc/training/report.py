@@ -17,6 +17,7 @@ COLOURS = {
     "d3qn": "#1f77b4",
     "bc": "#2ca02c",
     "expert": "#7f7f7f",
+    "teacher": "#3f3f3f",  # d3qn_dagger's labelling expert: a darker grey than the expert
     "maintain": "#bcbd22",
     "random": "#9467bd",
     "d3qn_dagger": "#ff7f0e",

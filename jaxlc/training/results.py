@@ -21,6 +21,7 @@ from jaxlc import viz
 from jaxlc.config import Config, EvalSection, apply_overrides, is_change_margin, parse_override
 from jaxlc.errors import RunError
 from jaxlc.evaluation import heldout as ev
+from jaxlc.evaluation.policies import TEACHER
 from jaxlc.evaluation.stats import ci_seeds_method
 from jaxlc.files import write_text
 from jaxlc.training.report import plot_curves, plot_trace, write_report
@@ -62,7 +63,11 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
             out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
     keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
     for name in cfg.eval.baselines:
-        out["baselines"][name] = ev.summarize(ev.evaluate_baseline(env, params, name, keys, episodes), seeds)
+        if name == TEACHER:
+            outcomes = ev.evaluate_expert(env, params, cfg.teacher_params(), keys, episodes)
+        else:
+            outcomes = ev.evaluate_baseline(env, params, name, keys, episodes)
+        out["baselines"][name] = ev.summarize(outcomes, seeds)
     if rl_params is not None and cfg.eval.ensembles and len(seeds) >= 2:
         out["ensembles"] = {}
         keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in members])
