@@ -15,8 +15,8 @@ EXAMPLES = """examples:
   jaxlc demos record --turn-based                    # demos/human.npz
 """
 GENERATE = """Scripted demonstrations as a training run of the config generates them: the [demos] section's
-source, seed, observe_steps, watch_far_lane, hesitation, speed_noise and episodes, on the
-config's scenario. Writes DIR/<demos.source>.npz (all episodes: training drops the collided
+source, seed, observe_steps, watch_far_lane, speed plan (cruise_time, deadline_margin),
+hesitation, speed_noise and episodes, on the config's scenario. Writes DIR/<demos.source>.npz (all episodes: training drops the collided
 ones itself, with demos.drop_collisions)."""
 GENERATE_EXAMPLES = """examples:
   jaxlc demos generate --episodes 50
