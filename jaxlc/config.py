@@ -231,8 +231,8 @@ class EvalSection:
         return self.seed if self.split == "custom" else SPLITS[self.split]
 
 
-# The [demos] fields that are the demonstrator's ExpertParams of the same name: how it
-# drives, which d3qn_dagger's teacher shares (and every source), then the "expert" source's noise.
+# The [demos] fields that are the demonstrator's ExpertParams of the same name: how it drives
+# (every source, and d3qn_dagger's teacher too), then the "expert" source's noise.
 DRIVING_FIELDS = ("observe_steps", "watch_far_lane", "cruise_time", "deadline_margin")
 DEMONSTRATOR_FIELDS = (*DRIVING_FIELDS, "hesitation", "speed_noise")
 

@@ -17,8 +17,9 @@ state; without the signal the learner sees only the lateral motion, which a quin
 change keeps under 0.4 m (about half a row) for its first second.
 
 Goal gauge (``EnvConfig.goal_gauge``, 0 = off, the paper's BEV): row 0 (the lane-0 side
-edge, off the road on 4 lanes of up to 3.75 m) is replaced by a bar of the distance left to the goal, lit from the
-left over ``(goal_distance - x) / goal_gauge`` of the width, clipped to the row.
+edge, off the road on 4 lanes of up to 3.75 m) is replaced by a bar of the distance left to
+the goal, lit from the left over ``(goal_distance - x) / goal_gauge`` of the width, clipped
+to the row.
 
 Intensities (``BEV_PALETTE``): off-road 0, road 60, exit marker 100, lane markings
 130 (dashed), road edges 170, ego 200, goal gauge 220, other vehicles 255.

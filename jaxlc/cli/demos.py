@@ -16,8 +16,8 @@ EXAMPLES = """examples:
 """
 GENERATE = """Scripted demonstrations as a training run of the config generates them: the [demos] section's
 source, seed, observe_steps, watch_far_lane, speed plan (cruise_time, deadline_margin),
-hesitation, speed_noise and episodes, on the config's scenario. Writes DIR/<demos.source>.npz (all episodes: training drops the collided
-ones itself, with demos.drop_collisions)."""
+hesitation, speed_noise and episodes, on the config's scenario. Writes DIR/<demos.source>.npz
+(all episodes: training drops the collided ones itself, with demos.drop_collisions)."""
 GENERATE_EXAMPLES = """examples:
   jaxlc demos generate --episodes 50
   jaxlc demos generate --config paper --set demos.seed=1 --out my_demos   # my_demos/expert.npz
