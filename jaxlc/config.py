@@ -115,7 +115,9 @@ class TrainSection:
     batch_size: int = 32  # transitions per gradient update
     updates_per_step: int = 1  # gradient updates per vector step (num_envs transitions)
     chunk_steps: int = 50  # vector steps per compiled chunk (one progress / log point)
-    checkpoint_every: int = 10  # chunks between checkpoints (and always at the end)
+    # Chunks between checkpoints (and always at the end). Each one compresses the whole sweep
+    # state, replay buffers included, so frequent ones slow a CPU run.
+    checkpoint_every: int = 50
     keep_checkpoints: int = 2  # the newest checkpoints kept on disk
     shard_members: bool = True  # spread the members over all local devices (when they divide evenly)
 

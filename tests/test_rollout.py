@@ -1,3 +1,5 @@
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -41,6 +43,22 @@ def test_a_braking_ego_is_counted_slow(env, params):
     # the target drops 2 km/h per decision from 30 km/h: under the traffic's 20 km/h within a few decisions
     assert d["ego_slow_share"] > 0.5 and d["ego_speed_p5"] < float(params.traffic_speed_min)
     assert np.all(o.ego_slow >= 1)
+
+
+def test_reference_policies_play_in_one_program_as_each_would_alone(env, params):
+    """evaluate_references switches between the policies inside one compiled rollout: every
+    episode of each plays out as in that policy's own program (random draws from its keys)."""
+    from jaxlc.evaluation.heldout import evaluate_references
+
+    keys = jax.random.split(jax.random.key(3), 2)
+    together = jax.tree.map(np.asarray, evaluate_references(env, params, ("random", "right"), keys, 12))
+    chex.assert_shape(together.success, (2, 2, 12))
+    for i, policy in enumerate((random_policy, always_right_policy)):
+        alone = jax.jit(jax.vmap(lambda k, policy=policy: episode_outcomes(env, policy, k, params, 12)))(keys)
+        for field in dataclasses.fields(alone):
+            value = np.asarray(getattr(alone, field.name))
+            np.testing.assert_array_equal(getattr(together, field.name)[i], value, err_msg=field.name)
+    assert not np.array_equal(together.length[0], together.length[1])
 
 
 def test_reference_policies_are_registered():

@@ -115,15 +115,19 @@ def test_the_teacher_baseline_is_the_labelling_expert_on_the_same_scenarios():
     cfg = load_config("smoke")
     env, params = cfg.make_env(), cfg.env_params()
     keys = ev.stack_keys(cfg.eval.scenario_seed, [0, 1])
-    teacher = jax.tree.map(np.asarray, ev.evaluate_expert(env, params, cfg.teacher_params(), keys, 6))
-    named = jax.tree.map(np.asarray, ev.evaluate_baseline(env, params, "expert", keys, 6))
+    names = ("expert", "teacher")
+
+    def rows(outcomes):  # the (P, S, E) outcomes as one EpisodeOutcomes per policy
+        return [jax.tree.map(lambda x, i=i: np.asarray(x[i]), outcomes) for i in range(len(names))]
+
+    named, teacher = rows(ev.evaluate_references(env, params, names, keys, 6, cfg.teacher_params()))
     np.testing.assert_array_equal(teacher.length, named.length)
     np.testing.assert_array_equal(teacher.success, named.success)
     assert teacher.success.any()
     # A slower speed plan is a different teacher (the same program: the plan is traced).
-    compiled = ev.evaluate_expert._cache_size()
+    compiled = ev.evaluate_references._cache_size()
     slow = load_config("smoke", ["demos.cruise_time=60"]).teacher_params()
-    slower = jax.tree.map(np.asarray, ev.evaluate_expert(env, params, slow, keys, 6))
+    _, slower = rows(ev.evaluate_references(env, params, names, keys, 6, slow))
     assert slower.ego_speed.mean() < teacher.ego_speed.mean()
-    assert ev.evaluate_expert._cache_size() == compiled
+    assert ev.evaluate_references._cache_size() == compiled
     assert load_config("smoke", ["eval.baselines=['teacher']"]).eval.baselines == ("teacher",)

@@ -69,12 +69,14 @@ def generate_demos(
     stochastic = hesitation > 0 or speed_noise > 0
     steps = int(params.max_steps)
     chunk = min(chunk_size, num_episodes)
-    run = jax.jit(
-        lambda k: _record_chunk(env, params, expert, stochastic, k, chunk, steps)
-    )  # one compile for every chunk (the last one is padded and trimmed)
+    # One compile for every chunk (the last one is padded and trimmed). The env and expert
+    # parameters are arguments, not constants XLA would spend seconds folding into the program.
+    run = jax.jit(lambda k, p, e: _record_chunk(env, p, e, stochastic, k, chunk, steps))
     episodes: list[Episode] = []
     for k in jax.random.split(key, -(-num_episodes // chunk)):
-        first, (frames, act, rew, term, trunc, live, succ, coll), done = jax.tree.map(np.asarray, run(k))
+        first, (frames, act, rew, term, trunc, live, succ, coll), done = jax.tree.map(
+            np.asarray, run(k, params, expert)
+        )
         if not done.all():
             raise RuntimeError("an episode outlived params.max_steps decisions; this is a bug")
         for e in range(min(chunk, num_episodes - len(episodes))):

@@ -18,7 +18,7 @@ from jaxlc.agent import d3qn
 from jaxlc.demos.expert import ExpertParams
 from jaxlc.env import LaneChangeEnv
 from jaxlc.evaluation.decisions import cautious_argmax, ensemble_argmax
-from jaxlc.evaluation.policies import Policy, make_policy, scripted_policy
+from jaxlc.evaluation.policies import TEACHER, Policy, make_policy, scripted_policy
 from jaxlc.evaluation.rollout import SPEED_BIN, EpisodeOutcomes, episode_outcomes
 from jaxlc.evaluation.stats import seed_interval, wilson
 from jaxlc.sim.params import EnvParams
@@ -96,19 +96,31 @@ def evaluate_ensemble(
     return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "name", "episodes"))
-def evaluate_baseline(env: LaneChangeEnv, env_params: EnvParams, name: str, keys: jax.Array, episodes: int):
-    """A reference policy (maintain, random, expert...) on the same scenarios: (S, episodes)."""
-    policy = make_policy(name, env)
-    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
+@functools.partial(jax.jit, static_argnames=("env", "names", "episodes"))
+def evaluate_references(
+    env: LaneChangeEnv,
+    env_params: EnvParams,
+    names: tuple[str, ...],
+    keys: jax.Array,
+    episodes: int,
+    teacher: ExpertParams | None = None,
+) -> EpisodeOutcomes:
+    """Reference policies on the same scenarios, one after another in one compiled program
+    (the environment, most of the compile, is compiled once, not once per policy): fields
+    (len(names), S, episodes). ``names``: ``policies.POLICIES`` names, or ``TEACHER`` for the
+    noiseless rule-based driver with ``teacher``'s parameters (traced: a run's labelling
+    expert, one program for any values)."""
+    if TEACHER in names and teacher is None:
+        raise ValueError(f"the {TEACHER!r} reference policy needs its ExpertParams (teacher=)")
+    branches = [scripted_policy(env, teacher) if name == TEACHER else make_policy(name, env) for name in names]
 
+    def play(index):
+        def policy(key, obs, state, params):  # the index is not batched: a branch, not a select
+            return jax.lax.switch(index, branches, key, obs, state, params)
 
-@functools.partial(jax.jit, static_argnames=("env", "episodes"))
-def evaluate_expert(env: LaneChangeEnv, env_params: EnvParams, expert: ExpertParams, keys: jax.Array, episodes: int):
-    """The noiseless rule-based driver with ``expert``'s parameters (a run's teacher) on the
-    same scenarios: (S, episodes)."""
-    policy = scripted_policy(env, expert)
-    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
+        return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
+
+    return jax.lax.map(play, jnp.arange(len(names)))
 
 
 def summarize(outcomes: EpisodeOutcomes, seeds: list[int], seed_ci: bool = True) -> dict:

@@ -204,11 +204,14 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
         episodes[key] = max(episodes.get(key, 0), r["episode"])
 
     def checkpoint(done: int):
+        nonlocal elapsed
+        t0 = time.time()
         if hosts.is_primary():
             write_csv(csv_path, rows)
         learning.save()
         env_steps = int(hosts.to_host(state.env_steps)[0])
         ckpts.save(done, state, {"env_steps": env_steps, "seconds": elapsed, "chunks": done, "config": to_dict(cfg)})
+        elapsed += time.time() - t0  # the sweep's time counts its checkpoints
 
     members = sweep.members
     t, n_chunks = cfg.train, cfg.num_chunks

@@ -62,12 +62,12 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
             idx = [i for i, (m, _) in enumerate(group.members) if m == method]
             out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
     keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
-    for name in cfg.eval.baselines:
-        if name == TEACHER:
-            outcomes = ev.evaluate_expert(env, params, cfg.teacher_params(), keys, episodes)
-        else:
-            outcomes = ev.evaluate_baseline(env, params, name, keys, episodes)
-        out["baselines"][name] = ev.summarize(outcomes, seeds)
+    if cfg.eval.baselines:
+        names = tuple(cfg.eval.baselines)
+        teacher = cfg.teacher_params() if TEACHER in names else None
+        outcomes = ev.evaluate_references(env, params, names, keys, episodes, teacher)
+        for i, name in enumerate(names):
+            out["baselines"][name] = ev.summarize(jax.tree.map(lambda x, i=i: x[i], outcomes), seeds)
     if rl_params is not None and cfg.eval.ensembles and len(seeds) >= 2:
         out["ensembles"] = {}
         keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in members])
