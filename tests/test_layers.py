@@ -18,6 +18,7 @@ LAYERS = {
     "jaxlc.errors": 0,
     "jaxlc.framestack": 0,
     "jaxlc.spaces": 0,
+    "jaxlc.compile_cache": 0,
     "jaxlc": 1,
     "jaxlc.env": 1,
     "jaxlc.render": 1,  # the package itself exports the env

@@ -5,11 +5,13 @@ NAME|FILE`` and repeatable ``--set SECTION.KEY=VALUE`` wherever a config is read
 a count of training seeds, ``--eval-seed`` held-out scenario seed(s), ``--scenario-seed`` the
 first scenario of a generated, recorded or viewed episode, ``--episodes N`` episodes, and
 ``--out DIR`` always a directory. A bad input exits with status 2 and one line
-``error: ...`` on stderr (jaxlc.cli.common).
+``error: ...`` on stderr (jaxlc.cli.common). Every command caches the programs it compiles
+(jaxlc.compile_cache), so a second run of a config starts sooner.
 """
 
 from __future__ import annotations
 
+from jaxlc import compile_cache
 from jaxlc.cli import ablate, analyse, common, config, demos, evaluate, train, viz
 
 COMMANDS = (train, evaluate, ablate, analyse, demos, viz, config)
@@ -29,4 +31,5 @@ def build_parser() -> common.Parser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    compile_cache.enable()  # before the command compiles anything
     return common.run(args.func, args)

@@ -6,6 +6,7 @@ import argparse
 import os
 import time
 
+from jaxlc import compile_cache
 from jaxlc.cli.common import (
     CliError,
     add_config_flags,
@@ -119,9 +120,11 @@ def main(args: argparse.Namespace) -> int:
     import jax
 
     where = f", process {jax.process_index()} of {jax.process_count()}" if jax.process_count() > 1 else ""
+    cache = compile_cache.cache_dir()
     print(
         f"jaxlc train: run directory {run_dir}; JAX {jax.__version__} on {jax.default_backend()} "
-        f"({', '.join(str(d) for d in jax.devices())}){where}",
+        f"({', '.join(str(d) for d in jax.devices())}){where}; "
+        + (f"compiled programs cached in {cache}" if cache else "no compilation cache"),
         flush=True,
     )
     t0 = time.time()
