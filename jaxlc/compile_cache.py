@@ -41,6 +41,8 @@ def enable() -> str | None:
     """Turn the cache on for this process and its subprocesses (before the first compile);
     returns its directory. Through JAX's environment variables, which a JAX imported later
     (a subprocess) reads, and jax.config when this process has imported JAX already."""
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):  # JAX's own setting: left as it is
+        return os.environ["JAX_COMPILATION_CACHE_DIR"]
     path = cache_dir()
     if path is None:
         return None

@@ -29,14 +29,16 @@ def test_the_cache_can_be_turned_off(clean_env, value):
     assert "JAX_COMPILATION_CACHE_DIR" not in os.environ
 
 
-def test_jaxs_own_setting_wins_and_an_imported_jax_is_updated(clean_env, tmp_path):
-    clean_env.setenv(compile_cache.ENV, str(tmp_path / "ours"))
-    assert compile_cache.cache_dir() == str(tmp_path / "ours")
+def test_jaxs_own_setting_is_left_alone_and_an_imported_jax_is_updated(clean_env, tmp_path):
     clean_env.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "jax's"))
+    assert compile_cache.enable() == str(tmp_path / "jax's")
+    assert "JAX_COMPILATION_CACHE_MAX_SIZE" not in os.environ  # no bound added to JAX's own cache
+    clean_env.delenv("JAX_COMPILATION_CACHE_DIR")
+    clean_env.setenv(compile_cache.ENV, str(tmp_path / "ours"))
     before = jax.config.jax_compilation_cache_dir
     try:
-        assert compile_cache.enable() == str(tmp_path / "jax's")
-        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "jax's")  # jax was imported already
+        assert compile_cache.enable() == str(tmp_path / "ours")
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "ours")  # jax was imported already
         assert jax.config.jax_compilation_cache_max_size == compile_cache.MAX_BYTES
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
