@@ -28,9 +28,11 @@ def default_dir() -> str:
 
 def cache_dir() -> str | None:
     """The directory the command line caches compiled programs in, or None (off)."""
-    own = os.environ.get("JAX_COMPILATION_CACHE_DIR")
-    if own:
-        return own
+    return os.environ.get("JAX_COMPILATION_CACHE_DIR") or _own_dir()
+
+
+def _own_dir() -> str | None:
+    """jaxlc's choice when JAX's own setting is absent: JAXLC_COMPILATION_CACHE, or the default."""
     value = os.environ.get(ENV, "").strip()
     if value.lower() in OFF:
         return None
@@ -43,7 +45,7 @@ def enable() -> str | None:
     (a subprocess) reads, and jax.config when this process has imported JAX already."""
     if os.environ.get("JAX_COMPILATION_CACHE_DIR"):  # JAX's own setting: left as it is
         return os.environ["JAX_COMPILATION_CACHE_DIR"]
-    path = cache_dir()
+    path = _own_dir()
     if path is None:
         return None
     os.environ["JAX_COMPILATION_CACHE_DIR"] = path
