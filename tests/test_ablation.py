@@ -339,12 +339,14 @@ def test_an_ensemble_plays_the_scenarios_of_its_members_and_a_veto_keeps_it_in_l
     per_seed = cfg.eval_episodes_per_seed
     # Lane right +30 and -20: the mean is the network with +5, which leaves lane 0 (previous test).
     pair = jax.tree.map(lambda *xs: jnp.concatenate(xs), prefer_lane_right(one, 30.0), prefer_lane_right(one, -20.0))
-    mean = ev.evaluate_ensemble(env, params, agent, pair, key, per_seed, 0.0, "mean")
+    pair = jax.tree.map(lambda x: x[None], pair)  # one ensemble of two networks
+    rules = ("mean", "unanimous")
+    plays = ev.evaluate_policies(env, params, key, per_seed, ensembles=pair, agent_config=agent, rules=rules)
+    mean, vetoed = (jax.tree.map(lambda x, i=i: np.asarray(x[i]), plays) for i in range(len(rules)))
     single = ev.evaluate_networks(env, params, agent, prefer_lane_right(one, 5.0), key, per_seed, 0.0)
     chex.assert_trees_all_close(jax.tree.map(np.asarray, mean), jax.tree.map(np.asarray, single), atol=1e-4)
     lane_0 = ego_start_lateral(study_run)
     assert np.any(np.abs(np.asarray(mean.lateral_position) - lane_0) > 1.0)
-    vetoed = ev.evaluate_ensemble(env, params, agent, pair, key, per_seed, 0.0, "unanimous")
     np.testing.assert_allclose(np.asarray(vetoed.lateral_position), lane_0, atol=1e-3)
 
 
@@ -367,10 +369,18 @@ def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
     arm = np.array([i for i, (m, _) in enumerate(run.members) if m == "3 episodes"])
     keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, run.members[i][1]) for i in arm])
     nets = jax.tree.map(lambda x: x[arm], run.rl_params)
-    for rule in ("mean", "unanimous"):
-        direct = ev.evaluate_ensemble(
-            cfg.make_env(), cfg.env_params(), cfg.agent_config(), nets, keys, cfg.eval_episodes_per_seed, 0.0, rule
-        )
+    rules = ("mean", "unanimous")
+    plays = ev.evaluate_policies(
+        cfg.make_env(),
+        cfg.env_params(),
+        keys,
+        cfg.eval_episodes_per_seed,
+        ensembles=jax.tree.map(lambda x: x[None], nets),
+        agent_config=cfg.agent_config(),
+        rules=rules,
+    )
+    for i, rule in enumerate(rules):
+        direct = jax.tree.map(lambda x, i=i: np.asarray(x[i]), plays)
         assert rows[rule][0]["return_mean"] == pytest.approx(float(np.mean(direct.episode_return)), abs=1e-5), rule
         assert rows[rule][0]["length_mean"] == pytest.approx(float(np.mean(direct.length)), abs=1e-5), rule
     with open(os.path.join(out, "caution.md")) as f:

@@ -45,20 +45,40 @@ def test_a_braking_ego_is_counted_slow(env, params):
     assert np.all(o.ego_slow >= 1)
 
 
-def test_reference_policies_play_in_one_program_as_each_would_alone(env, params):
-    """evaluate_references switches between the policies inside one compiled rollout: every
-    episode of each plays out as in that policy's own program (random draws from its keys)."""
-    from jaxlc.evaluation.heldout import evaluate_references
+def test_references_and_ensembles_play_in_one_program_as_each_would_alone(env, params):
+    """evaluate_policies switches between the policies inside one compiled rollout: every
+    episode of each plays out as in that policy's own program (random draws from its keys;
+    each seed ensemble decides with its own networks)."""
+    from conftest import prefer_lane_right
 
+    from jaxlc.agent import d3qn
+    from jaxlc.config import load_config
+    from jaxlc.evaluation.heldout import ensemble_policy, evaluate_policies
+
+    agent = load_config("smoke").agent_config()
+    obs_shape = env.observation_space(params).shape
+    nets = jax.vmap(lambda k: d3qn.init(k, agent, obs_shape).params)(jax.random.split(jax.random.key(5), 2))
+    ensembles = jax.tree.map(lambda a, b: jnp.stack([a, b]), nets, prefer_lane_right(nets, 30.0))  # (2, 2, ...)
     keys = jax.random.split(jax.random.key(3), 2)
-    together = jax.tree.map(np.asarray, evaluate_references(env, params, ("random", "right"), keys, 12))
-    chex.assert_shape(together.success, (2, 2, 12))
-    for i, policy in enumerate((random_policy, always_right_policy)):
-        alone = jax.jit(jax.vmap(lambda k, policy=policy: episode_outcomes(env, policy, k, params, 12)))(keys)
-        for field in dataclasses.fields(alone):
-            value = np.asarray(getattr(alone, field.name))
-            np.testing.assert_array_equal(getattr(together, field.name)[i], value, err_msg=field.name)
-    assert not np.array_equal(together.length[0], together.length[1])
+    names = ("random", "right")
+    together = evaluate_policies(env, params, keys, 12, names, ensembles=ensembles, agent_config=agent, rules=("mean",))
+    together = jax.tree.map(np.asarray, together)
+    chex.assert_shape(together.success, (4, 2, 12))
+    run = jax.jit(
+        jax.vmap(lambda k, policy: episode_outcomes(env, policy, k, params, 12), in_axes=(0, None)), static_argnums=1
+    )
+    play_ensemble = jax.jit(
+        lambda nets, keys: jax.vmap(
+            lambda k: episode_outcomes(env, ensemble_policy(nets, agent, 0.0, "mean"), k, params, 12)
+        )(keys)
+    )
+    alone = [run(keys, random_policy), run(keys, always_right_policy)]
+    alone += [play_ensemble(jax.tree.map(lambda x, e=e: x[e], ensembles), keys) for e in range(2)]
+    for i, outcomes in enumerate(alone):
+        for field in dataclasses.fields(outcomes):
+            value = np.asarray(getattr(outcomes, field.name))
+            np.testing.assert_array_equal(getattr(together, field.name)[i], value, err_msg=f"{i} {field.name}")
+    assert not np.array_equal(together.lateral_position[2], together.lateral_position[3])  # each its own networks
 
 
 def test_reference_policies_are_registered():

@@ -120,14 +120,14 @@ def test_the_teacher_baseline_is_the_labelling_expert_on_the_same_scenarios():
     def rows(outcomes):  # the (P, S, E) outcomes as one EpisodeOutcomes per policy
         return [jax.tree.map(lambda x, i=i: np.asarray(x[i]), outcomes) for i in range(len(names))]
 
-    named, teacher = rows(ev.evaluate_references(env, params, names, keys, 6, cfg.teacher_params()))
+    named, teacher = rows(ev.evaluate_policies(env, params, keys, 6, names, cfg.teacher_params()))
     np.testing.assert_array_equal(teacher.length, named.length)
     np.testing.assert_array_equal(teacher.success, named.success)
     assert teacher.success.any()
     # A slower speed plan is a different teacher (the same program: the plan is traced).
-    compiled = ev.evaluate_references._cache_size()
+    compiled = ev.evaluate_policies._cache_size()
     slow = load_config("smoke", ["demos.cruise_time=60"]).teacher_params()
-    _, slower = rows(ev.evaluate_references(env, params, names, keys, 6, slow))
+    _, slower = rows(ev.evaluate_policies(env, params, keys, 6, names, slow))
     assert slower.ego_speed.mean() < teacher.ego_speed.mean()
-    assert ev.evaluate_references._cache_size() == compiled
+    assert ev.evaluate_policies._cache_size() == compiled
     assert load_config("smoke", ["eval.baselines=['teacher']"]).eval.baselines == ("teacher",)

@@ -119,7 +119,8 @@ def caution_curve(
     if ensemble_rules:
         result["ensembles"] = {m: {r: [] for r in ensemble_rules} for m in methods}
         # Each method's S networks, as one policy, on each of their S scenario sets.
-        together = {m: jax.tree.map(lambda x, r=rows_of[m]: x[r], nets) for m in methods}
+        together, shared_seeds = ev.seed_ensembles(nets, members, methods)
+        shared_keys = [ev.stack_keys(e, shared_seeds) for e in eval_seeds]
     for margin in margins:
         t0 = time.time()
         # A Python float, as evaluate_run passes: one trace for every margin and both callers.
@@ -129,12 +130,29 @@ def caution_curve(
             rows, seeds = rows_of[method], seeds_of[method]
             summary = ev.summarize(jax.tree.map(lambda x, rows=rows: x[rows], outcomes), seeds)
             result["methods"][method].append({"change_margin": margin, **summary})
-            for rule in ensemble_rules:
-                parts = [
-                    ev.evaluate_ensemble(env, params, agent, together[method], k[rows], per_seed, margin, rule)
-                    for k in keys
-                ]
-                result["ensembles"][method][rule].append({"change_margin": margin, **ev.summarize(_pool(parts), seeds)})
+        if ensemble_rules:  # every method's ensemble under every rule, in one program per scenario seed
+            plays = _pool(
+                [
+                    ev.evaluate_policies(
+                        env,
+                        params,
+                        k,
+                        per_seed,
+                        ensembles=together,
+                        agent_config=agent,
+                        change_margin=margin,
+                        rules=ensemble_rules,
+                    )
+                    for k in shared_keys
+                ],
+                axis=2,
+            )  # (E x rules, S, sum of episodes)
+            for e, method in enumerate(methods):
+                for r, rule in enumerate(ensemble_rules):
+                    i = e * len(ensemble_rules) + r
+                    play = jax.tree.map(lambda x, i=i: x[i], plays)
+                    row = {"change_margin": margin, **ev.summarize(play, shared_seeds)}
+                    result["ensembles"][method][rule].append(row)
         result["timings_s"][str(margin)] = time.time() - t0
         print(
             f"margin {margin:g}: "
@@ -156,9 +174,9 @@ def caution_curve(
     return result
 
 
-def _pool(parts):
-    """Outcome fields (M, E_i), one per scenario seed -> (M, sum of E_i)."""
-    return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs], axis=1), *parts)
+def _pool(parts, axis: int = 1):
+    """Outcome fields (..., E_i), one per scenario seed, episodes on ``axis`` -> (..., sum of E_i)."""
+    return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs], axis=axis), *parts)
 
 
 def _arms(result: dict):

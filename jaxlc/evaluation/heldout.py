@@ -78,49 +78,77 @@ def evaluate_networks(
     return jax.vmap(one)(stacked_params, keys, margins)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes", "rule"))
-def evaluate_ensemble(
+@functools.partial(jax.jit, static_argnames=("env", "names", "episodes", "agent_config", "rules"))
+def evaluate_policies(
     env: LaneChangeEnv,
     env_params: EnvParams,
-    agent_config: d3qn.D3QNConfig,
-    stacked_params,
     keys: jax.Array,
     episodes: int,
-    change_margin: jax.Array | float,
-    rule: str,
-) -> EpisodeOutcomes:
-    """Greedy outcomes of one ensemble of M networks on each of ``keys``' scenario sets:
-    fields (len(keys), episodes). With a method's S seed networks and their S held-out
-    keys it plays exactly the scenarios of ``evaluate_networks`` on them, pooled."""
-    policy = ensemble_policy(stacked_params, agent_config, change_margin, rule)
-    return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
-
-
-@functools.partial(jax.jit, static_argnames=("env", "names", "episodes"))
-def evaluate_references(
-    env: LaneChangeEnv,
-    env_params: EnvParams,
-    names: tuple[str, ...],
-    keys: jax.Array,
-    episodes: int,
+    names: tuple[str, ...] = (),
     teacher: ExpertParams | None = None,
+    *,
+    ensembles=None,
+    agent_config: d3qn.D3QNConfig | None = None,
+    change_margin: jax.Array | float = 0.0,
+    rules: tuple[str, ...] = (),
 ) -> EpisodeOutcomes:
-    """Reference policies on the same scenarios, one after another in one compiled program
-    (the environment, most of the compile, is compiled once, not once per policy): fields
-    (len(names), S, episodes). ``names``: ``policies.POLICIES`` names, or ``TEACHER`` for the
-    noiseless rule-based driver with ``teacher``'s parameters (traced: a run's labelling
-    expert, one program for any values)."""
+    """Policies that each play every one of ``keys``' S scenario sets, one after another in
+    one compiled program (the environment, most of the compile, is compiled once, not once
+    per policy): fields (P, S, episodes).
+
+    The P policies, in this order: the reference policies ``names`` (``policies.POLICIES``
+    names, or ``TEACHER`` for the noiseless rule-based driver with ``teacher``'s parameters,
+    traced: a run's labelling expert, one program for any values); then, for each of the E
+    ensembles in ``ensembles`` (network params stacked (E, M, ...): E methods' M seed
+    networks, of ``agent_config``), each of ``rules`` (``ensemble_argmax``) at
+    ``change_margin``. With a method's seed networks and their own S keys, an ensemble plays
+    exactly the scenarios its networks play in ``evaluate_networks``, pooled."""
     if TEACHER in names and teacher is None:
         raise ValueError(f"the {TEACHER!r} reference policy needs its ExpertParams (teacher=)")
-    branches = [scripted_policy(env, teacher) if name == TEACHER else make_policy(name, env) for name in names]
+    if rules and (ensembles is None or agent_config is None):
+        raise ValueError("ensemble rules need the ensembles' stacked networks and their agent_config")
+    num_ensembles = jax.tree.leaves(ensembles)[0].shape[0] if rules else 0
+    if not names and not num_ensembles:
+        raise ValueError("evaluate_policies needs reference policy names or ensembles to play")
+    references = [scripted_policy(env, teacher) if name == TEACHER else make_policy(name, env) for name in names]
 
-    def play(index):
-        def policy(key, obs, state, params):  # the index is not batched: a branch, not a select
-            return jax.lax.switch(index, branches, key, obs, state, params)
+    def reference_branch(policy):
+        return lambda nets, key, obs, state, params: policy(key, obs, state, params)
+
+    def ensemble_branch(rule):
+        return lambda nets, *args: ensemble_policy(nets, agent_config, change_margin, rule)(*args)
+
+    branches = [reference_branch(p) for p in references] + [ensemble_branch(rule) for rule in rules]
+    plays = [(i, 0) for i in range(len(names))] + [
+        (len(names) + r, e) for e in range(num_ensembles) for r in range(len(rules))
+    ]
+
+    def play(row):  # (branch, ensemble index)
+        branch, e = row[0], row[1]
+        nets = None if ensembles is None else jax.tree.map(lambda x: x[e], ensembles)
+
+        def policy(key, obs, state, params):  # the branch is not batched: a branch, not a select
+            return jax.lax.switch(branch, branches, nets, key, obs, state, params)
 
         return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
 
-    return jax.lax.map(play, jnp.arange(len(names)))
+    return jax.lax.map(play, jnp.asarray(plays, jnp.int32))
+
+
+def seed_ensembles(stacked_params, members, methods) -> tuple[object, list[int]]:
+    """Each of ``methods``' seed networks as one ensemble: the params stacked (E, M, ...) for
+    ``evaluate_policies``, and the M seeds. The methods must share their seeds, in order (a
+    sweep's members: every method on every seed)."""
+    rows, seeds = [], None
+    for method in methods:
+        idx = [i for i, (m, _) in enumerate(members) if m == method]
+        own = [members[i][1] for i in idx]
+        if not idx or (seeds is not None and own != seeds):
+            raise ValueError(f"seed ensembles need every method on the same seeds: {method!r} has {own}, not {seeds}")
+        seeds = own
+        rows.append(idx)
+    rows = np.asarray(rows)
+    return jax.tree.map(lambda x: jnp.asarray(x)[rows], stacked_params), seeds
 
 
 def summarize(outcomes: EpisodeOutcomes, seeds: list[int], seed_ci: bool = True) -> dict:

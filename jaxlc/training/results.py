@@ -55,36 +55,49 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
         groups.append(_Nets([("bc", s) for s in seeds], bc_params, keys, 0.0, bc_agent(cfg)))
     if len(groups) == 2 and groups[0].agent == groups[1].agent:  # one architecture (no agent.twin): one program
         groups = [_merge(*groups)]
+    parts_s = out["parts_s"] = {}  # seconds of each of its compiled programs, compiling included
+    t0 = time.time()
     for group in groups:
         outcomes = ev.evaluate_networks(env, params, group.agent, group.params, group.keys, episodes, group.margin)
         outcomes = jax.tree.map(np.asarray, outcomes)
         for method in arms(group.members):
             idx = [i for i, (m, _) in enumerate(group.members) if m == method]
             out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
-    keys = ev.stack_keys(cfg.eval.scenario_seed, seeds)
-    if cfg.eval.baselines:
-        names = tuple(cfg.eval.baselines)
-        teacher = cfg.teacher_params() if TEACHER in names else None
-        outcomes = ev.evaluate_references(env, params, names, keys, episodes, teacher)
-        for i, name in enumerate(names):
-            out["baselines"][name] = ev.summarize(jax.tree.map(lambda x, i=i: x[i], outcomes), seeds)
-    if rl_params is not None and cfg.eval.ensembles and len(seeds) >= 2:
-        out["ensembles"] = {}
-        keys = jnp.stack([ev.eval_key(cfg.eval.scenario_seed, s) for _, s in members])
-        for method in arms(members):
-            rows = np.array([i for i, (m, _) in enumerate(members) if m == method])
-            if rows.size < 2:
-                continue
-            nets = jax.tree.map(lambda x, rows=rows: x[rows], rl_params)
-            method_seeds = [members[i][1] for i in rows]
-            out["ensembles"][method] = {
-                rule: ev.summarize(
-                    ev.evaluate_ensemble(env, params, agent, nets, keys[rows], episodes, cfg.eval.change_margin, rule),
-                    method_seeds,
-                    seed_ci=False,
-                )
-                for rule in cfg.eval.ensembles
+    parts_s["networks"] = time.time() - t0
+    # The reference policies and each Q-network method's seeds deciding together all play
+    # every seed's scenarios: one program plays them one after another.
+    names = tuple(cfg.eval.baselines)
+    together = arms(members) if rl_params is not None and cfg.eval.ensembles and len(seeds) >= 2 else []
+    rules = tuple(cfg.eval.ensembles) if together else ()
+    if not names and not together:
+        return out
+    t0 = time.time()
+    nets = ev.seed_ensembles(rl_params, members, together)[0] if together else None
+    outcomes = ev.evaluate_policies(
+        env,
+        params,
+        ev.stack_keys(cfg.eval.scenario_seed, seeds),
+        episodes,
+        names,
+        cfg.teacher_params() if TEACHER in names else None,
+        ensembles=nets,
+        agent_config=agent,
+        change_margin=cfg.eval.change_margin,
+        rules=rules,
+    )
+    outcomes = jax.tree.map(np.asarray, outcomes)
+    policy = lambda i: jax.tree.map(lambda x: x[i], outcomes)
+    for i, name in enumerate(names):
+        out["baselines"][name] = ev.summarize(policy(i), seeds)
+    if together:
+        out["ensembles"] = {
+            method: {
+                rule: ev.summarize(policy(len(names) + e * len(rules) + r), seeds, seed_ci=False)
+                for r, rule in enumerate(rules)
             }
+            for e, method in enumerate(together)
+        }
+    parts_s["references and ensembles"] = time.time() - t0
     return out
 
 
