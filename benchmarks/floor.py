@@ -4,6 +4,7 @@
     python -m benchmarks.floor --config quick --run runs/quick   # and that run's stages
     python -m benchmarks.floor --quick               # tiny sizes (what the tests run)
     python -m benchmarks.floor --cheaper             # smaller networks / batches, one process
+    python -m benchmarks.floor --update-parts        # the update's network passes against the matmul
 
 The floor: the FLOPs XLA counts for one jitted update (``cost_analysis`` of the compiled
 program, at the config's batch size and network), times the run's member-updates, divided
@@ -105,6 +106,87 @@ def floor(cfg, repeats: int = 5, matmul_n: int = 1024, measure_chunks: int = 0) 
     return result
 
 
+def update_parts(cfg, members: int, steps: int, repeats: int, matmul_n: int = 1024) -> dict:
+    """The update and the network passes it is made of, each as the training program runs
+    it: ``members`` vmapped, ``steps`` of them scanned (parameters changed at every step, so
+    nothing is hoisted out of the loop), on one batch of the config's size. For each, XLA's
+    FLOPs and the measured time per member, hence its FLOP/s against a matmul's, timed in
+    rounds of one call of every part (median of ``repeats``). XLA counts the FLOPs of one
+    member's single step."""
+    agent, hyper = cfg.agent_config(), cfg.hyper_params()
+    obs_shape = cfg.make_env().observation_shape
+    net = agent.network()
+    keys = jax.random.split(jax.random.key(0), members)
+    states = jax.vmap(lambda k: d3qn.init(k, agent, obs_shape))(keys)
+    batches = jax.vmap(lambda k: random_batch(k, cfg.train.batch_size, obs_shape))(keys)
+
+    def nudged(params, step):  # new parameters at every step: a pass cannot be hoisted
+        return jax.tree.map(lambda w: w + 1e-9 * step.astype(w.dtype), params)
+
+    def update(s, b):
+        s, _, metrics = d3qn.update(s, b, hyper, agent)
+        return s, metrics["loss"]
+
+    def squared_error(params, b):  # a TD-like loss: the taken action's Q against the reward
+        q = jnp.take_along_axis(net.apply(params, b.obs), b.action[:, None], axis=-1)[:, 0]
+        return jnp.mean((q - b.reward) ** 2)
+
+    def forward_backward(s, b):  # the online network on s, with its gradient
+        value, grads = jax.value_and_grad(squared_error)(nudged(s.params, s.step), b)
+        return s.replace(params=jax.tree.map(lambda w, g: w - 1e-9 * g, s.params, grads), step=s.step + 1), value
+
+    def forward(s, b):  # one network on s' (the double-Q target takes two)
+        return s.replace(step=s.step + 1), jnp.sum(net.apply(nudged(s.params, s.step), b.next_obs))
+
+    parts = {"update": update, "forward and backward (s)": forward_backward, "forward (s')": forward}
+
+    def program(part):
+        def member(state, batch):
+            return jax.lax.scan(lambda s, _: part(s, batch), state, None, length=steps)
+
+        return jax.jit(jax.vmap(member)).lower(states, batches).compile()
+
+    compiled = {name: program(fn) for name, fn in parts.items()}
+    for fn in compiled.values():
+        jax.block_until_ready(fn(states, batches))  # warm
+    times = {name: [] for name in parts}
+    for _ in range(repeats):
+        for name, fn in compiled.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn(states, batches))
+            times[name].append(time.perf_counter() - t0)
+    peak = matmul_flops_per_s(repeats, matmul_n)
+    rows = []
+    one = jax.tree.map(lambda x: x[0], (states, batches))  # FLOPs of one member's step, outside a loop
+    for name, fn in compiled.items():
+        seconds = statistics.median(times[name]) / (members * steps)
+        flops = _flops(jax.jit(parts[name]).lower(*one).compile())
+        rows.append({"part": name, "flops": flops, "seconds": seconds, "flops_per_s": flops / seconds})
+    return {
+        "members": members,
+        "batch_size": cfg.train.batch_size,
+        "matmul_flops_per_s": peak,
+        "matmul_n": matmul_n,
+        "parts": rows,
+    }
+
+
+def update_parts_markdown(r: dict) -> str:
+    peak = r["matmul_flops_per_s"]
+    head = f"| part ({r['members']} members vmapped, batch {r['batch_size']}) | MFLOP per member | ms per member"
+    lines = [
+        head + " | GFLOP/s | of the matmul's |",
+        "| --- | ---: | ---: | ---: | ---: |",
+    ]
+    for p in r["parts"]:
+        lines.append(
+            f"| {p['part']} | {p['flops'] / 1e6:,.1f} | {1e3 * p['seconds']:.2f} | {p['flops_per_s'] / 1e9:,.1f} "
+            f"| {100 * p['flops_per_s'] / peak:.0f} % |"
+        )
+    lines.append(f"| a {r['matmul_n']}^2 f32 matmul | | | {peak / 1e9:,.1f} | 100 % |")
+    return "\n".join(lines)
+
+
 # Cheaper updates than the config's: (name, overrides). Measured in one process, so their
 # member-updates/s compare as ratios; what each does to the results is docs/results.md's.
 CHEAPER = (
@@ -198,6 +280,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--cheaper", action="store_true", help="also time smaller networks and batches of the config (CHEAPER)"
     )
+    p.add_argument(
+        "--update-parts",
+        action="store_true",
+        help="also time the update and its network passes (forward and backward, forward) against the matmul",
+    )
     p.add_argument("--out", default=None, help="folder for floor_<backend>.json (default benchmarks/results)")
     args = p.parse_args(argv)
     name = "smoke" if args.quick else (args.config or "default")
@@ -215,6 +302,10 @@ def main(argv: list[str] | None = None) -> int:
         variants = CHEAPER[:2] if args.quick else CHEAPER
         result["cheaper"] = cheaper(cfg, max(args.measure, 1), variants)
         print("\n" + cheaper_markdown(result["cheaper"], result["members"], cfg.train.batch_size))
+    if args.update_parts:
+        members, repeats = (2, 3) if args.quick else (result["members"], 7)
+        result["update_parts"] = update_parts(cfg, members, cfg.train.chunk_steps, repeats, result["matmul_n"])
+        print("\n" + update_parts_markdown(result["update_parts"]))
     tag = result["machine"]["backend"] + ("_quick" if args.quick else "")
     write_text(os.path.join(args.out or RESULTS_DIR, f"floor_{tag}.json"), json.dumps(result, indent=2) + "\n")
     return 0

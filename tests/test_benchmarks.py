@@ -60,6 +60,22 @@ def test_floor_counts_the_updates_flops_and_the_runs_stages(tmp_path):
     assert "| batch 2 |" in floor.cheaper_markdown(rows, r["members"], cfg.train.batch_size)
 
 
+def test_floor_takes_the_update_apart_into_its_network_passes():
+    from benchmarks import floor
+    from jaxlc.config import load_config
+
+    cfg = load_config("smoke")
+    r = floor.update_parts(cfg, members=2, steps=3, repeats=1, matmul_n=64)
+    update, forward_backward, forward = (p["flops"] for p in r["parts"])
+    assert update == pytest.approx(floor.update_flops(cfg)["update"], rel=0.02)
+    # the update is the online network's pass on s with its gradient and two passes on s' (the
+    # parts' own parameter nudges and Adam's arithmetic are the difference)
+    assert forward_backward + 2 * forward == pytest.approx(update, rel=0.15)
+    assert forward_backward > forward > 0
+    assert all(p["seconds"] > 0 and p["flops_per_s"] > 0 for p in r["parts"])
+    assert "| forward (s') |" in floor.update_parts_markdown(r)
+
+
 @pytest.mark.slow  # seven programs compiled: over two minutes on 2 CPU cores
 def test_step_parts_take_the_training_step_apart(tmp_path, capsys):
     from benchmarks import step_parts

@@ -147,10 +147,8 @@ def caution_curve(
                 ],
                 axis=2,
             )  # (E x rules, S, sum of episodes)
-            for e, method in enumerate(methods):
-                for r, rule in enumerate(ensemble_rules):
-                    i = e * len(ensemble_rules) + r
-                    play = jax.tree.map(lambda x, i=i: x[i], plays)
+            for method, by_rule in ev.split_policies(plays, (), methods, ensemble_rules)[1].items():
+                for rule, play in by_rule.items():
                     row = {"change_margin": margin, **ev.summarize(play, shared_seeds)}
                     result["ensembles"][method][rule].append(row)
         result["timings_s"][str(margin)] = time.time() - t0

@@ -135,6 +135,19 @@ def evaluate_policies(
     return jax.lax.map(play, jnp.asarray(plays, jnp.int32))
 
 
+def split_policies(outcomes: EpisodeOutcomes, names=(), methods=(), rules=()) -> tuple[dict, dict]:
+    """``evaluate_policies``' (P, ...) outcomes by policy, in the order it plays them:
+    ``{name: outcomes}`` of the reference policies ``names``, and ``{method: {rule:
+    outcomes}}`` of the ensembles, one per method of ``methods``."""
+    take = lambda i: jax.tree.map(lambda x: x[i], outcomes)
+    references = {name: take(i) for i, name in enumerate(names)}
+    ensembles = {
+        method: {rule: take(len(names) + e * len(rules) + r) for r, rule in enumerate(rules)}
+        for e, method in enumerate(methods)
+    }
+    return references, ensembles
+
+
 def seed_ensembles(stacked_params, members, methods) -> tuple[object, list[int]]:
     """Each of ``methods``' seed networks as one ensemble: the params stacked (E, M, ...) for
     ``evaluate_policies``, and the M seeds. The methods must share their seeds, in order (a

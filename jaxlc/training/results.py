@@ -85,17 +85,12 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
         change_margin=cfg.eval.change_margin,
         rules=rules,
     )
-    outcomes = jax.tree.map(np.asarray, outcomes)
-    policy = lambda i: jax.tree.map(lambda x: x[i], outcomes)
-    for i, name in enumerate(names):
-        out["baselines"][name] = ev.summarize(policy(i), seeds)
+    references, ensembles = ev.split_policies(jax.tree.map(np.asarray, outcomes), names, together, rules)
+    out["baselines"] = {name: ev.summarize(o, seeds) for name, o in references.items()}
     if together:
         out["ensembles"] = {
-            method: {
-                rule: ev.summarize(policy(len(names) + e * len(rules) + r), seeds, seed_ci=False)
-                for r, rule in enumerate(rules)
-            }
-            for e, method in enumerate(together)
+            method: {rule: ev.summarize(o, seeds, seed_ci=False) for rule, o in by_rule.items()}
+            for method, by_rule in ensembles.items()
         }
     parts_s["references and ensembles"] = time.time() - t0
     return out
