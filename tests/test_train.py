@@ -417,6 +417,7 @@ def test_a_killed_or_interrupted_run_resumes_like_an_uninterrupted_one(smoke_run
         [*cmd, "--out", killed], cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
     )
     ckpt_dir = os.path.join(killed, "checkpoints")
+    t_start = time.time()
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
         done = [d for d in os.listdir(ckpt_dir) if d.isdigit()] if os.path.isdir(ckpt_dir) else []
@@ -424,12 +425,19 @@ def test_a_killed_or_interrupted_run_resumes_like_an_uninterrupted_one(smoke_run
             break
         time.sleep(0.01)
     assert proc.poll() is None, "the run ended before it could be killed"
+    t_kill = time.time()
     os.kill(proc.pid, getattr(signal, signal_name))
     err = proc.communicate()[1]
+    # What the run had done when the signal landed, for a failure's message.
+    seen = (
+        f"exit status {proc.returncode}, {time.time() - t_kill:.1f} s after the signal and {t_kill - t_start:.1f} s "
+        f"after the start; the run directory held {sorted(os.listdir(killed))}, its checkpoints "
+        f"{sorted(os.listdir(ckpt_dir))}; stderr ends {err[-2000:]!r}"
+    )
+    assert not os.path.exists(os.path.join(killed, "eval.json")), f"the run finished before the signal: {seen}"
     if signal_name == "SIGINT":  # one line saying how to continue, no traceback
-        assert proc.returncode == 130 and "Traceback" not in err, err[-3000:]
+        assert proc.returncode == 130 and "Traceback" not in err, seen
         assert f"continue from the last checkpoint with: jaxlc train --resume {killed}" in err
-    assert not os.path.exists(os.path.join(killed, "eval.json"))
     resumed = subprocess.run(
         [sys.executable, "-m", "jaxlc", "train", "--resume", killed],
         cwd=root,

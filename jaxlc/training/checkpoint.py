@@ -14,10 +14,13 @@ checkpoint holds.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
+import signal
 import sys
+import threading
 from typing import Any
 
 import jax
@@ -76,8 +79,9 @@ class Checkpoints:
         """Checkpoint ``step``; a full disk is a DiskFullError (the older checkpoints stay intact)."""
         args = ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta))
         try:
-            self.manager.save(step, args=args, force=True)
-            self.manager.wait_until_finished()
+            with ctrl_c_held():
+                self.manager.save(step, args=args, force=True)
+                self.manager.wait_until_finished()
         except Exception as err:
             if is_disk_full(err):
                 raise DiskFullError(
@@ -175,6 +179,27 @@ def _get(tree: Any, part: str) -> Any:
     for name in part.split("."):
         tree = getattr(tree, name)
     return tree
+
+
+@contextlib.contextmanager
+def ctrl_c_held():
+    """A Ctrl-C (SIGINT) inside the block is held, then raised as KeyboardInterrupt once the
+    block has finished. orbax's save runs thread pools and asyncio, which an interrupt in their
+    midst can turn into another error, or lose; held, it lands after a complete checkpoint.
+    Only in the main thread, and only while Python's own handler is installed."""
+    if threading.current_thread() is not threading.main_thread() or (
+        signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield
+        return
+    held = []
+    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if held:
+        raise KeyboardInterrupt
 
 
 def _replaced(tree: Any, part: str, value: Any) -> Any:
