@@ -19,6 +19,7 @@ run (its eval.json's ``timings_s``) beside the floor of its config.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import statistics
@@ -29,6 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from benchmarks.env_throughput import RESULTS_DIR, machine_info
+from benchmarks.step_parts import timed_rounds
 from benchmarks.update_in_scan import random_batch
 from jaxlc.agent import d3qn
 from jaxlc.config import apply_overrides, load_config
@@ -147,20 +149,13 @@ def update_parts(cfg, members: int, steps: int, repeats: int, matmul_n: int = 10
         return jax.jit(jax.vmap(member)).lower(states, batches).compile()
 
     compiled = {name: program(fn) for name, fn in parts.items()}
-    for fn in compiled.values():
-        jax.block_until_ready(fn(states, batches))  # warm
-    times = {name: [] for name in parts}
-    for _ in range(repeats):
-        for name, fn in compiled.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn(states, batches))
-            times[name].append(time.perf_counter() - t0)
+    _, times = timed_rounds({name: functools.partial(fn, states, batches) for name, fn in compiled.items()}, repeats)
     peak = matmul_flops_per_s(repeats, matmul_n)
     rows = []
     one = jax.tree.map(lambda x: x[0], (states, batches))  # FLOPs of one member's step, outside a loop
-    for name, fn in compiled.items():
+    for name, part in parts.items():
         seconds = statistics.median(times[name]) / (members * steps)
-        flops = _flops(jax.jit(parts[name]).lower(*one).compile())
+        flops = _flops(jax.jit(part).lower(*one).compile())
         rows.append({"part": name, "flops": flops, "seconds": seconds, "flops_per_s": flops / seconds})
     return {
         "members": members,

@@ -164,6 +164,18 @@ def _timed(fn) -> float:
     return time.perf_counter() - t0
 
 
+def timed_rounds(calls: dict, repeats: int) -> tuple[dict, dict]:
+    """Seconds of each of ``calls`` (name -> a function of no arguments): its first call
+    (compiling), then ``repeats`` rounds of one call of every one (a machine's drift slows
+    every part alike). Returns (first call s, the rounds' s per name)."""
+    first = {name: _timed(fn) for name, fn in calls.items()}
+    samples = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            samples[name].append(_timed(fn))
+    return first, samples
+
+
 def step_parts(cfg, repeats: int = 5, fill_chunks: int | None = None) -> dict:
     """Each part's ms per vector step of all members (``MEASURED``), the derived ones, and
     the member count. ``fill_chunks``: chunks run first (default: past learning_starts)."""
@@ -198,11 +210,7 @@ def step_parts(cfg, repeats: int = 5, fill_chunks: int | None = None) -> dict:
         "sample+update": lambda: PARTS["sample+update"](*args())[1],
         "priorities": lambda: PARTS["priorities"](*args()),
     }
-    compile_s = {name: _timed(calls[name]) for name in MEASURED}  # compile and first call
-    samples = {name: [] for name in MEASURED}
-    for _ in range(repeats):  # rounds: one call of every part each
-        for name in MEASURED:
-            samples[name].append(_timed(calls[name]))
+    compile_s, samples = timed_rounds({name: calls[name] for name in MEASURED}, repeats)
     ms = {name: 1000 * statistics.median(v) / t.chunk_steps for name, v in samples.items()}
     derived = {
         "store": ms["collect"] - ms["act"] - ms["env"],

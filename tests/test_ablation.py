@@ -342,7 +342,8 @@ def test_an_ensemble_plays_the_scenarios_of_its_members_and_a_veto_keeps_it_in_l
     pair = jax.tree.map(lambda x: x[None], pair)  # one ensemble of two networks
     rules = ("mean", "unanimous")
     plays = ev.evaluate_policies(env, params, key, per_seed, ensembles=pair, agent_config=agent, rules=rules)
-    mean, vetoed = (jax.tree.map(lambda x, i=i: np.asarray(x[i]), plays) for i in range(len(rules)))
+    by_rule = ev.split_policies(jax.tree.map(np.asarray, plays), methods=("pair",), rules=rules)[1]["pair"]
+    mean, vetoed = by_rule["mean"], by_rule["unanimous"]
     single = ev.evaluate_networks(env, params, agent, prefer_lane_right(one, 5.0), key, per_seed, 0.0)
     chex.assert_trees_all_close(jax.tree.map(np.asarray, mean), jax.tree.map(np.asarray, single), atol=1e-4)
     lane_0 = ego_start_lateral(study_run)
@@ -379,8 +380,8 @@ def test_caution_adds_each_methods_seeds_deciding_together(study_run, tmp_path):
         agent_config=cfg.agent_config(),
         rules=rules,
     )
-    for i, rule in enumerate(rules):
-        direct = jax.tree.map(lambda x, i=i: np.asarray(x[i]), plays)
+    by_rule = ev.split_policies(jax.tree.map(np.asarray, plays), methods=("3 episodes",), rules=rules)[1]["3 episodes"]
+    for rule, direct in by_rule.items():
         assert rows[rule][0]["return_mean"] == pytest.approx(float(np.mean(direct.episode_return)), abs=1e-5), rule
         assert rows[rule][0]["length_mean"] == pytest.approx(float(np.mean(direct.length)), abs=1e-5), rule
     with open(os.path.join(out, "caution.md")) as f:

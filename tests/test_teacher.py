@@ -118,7 +118,8 @@ def test_the_teacher_baseline_is_the_labelling_expert_on_the_same_scenarios():
     names = ("expert", "teacher")
 
     def rows(outcomes):  # the (P, S, E) outcomes as one EpisodeOutcomes per policy
-        return [jax.tree.map(lambda x, i=i: np.asarray(x[i]), outcomes) for i in range(len(names))]
+        by_name = ev.split_policies(jax.tree.map(np.asarray, outcomes), names)[0]
+        return [by_name[name] for name in names]
 
     named, teacher = rows(ev.evaluate_policies(env, params, keys, 6, names, cfg.teacher_params()))
     np.testing.assert_array_equal(teacher.length, named.length)
