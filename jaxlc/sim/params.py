@@ -225,6 +225,11 @@ class EnvParams:
     # target lane in the BEV (its turn signal); 0 = the paper's BEV, which shows no intentions
     randomize: ScenarioRanges  # what every reset draws anew (default: nothing)
 
+    @property
+    def max_steps_in_episode(self) -> jax.Array:
+        # gymnax's name for max_steps (every gymnax EnvParams has it; rejax and others read it): an alias, not a field.
+        return self.max_steps
+
     @classmethod
     def default(cls, **overrides: float | IDMParams | ScenarioRanges) -> EnvParams:
         """The paper's scenario, with ``overrides`` by field name: numbers are cast to the
