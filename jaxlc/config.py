@@ -39,6 +39,7 @@ from jaxlc.agent.d3qn import LOSSES, TARGET_UPDATES, D3QNConfig, D3QNHyper
 from jaxlc.agent.networks import CONV_IMPLS
 from jaxlc.demos.expert import DEFAULTS as EXPERT
 from jaxlc.demos.expert import HUMAN_LIKE, ExpertParams
+from jaxlc.demos.planner import PlannerConfig
 from jaxlc.env import LaneChangeEnv
 from jaxlc.evaluation.decisions import ENSEMBLE_RULES
 from jaxlc.evaluation.heldout import SPLITS
@@ -90,7 +91,12 @@ class DemoSection:
     # The demonstrator (and d3qn_dagger's teacher) also leaves a gap to the vehicles of the
     # lane beyond its target lane, which may begin changing into the same gap.
     watch_far_lane: bool = True
-    # Its speed plan (d3qn_dagger's teacher drives the same): it cruises at most at
+    # The demonstrator plans with the simulator (jaxlc.demos.planner): every decision it
+    # rolls the road forward under speed and lane-change plans and takes the first command
+    # of the best safe one. false: the scripted one-decision rule (jaxlc.demos.expert), which
+    # d3qn_dagger's teacher always drives.
+    plan: bool = True
+    # The rule's speed plan (d3qn_dagger's teacher drives the same): it cruises at most at
     # goal_distance / cruise_time (slower on shorter roads), and brakes to buy time once the
     # room left for the lanes still to cross, less deadline_margin, runs short.
     cruise_time: float = EXPERT["cruise_time"]  # s
@@ -212,7 +218,7 @@ class EvalSection:
     seed: int = 9_000_000  # scenario seed of the held-out episodes with split = "custom" (the same for every method)
     # Reference policies on the same scenarios: jaxlc.evaluation.policies' names, or "teacher",
     # the run's own labelling expert (the noiseless demonstrator with [teacher]'s gaps).
-    baselines: tuple[str, ...] = ("maintain", "random", "expert")
+    baselines: tuple[str, ...] = ("maintain", "random", "expert", "planner")
     # Decision-time caution for the Q-network methods (not BC): the greedy policy takes a
     # lane-change action only where its Q-value beats the best decision in lane by this
     # much, and that decision otherwise; 0 is the paper's argmax (jaxlc analyse caution sweeps it).
@@ -317,6 +323,10 @@ class Config:
         if d.source == "human_like":
             return ExpertParams.human_like(**{k: getattr(d, k) for k in DRIVING_FIELDS})
         return ExpertParams.default(**{k: getattr(d, k) for k in DEMONSTRATOR_FIELDS})
+
+    def demonstrator_planner(self) -> PlannerConfig | None:
+        """The demonstrator's search (``demos.plan``), or None for the scripted rule."""
+        return PlannerConfig() if self.demos.plan else None
 
     def teacher_params(self) -> ExpertParams:
         """The labelling expert: the noiseless demonstrator (driving as ``DRIVING_FIELDS``

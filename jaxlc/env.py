@@ -52,11 +52,11 @@ import jax.numpy as jnp
 from jaxlc import actions, spaces
 from jaxlc.framestack import push_frame, push_or_restart, repeat_frame
 from jaxlc.render import render_bev, render_rgb
-from jaxlc.sim.dynamics import apply_ego_action, integrate_decision, traffic_collisions
+from jaxlc.sim.dynamics import decide, traffic_collisions
 from jaxlc.sim.params import EnvConfig, EnvParams
 from jaxlc.sim.scenario import draw_scenario, spawn_vehicles
 from jaxlc.sim.state import EGO, EnvState, VehicleState
-from jaxlc.sim.traffic import find_leaders, lane_of, mobil_lane_changes
+from jaxlc.sim.traffic import lane_of
 from jaxlc.sim.ttc import ttc_front_rear
 
 
@@ -155,13 +155,7 @@ class LaneChangeEnv:
         (H, W), reward, terminated, truncated, info). The next state's stack already
         holds the new frame."""
         cfg, params = self.config, state.scenario
-        v = apply_ego_action(state.vehicles, jnp.asarray(action, jnp.int32), params, cfg)
-        # MOBIL sides alternate so that no two vehicles enter one lane from both sides at once.
-        direction = jnp.where(state.step % 2 == 0, 1, -1)
-        leader, has_leader = find_leaders(v, params, cfg)
-        v = mobil_lane_changes(v, leader, has_leader, direction, params, cfg)
-        leader, has_leader = find_leaders(v, params, cfg)  # new reservations are obstacles at once
-        v, pid_integral, collision = integrate_decision(v, state.pid_integral, leader, has_leader, params, cfg)
+        v, pid_integral, collision = decide(state.vehicles, state.pid_integral, state.step, action, params, cfg)
 
         frame = render_bev(v, params, cfg)
         lane = lane_of(v.y[EGO], params, cfg)
@@ -174,6 +168,7 @@ class LaneChangeEnv:
             & ~v.changing[EGO]
             & (jnp.abs(v.y[EGO] - shoulder_y) < params.success_lateral_tolerance)
             & (jnp.abs(heading) < params.success_heading_tolerance)
+            & (distance < params.goal_distance)
             & ~collision
         )
         failure = (distance >= params.goal_distance) & ~success & ~collision

@@ -82,6 +82,13 @@ def params(env):
 
 
 @pytest.fixture(scope="session")
+def rule_params(env):
+    """The wider task the scripted rule is built for: the ego's target speed in 0-60 km/h
+    (docs/configs/default_0_60.toml); it waits for gaps by slowing below the traffic."""
+    return env.default_params.replace(ego_speed_min=jnp.float32(0.0), ego_speed_max=jnp.float32(60.0 / 3.6))
+
+
+@pytest.fixture(scope="session")
 def reset(env):
     return jax.jit(env.reset)
 

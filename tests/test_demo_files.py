@@ -12,12 +12,13 @@ from jaxlc.cli import main as jaxlc
 from jaxlc.config import dump_toml, load_config
 from jaxlc.demos import format as demo_format
 from jaxlc.demos.generate import generate_demos
+from jaxlc.demos.planner import PlannerConfig
 from jaxlc.demos.recorder import Session
 
 
 @pytest.fixture(scope="module")
 def demos(env, params):
-    return generate_demos(env, params, jax.random.key(0), 6, chunk_size=4)
+    return generate_demos(env, params, jax.random.key(0), 6, planner=PlannerConfig(), chunk_size=4)
 
 
 def test_generated_demos_are_consistent(demos):

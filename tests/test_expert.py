@@ -10,10 +10,13 @@ from jaxlc.evaluation.rollout import episode_outcomes
 
 
 @pytest.fixture(scope="module")
-def outcomes(env, params):
+def outcomes(env, rule_params):
+    """The rule's outcomes on the 0-60 km/h task it is built for (on the paper's 20-50 km/h
+    the planning demonstrator replaces it: tests/test_planner.py)."""
+
     def run(name, seed, episodes):
         policy = make_policy(name, env)
-        run = jax.jit(lambda k: episode_outcomes(env, policy, k, params, episodes))
+        run = jax.jit(lambda k: episode_outcomes(env, policy, k, rule_params, episodes))
         return jax.tree.map(np.asarray, run(jax.random.key(seed)))
 
     return run

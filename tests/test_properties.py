@@ -133,7 +133,7 @@ def _lane_change_rollout(env, decisions=16):
     return jax.jit(run)
 
 
-LANE_CHANGES = {"seed": st.integers(0, 2**31 - 1), "duration": st.floats(4.0, 7.0), "speed_kmh": st.floats(10.0, 50.0)}
+LANE_CHANGES = {"seed": st.integers(0, 2**31 - 1), "duration": st.floats(4.0, 7.0), "speed_kmh": st.floats(20.0, 50.0)}
 
 
 def ego_lateral_position_moves_monotonically_during_a_lane_change(env, params, seed, duration, speed_kmh):

@@ -154,10 +154,12 @@ def test_parked_vehicles_are_not_drawn_and_cannot_collide(env):
 
 
 @pytest.fixture(scope="module")
-def expert_outcomes(env, randomized):
+def expert_outcomes(env, randomized, rule_params):
+    """The scripted rule over the ranges, on the 0-60 km/h task it is built for."""
     policy = make_policy("expert", env)
     run = jax.jit(lambda k, p: episode_outcomes(env, policy, k, p, 256))
-    return jax.tree.map(np.asarray, run(jax.random.key(11), randomized))
+    wide = randomized.replace(ego_speed_min=rule_params.ego_speed_min, ego_speed_max=rule_params.ego_speed_max)
+    return jax.tree.map(np.asarray, run(jax.random.key(11), wide))
 
 
 def test_the_expert_stays_safe_and_successful_across_the_ranges(expert_outcomes):

@@ -36,12 +36,14 @@ def test_episode_outcomes_count_each_episode_once(env, params):
     assert d["decisions_per_episode"] == maintain.length.mean()
 
 
-def test_a_braking_ego_is_counted_slow(env, params):
+def test_a_braking_ego_is_counted_slow(env, rule_params):
     brake = lambda key, obs, state, params: jnp.full(state.step.shape, actions.BRAKE, jnp.int32)
-    o = jax.tree.map(np.asarray, jax.jit(lambda k: episode_outcomes(env, brake, k, params, 8))(jax.random.key(1)))
+    run = jax.jit(lambda k: episode_outcomes(env, brake, k, rule_params, 8))
+    o = jax.tree.map(np.asarray, run(jax.random.key(1)))
     d = driving(o)
-    # the target drops 2 km/h per decision from 30 km/h: under the traffic's 20 km/h within a few decisions
-    assert d["ego_slow_share"] > 0.5 and d["ego_speed_p5"] < float(params.traffic_speed_min)
+    # the target drops 2 km/h per decision from 30 km/h (to 0 on this task): under the traffic's
+    # 20 km/h within a few decisions
+    assert d["ego_slow_share"] > 0.5 and d["ego_speed_p5"] < float(rule_params.traffic_speed_min)
     assert np.all(o.ego_slow >= 1)
 
 

@@ -15,8 +15,9 @@ EXAMPLES = """examples:
   jaxlc demos record --turn-based                    # demos/human.npz
 """
 GENERATE = """Scripted demonstrations as a training run of the config generates them: the [demos] section's
-source, seed, observe_steps, watch_far_lane, speed plan (cruise_time, deadline_margin),
-hesitation, speed_noise and episodes, on the config's scenario. Writes DIR/<demos.source>.npz
+demonstrator (plan: the planner, or the one-decision rule with its speed plan cruise_time,
+deadline_margin), source, seed, observe_steps, watch_far_lane, hesitation, speed_noise and
+episodes, on the config's scenario. Writes DIR/<demos.source>.npz
 (all episodes: training drops the collided ones itself, with demos.drop_collisions)."""
 GENERATE_EXAMPLES = """examples:
   jaxlc demos generate --episodes 50
@@ -118,6 +119,7 @@ def generate(args: argparse.Namespace) -> int:
         jax.random.PRNGKey(d.seed),
         d.episodes,
         expert=cfg.demonstrator_params(),
+        planner=cfg.demonstrator_planner(),
         human_like=d.source == "human_like",
         progress=progress,
     )

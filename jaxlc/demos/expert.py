@@ -230,6 +230,13 @@ def expert_action(
         actions.MAINTAIN,
     )
 
+    return human_noise(go, speed_action, expert, key)
+
+
+def human_noise(go: jax.Array, speed_action: jax.Array, expert: ExpertParams, key: jax.Array | None) -> jax.Array:
+    """The decision (int32): a right lane change where ``go``, else ``speed_action``; with a
+    ``key``, ``expert``'s hesitation postpones the change and its speed noise replaces a
+    "maintain" by a random speed command (without one, neither)."""
     if key is not None:
         k_hesitate, k_noise, k_choice = jax.random.split(key, 3)
         go = go & ~jax.random.bernoulli(k_hesitate, expert.hesitation)

@@ -8,12 +8,28 @@ import numpy as np
 
 from jaxlc.demos.expert import DEFAULTS, ExpertParams, expert_action
 from jaxlc.demos.format import DemoSet, Episode, make_metadata
+from jaxlc.demos.planner import PlannerConfig, planner_action
 from jaxlc.env import LaneChangeEnv
 from jaxlc.sim.params import EnvParams
 
 
+def demonstrator_action(state, config, expert: ExpertParams, planner: PlannerConfig | None, key=None):
+    """The demonstrator's decision: the planner's (``jaxlc.demos.planner``) with a
+    ``PlannerConfig``, the scripted rule's (``jaxlc.demos.expert``) with None."""
+    if planner is None:
+        return expert_action(state, config, expert, key)
+    return planner_action(state, config, expert, planner, key=key)
+
+
 def _record_chunk(
-    env: LaneChangeEnv, params: EnvParams, expert: ExpertParams, stochastic: bool, key, num: int, steps: int
+    env: LaneChangeEnv,
+    params: EnvParams,
+    expert: ExpertParams,
+    planner: PlannerConfig | None,
+    stochastic: bool,
+    key,
+    num: int,
+    steps: int,
 ):
     """One episode per env for ``steps`` decisions (finished envs frozen), on device.
 
@@ -22,7 +38,7 @@ def _record_chunk(
     """
     k_reset, k_run = jax.random.split(key)
     obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(k_reset, num), params)
-    act = jax.vmap(lambda s, k: expert_action(s, env.config, expert, k if stochastic else None))
+    act = jax.vmap(lambda s, k: demonstrator_action(s, env.config, expert, planner, k if stochastic else None))
     step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
 
     def body(carry, k):
@@ -48,6 +64,7 @@ def generate_demos(
     human_like: bool = False,
     observe_steps: int = 0,
     watch_far_lane: bool = False,
+    planner: PlannerConfig | None = None,
     chunk_size: int = 256,
     progress=None,
 ) -> DemoSet:
@@ -56,7 +73,8 @@ def generate_demos(
     Episodes are run ``chunk_size`` at a time in one compiled program each; every
     episode ends within ``params.max_steps`` decisions, so nothing is cut short.
     ``expert`` defaults to ``ExpertParams.default`` (``human_like``: ``.human_like``) with ``observe_steps`` and ``watch_far_lane``
-    (``human_like`` then only names it in the notes). An expert with hesitation or speed
+    (``human_like`` then only names it in the notes); it plans with the simulator where a
+    ``planner`` is given (``demonstrator_action``). An expert with hesitation or speed
     noise gets its random key; a noiseless one none, so its demos stay as they were.
     ``progress`` (optional) is called with the number of episodes done so far.
     """
@@ -71,7 +89,7 @@ def generate_demos(
     chunk = min(chunk_size, num_episodes)
     # One compile for every chunk (the last one is padded and trimmed). The env and expert
     # parameters are arguments, not constants XLA would spend seconds folding into the program.
-    run = jax.jit(lambda k, p, e: _record_chunk(env, p, e, stochastic, k, chunk, steps))
+    run = jax.jit(lambda k, p, e: _record_chunk(env, p, e, planner, stochastic, k, chunk, steps))
     episodes: list[Episode] = []
     for k in jax.random.split(key, -(-num_episodes // chunk)):
         first, (frames, act, rew, term, trunc, live, succ, coll), done = jax.tree.map(
@@ -95,6 +113,8 @@ def generate_demos(
         if progress is not None:
             progress(len(episodes))
     notes = "human-like expert" if human_like else "expert"
+    if planner is not None:
+        notes += f" planning {2 * planner.num_speeds} plans over {planner.horizon} decisions"
     if stochastic and not human_like:
         notes += f", hesitation {hesitation:g}, speed noise {speed_noise:g}"
     if int(expert.observe_steps) > 0:
@@ -102,6 +122,6 @@ def generate_demos(
     if float(expert.watch_far_lane) > 0:
         notes += ", gaps checked against the lane beyond the target lane too"
     cruise_time, deadline_margin = float(expert.cruise_time), float(expert.deadline_margin)
-    if (cruise_time, deadline_margin) != (DEFAULTS["cruise_time"], DEFAULTS["deadline_margin"]):
+    if planner is None and (cruise_time, deadline_margin) != (DEFAULTS["cruise_time"], DEFAULTS["deadline_margin"]):
         notes += f", cruising at most goal_distance / {cruise_time:g} s, {deadline_margin:g} m kept before the goal"
     return DemoSet.from_episodes(episodes, make_metadata(env.config, params, "expert", notes=notes))

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 
 from jaxlc import actions
 from jaxlc.demos.expert import ExpertParams, expert_action
+from jaxlc.demos.planner import PlannerConfig, planner_action
 from jaxlc.env import LaneChangeEnv
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EnvState
@@ -58,12 +59,24 @@ def scripted_policy(env: LaneChangeEnv, expert: ExpertParams, noisy: bool = Fals
     return policy
 
 
+def planning_policy(env: LaneChangeEnv, expert: ExpertParams, plan_config: PlannerConfig = PlannerConfig()) -> Policy:
+    """The demonstrator that plans with the simulator (``jaxlc.demos.planner``), noiseless."""
+
+    def policy(key, obs, state, params):
+        del key, obs, params
+        return planner_action(state, env.config, expert, plan_config)
+
+    return policy
+
+
 POLICIES: dict[str, Callable[[LaneChangeEnv], Policy]] = {
     "maintain": lambda env: maintain_policy,
     "random": lambda env: random_policy,
     "right": lambda env: always_right_policy,
     "expert": lambda env: expert_policy(env),
     "human_like": lambda env: expert_policy(env, human_like=True),
+    # The planning demonstrator (demos.plan), leaving a gap to the lane beyond its target lane.
+    "planner": lambda env: planning_policy(env, ExpertParams.default(watch_far_lane=True)),
     # The expert that also leaves a gap to the lane beyond its target lane (demos.watch_far_lane),
     # and, as diagnostics, both without reading the traffic's lane reservations (the image's view).
     "expert_far_lane": lambda env: expert_policy(env, watch_far_lane=True),

@@ -28,7 +28,7 @@ from jaxlc.sim.idm import idm_acceleration
 from jaxlc.sim.lateral import lane_change_reference, pid_lateral_accel
 from jaxlc.sim.params import EnvConfig, EnvParams
 from jaxlc.sim.state import EGO, VehicleState
-from jaxlc.sim.traffic import gap_to, vehicle_idm
+from jaxlc.sim.traffic import find_leaders, gap_to, mobil_lane_changes, vehicle_idm
 
 
 def apply_ego_action(v: VehicleState, action: jax.Array, params: EnvParams, config: EnvConfig) -> VehicleState:
@@ -45,6 +45,26 @@ def apply_ego_action(v: VehicleState, action: jax.Array, params: EnvParams, conf
         target_lane=v.target_lane.at[EGO].set(jnp.where(start, new_lane, v.target_lane[EGO])),
         lane_change_elapsed=v.lane_change_elapsed.at[EGO].set(jnp.where(start, 0.0, v.lane_change_elapsed[EGO])),
     )
+
+
+def decide(
+    v: VehicleState,
+    pid_integral: jax.Array,
+    step: jax.Array,
+    action: jax.Array,
+    params: EnvParams,
+    config: EnvConfig,
+) -> tuple[VehicleState, jax.Array, jax.Array]:
+    """One decision of the whole road, without rendering: the ego's ``action`` (at decision
+    ``step`` of its episode), the traffic's MOBIL changes, then ``config.substeps``
+    low-level steps. Returns the vehicles, the PID integral and the ego's collision."""
+    v = apply_ego_action(v, jnp.asarray(action, jnp.int32), params, config)
+    # MOBIL sides alternate so that no two vehicles enter one lane from both sides at once.
+    direction = jnp.where(step % 2 == 0, 1, -1)
+    leader, has_leader = find_leaders(v, params, config)
+    v = mobil_lane_changes(v, leader, has_leader, direction, params, config)
+    leader, has_leader = find_leaders(v, params, config)  # new reservations are obstacles at once
+    return integrate_decision(v, pid_integral, leader, has_leader, params, config)
 
 
 def integrate_decision(

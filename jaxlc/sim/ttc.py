@@ -39,3 +39,16 @@ def ttc_front_rear(v: VehicleState, params: EnvParams, config: EnvConfig) -> tup
     ttc_f = jnp.where(has_front, _ttc(gap[front, 0], v.speed[EGO] - speed[front]), jnp.inf)
     ttc_r = jnp.where(has_rear, _ttc(gap[rear, 0], speed[rear] - v.speed[EGO]), jnp.inf)
     return jnp.min(ttc_f), jnp.min(ttc_r)
+
+
+def nearest_margins(v: VehicleState, params: EnvParams, config: EnvConfig) -> tuple[jax.Array, jax.Array]:
+    """The smallest bumper gap (m) and TTC (s) between the ego and any surrounding vehicle
+    in its lanes (those of ``ttc_front_rear``), ahead or behind: two () float32, inf
+    when there is none (TTC: when none closes)."""
+    occ = occupancy(v, params, config)
+    ego_lanes = occ["follow_own"][EGO] | occ["follow_target"][EGO]  # (L,)
+    in_lane = jnp.any(occ["seen"][1:] & ego_lanes[None, :], axis=1)  # (N,)
+    dx = v.x[1:] - v.x[EGO]
+    gap = jnp.abs(dx) - 0.5 * (v.length[EGO] + v.length[1:])
+    closing = jnp.where(dx >= 0, v.speed[EGO] - v.speed[1:], v.speed[1:] - v.speed[EGO])
+    return jnp.min(jnp.where(in_lane, gap, jnp.inf)), jnp.min(jnp.where(in_lane, _ttc(gap, closing), jnp.inf))

@@ -63,6 +63,7 @@ def prepare_demos(cfg: Config, run_dir: str, files: demo_format.DemoSet | None =
             jax.random.PRNGKey(cfg.demos.seed),
             cfg.demos.episodes,
             expert=cfg.demonstrator_params(),
+            planner=cfg.demonstrator_planner(),
             human_like=cfg.demos.source == "human_like",
         )
         hosts.say(f"generated {demos.num_episodes} {cfg.demos.source} demonstrations in {time.time() - t0:.1f} s")
