@@ -127,3 +127,16 @@ def test_eval_rollout_quick_times_both_environment_counts(capsys):
     out = capsys.readouterr().out
     assert "| greedy Q-network | 8 |" in out and "| maintain | 1 |" in out
     assert "the same for every environment count: yes" in out
+
+
+@pytest.mark.slow  # the planner and the rule compiled in one episode program each
+def test_demonstrator_benchmark_plays_both_demonstrators(capsys):
+    from benchmarks import demonstrator
+
+    assert demonstrator.main(["--split", "tuning", "--seeds", "1", "--episodes", "2", "--no-ceiling"]) == 0
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+    assert [r.split(" | ")[0] for r in rows[2:]] == [
+        "| planner (the demonstrator)",
+        "| scripted rule (expert_far_lane)",
+    ]
+    assert all(r.count("[") == 2 for r in rows[2:])  # a collision and a success rate, each with its interval

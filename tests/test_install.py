@@ -3,8 +3,10 @@ configs (package data) and the main command, with nothing read from the source t
 
 import os
 import shutil
+import site
 import subprocess
 import sys
+import sysconfig
 
 import pytest
 
@@ -17,9 +19,18 @@ def test_a_non_editable_install_runs_from_another_directory(tmp_path):
     shutil.copytree(os.path.join(ROOT, "jaxlc"), source / "jaxlc", ignore=shutil.ignore_patterns("__pycache__"))
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(os.path.join(ROOT, name), source / name)
-    venv = tmp_path / "venv"  # the dependencies come from this interpreter's site-packages
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     python, jaxlc = str(venv / "bin" / "python"), str(venv / "bin" / "jaxlc")
+    # The dependencies come from the environment running the tests, a virtual one or the
+    # system's: its site-packages, appended to the new venv's path (after the venv's own, so
+    # the installed jaxlc is the one imported). --system-site-packages would reach the base
+    # interpreter's instead, which inside a venv lacks them.
+    ask = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
+    own = subprocess.run([python, "-c", ask], check=True, capture_output=True, text=True).stdout.strip()
+    running = [*site.getsitepackages(), sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
+    with open(os.path.join(own, "running_environment.pth"), "w") as f:
+        f.write("\n".join(dict.fromkeys(running)) + "\n")
     install = [python, "-m", "pip", "install", "-q", "--no-deps", str(source)]
     subprocess.run(install, check=True, capture_output=True)
     elsewhere = tmp_path / "elsewhere"

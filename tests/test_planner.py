@@ -142,3 +142,10 @@ def test_both_demonstrators_never_collide_in_the_papers_speed_range(play, seed, 
     planner, rule = play("planner", key, p), play("expert_far_lane", key, p)
     assert not planner.collision.any() and not rule.collision.any()
     assert not planner.traffic_collision.any()
+
+
+def test_a_bad_search_is_refused_by_field():
+    with pytest.raises(ValueError, match="PlannerConfig.horizon"):
+        PlannerConfig(horizon=0).validate()
+    with pytest.raises(ValueError, match="PlannerConfig.ahead_checks"):
+        PlannerConfig(ahead_checks=(0, 6)).validate()

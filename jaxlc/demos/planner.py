@@ -138,7 +138,7 @@ def planner_action(
     expert = ExpertParams.default() if expert is None else expert
     planner = PlannerParams.default() if planner is None else planner
     params = state.scenario
-    n = plan_config.num_speeds
+    n = plan_config.validate().num_speeds
     speeds = params.ego_speed_min + (params.ego_speed_max - params.ego_speed_min) * jnp.linspace(0.0, 1.0, n)
     goals = jnp.concatenate([speeds, speeds])
     change = jnp.arange(2 * n) >= n  # the second family changes lanes first

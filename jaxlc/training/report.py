@@ -17,16 +17,19 @@ COLOURS = {
     "d3qn": "#1f77b4",
     "bc": "#2ca02c",
     "expert": "#7f7f7f",
+    "planner": "#17becf",
     "teacher": "#3f3f3f",  # d3qn_dagger's labelling expert: a darker grey than the expert
     "maintain": "#bcbd22",
     "random": "#9467bd",
     "d3qn_dagger": "#ff7f0e",
 }
 LABELS = {
-    "d3qn_demo": "D3QN + demonstrations (proposed)",
+    "d3qn_demo": "D3QN + demonstrations",
     "d3qn": "vanilla D3QN",
     "bc": "imitation learning (BC)",
     "d3qn_dagger": "D3QN + demonstrations + expert labels (DAgger-style)",
+    "planner": "planning demonstrator (reference)",
+    "expert": "scripted rule (reference)",
 }
 
 
