@@ -27,7 +27,7 @@ from jaxlc import LaneChangeEnv
 from jaxlc.demos.expert import ExpertParams
 from jaxlc.demos.planner import PlannerConfig, PlannerParams, planner_action
 from jaxlc.evaluation.heldout import SPLITS, driving, eval_key
-from jaxlc.evaluation.policies import make_policy
+from jaxlc.evaluation.policies import make_policy, planning_policy
 from jaxlc.evaluation.rollout import episode_outcomes
 from jaxlc.evaluation.stats import wilson
 
@@ -48,10 +48,6 @@ def rate(flags: np.ndarray) -> str:
     k, n = int(flags.sum()), flags.size
     lo, hi = wilson(k, n)
     return f"{100 * k / n:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
-
-
-def planner_policy(env, plan_config, planner):
-    return lambda key, obs, state, params: planner_action(state, env.config, WATCHING, plan_config, planner)
 
 
 def play(env, policy, keys, episodes):
@@ -100,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_ceiling:
         solved = planner.success & ~planner.collision
         for name, plan_config, params in VARIANTS:
-            out, seconds = play(env, planner_policy(env, plan_config, params), keys, args.episodes)
+            out, seconds = play(env, planning_policy(env, WATCHING, plan_config, params), keys, args.episodes)
             print(row(f"planner, {name}", out, seconds), flush=True)
             solved |= out.success & ~out.collision
         print(f"\nceiling (any of the {len(VARIANTS) + 1} planners, no collision): {rate(solved)} % solvable")

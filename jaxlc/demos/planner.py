@@ -84,7 +84,7 @@ def acceptable_gap(
     """() bool: a right lane change may begin now by the gap checks ``checks`` (indices into
     ``GAP_CHECKS``), in the target lane and, with ``watch_far_lane``, the lane beyond."""
     v = state.vehicles
-    present = jnp.zeros(6, bool).at[jnp.asarray(checks)].set(True)
+    present = jnp.zeros(len(GAP_CHECKS), bool).at[jnp.asarray(checks)].set(True)
     fails = gap_checks(state, config, expert, 1) & present
     far_fails = gap_checks(state, config, expert, 2) & present & (expert.watch_far_lane > 0)
     can_change = ~v.changing[EGO] & (v.lane[EGO] < config.shoulder_lane) & (state.step >= expert.observe_steps)

@@ -23,8 +23,8 @@ from jaxlc.evaluation.rollout import SPEED_BIN, EpisodeOutcomes, episode_outcome
 from jaxlc.evaluation.stats import seed_interval, wilson
 from jaxlc.sim.params import EnvParams
 
-# eval.split's scenario streams, each with one role: settings are chosen on "tuning" (the
-# held-out seed of earlier versions), checked on "validation", and "test" is reported.
+# eval.split's scenario streams, each with one role: settings are chosen on "tuning", checked on
+# "validation", and "test" is reported.
 SPLITS = {"tuning": 9_000_000, "validation": 8_000_000, "test": 10_000_000}
 
 

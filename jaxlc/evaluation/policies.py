@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from jaxlc import actions
 from jaxlc.demos.expert import ExpertParams, expert_action
-from jaxlc.demos.planner import PlannerConfig, planner_action
+from jaxlc.demos.planner import PlannerConfig, PlannerParams, planner_action
 from jaxlc.env import LaneChangeEnv
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EnvState
@@ -59,12 +59,17 @@ def scripted_policy(env: LaneChangeEnv, expert: ExpertParams, noisy: bool = Fals
     return policy
 
 
-def planning_policy(env: LaneChangeEnv, expert: ExpertParams, plan_config: PlannerConfig = PlannerConfig()) -> Policy:
+def planning_policy(
+    env: LaneChangeEnv,
+    expert: ExpertParams,
+    plan_config: PlannerConfig = PlannerConfig(),
+    planner: PlannerParams | None = None,
+) -> Policy:
     """The demonstrator that plans with the simulator (``jaxlc.demos.planner``), noiseless."""
 
     def policy(key, obs, state, params):
         del key, obs, params
-        return planner_action(state, env.config, expert, plan_config)
+        return planner_action(state, env.config, expert, plan_config, planner)
 
     return policy
 
