@@ -16,7 +16,10 @@ and [bc] are ``D3QNConfig``, ``D3QNHyper`` and ``BCHyper`` field for field (less
 and the method decide, schedules as fractions), [teacher]'s defaults are the scripted expert's
 ``DEFAULTS``, and tests/test_config.py checks all of it.
 ``dumps_toml`` writes the resolved config (every field, with its comment) so a run directory
-records exactly what ran; it loads back to the same config.
+records exactly what ran; it loads back to the same config. What it writes carries
+``format_version = FORMAT_VERSION``: a file that names another version is refused in one line,
+and a run's config.toml must name it (``load_config(..., saved=True)``); a hand-written
+config may leave it out.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from typing import Any
 
 import jax.numpy as jnp
 
+from jaxlc import __version__
 from jaxlc.agent.bc import BCHyper
 from jaxlc.agent.d3qn import LOSSES, TARGET_UPDATES, D3QNConfig, D3QNHyper
 from jaxlc.agent.networks import CONV_IMPLS
@@ -41,6 +45,7 @@ from jaxlc.demos.expert import DEFAULTS as EXPERT
 from jaxlc.demos.expert import HUMAN_LIKE, ExpertParams
 from jaxlc.demos.planner import PlannerConfig
 from jaxlc.env import LaneChangeEnv
+from jaxlc.errors import other_format
 from jaxlc.evaluation.decisions import ENSEMBLE_RULES
 from jaxlc.evaluation.heldout import SPLITS
 from jaxlc.evaluation.policies import POLICIES, TEACHER
@@ -58,6 +63,9 @@ METHODS = PAPER_METHODS + ("d3qn_dagger",)  # and d3qn_demo with the expert labe
 RL_METHODS = ("d3qn_demo", "d3qn", "d3qn_dagger")
 DEMO_METHODS = ("d3qn_demo", "bc", "d3qn_dagger")  # methods that learn from the demonstrations
 DEMO_SOURCES = ("expert", "human_like")
+# The layout of the TOML that ``dumps_toml`` writes (and of the ``to_dict`` that checkpoints
+# and policy files hold): a key renamed, removed or meaning something else is a new version.
+FORMAT_VERSION = 1
 
 
 class ConfigError(ValueError):
@@ -244,20 +252,10 @@ class EvalSection:
 DRIVING_FIELDS = ("observe_steps", "watch_far_lane", "cruise_time", "deadline_margin")
 DEMONSTRATOR_FIELDS = (*DRIVING_FIELDS, "hesitation", "speed_noise")
 
-# Keys of earlier versions, and what replaced them (an old config names its fix).
-RENAMED = {
-    "hyper.lr_decay_steps": "hyper.lr_decay_fraction, a fraction of the run's updates (1.0: the whole run)",
-    "hyper.epsilon_decay_steps": "hyper.epsilon_decay_fraction, a fraction of train.env_steps",
-    "bc.num_steps": "bc.max_steps (BC stops earlier when its held-out loss stops falling: bc.holdout, bc.patience)",
-}
-
-
 _SCENARIO_FIELDS = tuple(
     f.name for f in dataclasses.fields(EnvParams) if f.name not in ("traffic_idm", "ego_idm", "randomize")
 )
 _INTEGER_SCENARIO_FIELDS = ("num_vehicles", "max_steps")
-# [env] fields of earlier versions that are traced scenario parameters now ([scenario]).
-MOVED_TO_SCENARIO = ("lane_width", "vehicle_length", "vehicle_width")
 
 SECTIONS = {
     "run": RunSection,
@@ -548,56 +546,14 @@ def _section(name: str, cls, table: dict) -> Any:
     defaults = cls()
     values = {}
     for key, value in table.items():
-        if f"{name}.{key}" in RENAMED:
-            raise ConfigError(f"{name}.{key} is no longer a key: use {RENAMED[f'{name}.{key}']}")
         if key not in fields:
             raise ConfigError(f"unknown key {name}.{key}; allowed keys of [{name}]: {', '.join(fields)}")
         values[key] = _coerce(f"{name}.{key}", value, getattr(defaults, key))
     return cls(**values)
 
 
-# Fields added since run directories were first written, each with the value that does what a
-# config without it did: a saved config that lacks one is unchanged where the run has that value.
-ADDED_FIELDS = {"train.pretrain_updates": 0}
-
-
-def upgrade(data: dict) -> dict:
-    """A config of an earlier version that means the same today, so that a run directory
-    written by it still loads, evaluates and resumes:
-
-    * ``env.lane_width``, ``env.vehicle_length`` and ``env.vehicle_width`` are scenario
-      parameters now: a value other than the default moves to [scenario];
-    * ``bc.steps_per_env_step`` (BC trained round(it * train.env_steps) steps on every
-      demonstration) becomes ``bc.max_steps`` of that count with ``bc.holdout = 0`` (and
-      the check settings, unused then, at their defaults)."""
-    env = data.get("env")
-    if isinstance(env, dict) and any(name in env for name in MOVED_TO_SCENARIO):
-        env, scenario = dict(env), data.get("scenario", {})
-        scenario = dict(scenario) if isinstance(scenario, dict) else scenario  # from_dict names a bad one
-        defaults = EnvParams.default()
-        for name in MOVED_TO_SCENARIO:
-            if name in env:
-                value = env.pop(name)
-                if isinstance(scenario, dict) and not math.isclose(value, float(getattr(defaults, name)), rel_tol=1e-6):
-                    scenario.setdefault(name, value)
-        data = data | {"env": env, "scenario": scenario}
-    bc = data.get("bc")
-    if not isinstance(bc, dict) or "steps_per_env_step" not in bc:
-        return data
-    bc = dict(bc)
-    per_step = _coerce("bc.steps_per_env_step", bc.pop("steps_per_env_step"), 0.0)
-    train = data.get("train") if isinstance(data.get("train"), dict) else {}  # from_dict names a bad [train]
-    env_steps = _coerce("train.env_steps", train.get("env_steps", TrainSection.env_steps), 0)
-    bc.setdefault("max_steps", max(1, round(per_step * env_steps)))
-    bc.setdefault("holdout", 0.0)
-    bc.setdefault("check_every", BCSection.check_every)
-    bc.setdefault("patience", BCSection.patience)
-    return data | {"bc": bc}
-
-
 def from_dict(data: dict) -> Config:
     """A validated Config from a nested dict as TOML gives it."""
-    data = upgrade(data)
     known = set(SECTIONS) | {"scenario"}
     for name in data:
         if name not in known:
@@ -650,9 +606,11 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     return section, key, value
 
 
-def _read_toml(path: str | os.PathLike, chain: tuple[str, ...] = ()) -> dict:
+def _read_toml(path: str | os.PathLike, chain: tuple[str, ...] = (), saved: bool = False) -> dict:
     """The file's tables, on top of those of its ``base = "other.toml"`` (a path relative
-    to the file) if it names one: a config that only says how it differs from another."""
+    to the file) if it names one: a config that only says how it differs from another.
+    A ``format_version`` other than FORMAT_VERSION is refused; ``saved`` (a file jaxlc
+    wrote) requires one."""
     where = os.fspath(path)
     try:
         with open(path, "rb") as f:
@@ -663,6 +621,10 @@ def _read_toml(path: str | os.PathLike, chain: tuple[str, ...] = ()) -> dict:
         raise ConfigError(f"config file {where!r} is not valid TOML: {err}") from None
     except OSError as err:  # a directory, no permission
         raise ConfigError(f"config file {where!r} cannot be read: {err.strerror}") from None
+    version = data.pop("format_version", None)
+    if (saved or version is not None) and version != FORMAT_VERSION:
+        fix = "train a new run, or use the jaxlc that wrote it"
+        raise ConfigError(other_format(where, "config file", version, FORMAT_VERSION, __version__, fix))
     base = data.pop("base", None)
     if base is None:
         return data
@@ -692,16 +654,25 @@ def builtin_configs() -> tuple[str, ...]:
 
 
 def config_path(name_or_path: str | os.PathLike) -> str:
-    """A config file's path: an existing file, or the name of a built-in config."""
+    """A config file's path: a built-in config's name (``quick``), or a path, which has a
+    separator or ends in ``.toml`` (``my.toml``, ``./smoke``). Names resolve before paths, so a
+    folder or file named like a built-in config does not hide it; ``quick.toml``, where no such
+    file exists, is the built-in one."""
     where = os.fspath(name_or_path)
-    if os.path.isfile(where):
-        return where
+    bare = not any(s in where for s in (os.sep, os.altsep) if s)
+    name = where.removesuffix(".toml")
+    if bare and (name == where or not os.path.exists(where)) and name in builtin_configs():
+        return os.path.join(CONFIG_DIR, f"{name}.toml")
+    if bare and name == where:
+        raise ConfigError(
+            f"config {where!r} is not a built-in config ({', '.join(builtin_configs())}); "
+            "a config file's path has a separator or ends in .toml"
+        )
     if os.path.isdir(where):
         raise ConfigError(f"config {where!r} is a folder: expected a TOML file or a built-in config name")
-    name = where.removesuffix(".toml")
-    if os.sep not in name and name in builtin_configs():
-        return os.path.join(CONFIG_DIR, f"{name}.toml")
-    raise ConfigError(f"config {where!r} is neither a file nor a built-in config ({', '.join(builtin_configs())})")
+    if not os.path.isfile(where):
+        raise ConfigError(f"config file {where!r} does not exist")
+    return where
 
 
 def _set(data: dict, text: str) -> None:
@@ -712,10 +683,13 @@ def _set(data: dict, text: str) -> None:
     data[section][key] = value
 
 
-def load_config(path: str | os.PathLike | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+def load_config(
+    path: str | os.PathLike | None = None, overrides: list[str] | tuple[str, ...] = (), saved: bool = False
+) -> Config:
     """Read a TOML file or built-in config (None: the defaults, the same as "default"),
-    apply ``section.key=value`` overrides, validate."""
-    data: dict = {} if path is None else _read_toml(config_path(path))
+    apply ``section.key=value`` overrides, validate. ``saved``: the file is one jaxlc wrote
+    (a run's config.toml), which must be of FORMAT_VERSION."""
+    data: dict = {} if path is None else _read_toml(config_path(path), saved=saved)
     for text in overrides:
         _set(data, text)
     try:
@@ -795,6 +769,7 @@ HEADER = """# A resolved jaxlc config: every field, with what it does. `jaxlc co
 def dumps_toml(cfg: Config, header: str = HEADER) -> str:
     """Every field of ``cfg`` as TOML, each with its comment from the dataclass source."""
     lines = header.splitlines()
+    lines += ["# The layout of this file: jaxlc refuses one of another format.", f"format_version = {FORMAT_VERSION}"]
     classes = {**SECTIONS, "scenario": None}
     for name, table in to_dict(cfg).items():
         cls = classes[name]

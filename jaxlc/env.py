@@ -13,9 +13,9 @@
 observation the episode ended on, and every other ``info`` entry describes the step
 that was taken (before the reset). While an episode goes on it equals the returned
 observation, except that under jit XLA may fuse the render into both stacks and round
-a few pixels one grey level apart (eager execution is exact); forcing one copy costs
-about 12 % of the step at 4096 environments, so it is not done. Nothing here is jitted: jit, vmap and scan at the
-call site.
+a few pixels one grey level apart (eager execution is exact); forcing one copy would
+keep XLA from fusing the render, which slows every step, so it is not done. Nothing here is
+jitted: jit, vmap and scan at the call site.
 
 Episode outcome, checked after every decision:
 
@@ -123,8 +123,9 @@ class LaneChangeEnv:
     def _initial_scene(self, key: jax.Array, params: EnvParams) -> tuple[EnvParams, VehicleState, jax.Array]:
         """An episode's scenario, its freshly spawned scene and first frame (H, W)
         (everyone is lane-centred)."""
-        # The scene takes ``key`` itself, so a scenario with nothing to draw spawns the
-        # same scenes as before ranges existed.
+        # The scene takes ``key`` itself and the scenario a key folded from it, so drawing
+        # ranges leaves the scene's randomness alone: a fixed scenario and a drawn one of the
+        # same values spawn the same scene.
         scenario = draw_scenario(jax.random.fold_in(key, 2), params)
         vehicles = spawn_vehicles(key, scenario, self.config)
         return scenario, vehicles, render_bev(vehicles, scenario, self.config, lane_aligned=True)

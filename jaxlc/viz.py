@@ -6,6 +6,7 @@ A GIF of one episode: the colour scene on top, the agent's newest BEV frame
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import jax
@@ -28,6 +29,22 @@ class EpisodeFrames:
     outcome: str  # "success", "collision", "failure", "truncated"
 
 
+@functools.partial(jax.jit, static_argnames=("env",))
+def _start(env: LaneChangeEnv, key: jax.Array, params: EnvParams):
+    key, k_reset = jax.random.split(key)
+    obs, state = env.reset_env(k_reset, params)
+    return key, obs, state, env.render_rgb(state, params, False)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "policy"))
+def _decide(env: LaneChangeEnv, policy: Policy, key: jax.Array, obs: jax.Array, state: EnvState, params: EnvParams):
+    """One decision and its scene: everything the host needs for a frame, in one program."""
+    key, k_act, k_step = jax.random.split(key, 3)
+    action = policy(k_act, obs, state, params)
+    obs, state, _, terminated, truncated, info = env.step_env(k_step, state, action, params)
+    return key, action, obs, state, terminated | truncated, info, env.render_rgb(state, params, info["collision"])
+
+
 def run_episode(
     env: LaneChangeEnv, policy: str | Policy, seed: int, params: EnvParams | None = None, key: jax.Array | None = None
 ) -> EpisodeFrames:
@@ -37,47 +54,41 @@ def run_episode(
     The episode's scenario comes from ``key`` if given, else from ``jax.random.key(seed)``."""
     params = env.default_params if params is None else params
     policy = make_policy(policy, env) if isinstance(policy, str) else policy
-    reset = jax.jit(env.reset_env)
-    step = jax.jit(env.step_env)
-    act = jax.jit(policy)
-    render = jax.jit(env.render_rgb)
     key = jax.random.key(seed) if key is None else key
-    key, k_reset = jax.random.split(key)
-    obs, state = reset(k_reset, params)
+    goal = np.asarray(params.goal_distance)  # float32, as the simulator subtracts
 
-    def hud_of(state: EnvState, action: int | None, info: dict | None, outcome: str) -> dict:
-        v = state.vehicles
+    def hud_of(v, step: int, action: int | None, info: dict | None, outcome: str) -> dict:
+        """The HUD of one frame, from host copies of the vehicles and info (numpy)."""
         return {
-            "step": int(state.step),
+            "step": step,
             "action": "-" if action is None else actions.ACTION_NAMES[action],
             "speed_kmh": float(v.speed[EGO]) * 3.6,
             "target_kmh": float(v.desired_speed[EGO]) * 3.6,
             "lane": int(v.target_lane[EGO]) if bool(v.changing[EGO]) else int(v.lane[EGO]),
             "changing": bool(v.changing[EGO]),
-            "to_go_m": float(params.goal_distance - v.x[EGO]),
+            "to_go_m": float(goal - v.x[EGO]),
             "ttc_front": None if info is None else float(info["ttc_front"]),
             "ttc_rear": None if info is None else float(info["ttc_rear"]),
-            "time_s": int(state.step) * env.config.decision_period,
+            "time_s": step * env.config.decision_period,
             "lateral_m": float(v.y[EGO]),
             "lateral_speed": float(v.lateral_speed[EGO]),
             "speed": float(v.speed[EGO]),
             "outcome": outcome,
         }
 
-    frames = EpisodeFrames(
-        [np.asarray(render(state, params, False))], [np.asarray(obs)], [hud_of(state, None, None, "")], ""
-    )
+    key, obs, state, scene = _start(env, key, params)
+    host_obs, vehicles = jax.device_get((obs, state.vehicles))
+    frames = EpisodeFrames([np.asarray(scene)], [host_obs], [hud_of(vehicles, 0, None, None, "")], "")
     outcome = "truncated"
-    for _ in range(int(params.max_steps)):
-        key, k_act, k_step = jax.random.split(key, 3)
-        action = act(k_act, obs, state, params)
-        obs, state, _, terminated, truncated, info = step(k_step, state, action, params)
-        done = bool(terminated) or bool(truncated)
+    for step in range(1, int(params.max_steps) + 1):
+        key, action, obs, state, done, info, scene = _decide(env, policy, key, obs, state, params)
+        action, host_obs, vehicles, done, info, scene = jax.device_get((action, obs, state.vehicles, done, info, scene))
+        done = bool(done)
         if done:
             outcome = next((name for name in ("success", "collision", "failure") if bool(info[name])), "truncated")
-        frames.scenes.append(np.asarray(render(state, params, info["collision"])))
-        frames.observations.append(np.asarray(obs))
-        frames.hud.append(hud_of(state, int(action), info, outcome if done else ""))
+        frames.scenes.append(scene)
+        frames.observations.append(host_obs)
+        frames.hud.append(hud_of(vehicles, step, int(action), info, outcome if done else ""))
         if done:
             break
     frames.outcome = outcome

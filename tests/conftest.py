@@ -27,17 +27,21 @@ jax.config.update(
 )
 
 
-TESTS_XLA_FLAG = "--xla_backend_optimization_level=0"
+# LLVM's optimisation off, and XLA:CPU's older elemental emitter instead of its fusion
+# emitters (which take about twice as long to generate code for the same program).
+TESTS_XLA_FLAGS = ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")
 
 
 def pytest_configure(config):
-    """The tests compile with LLVM's optimisation off: they are bound by compile time, not
-    run time, and the programs compute the same results. (tests/test_learning.py trains in a
-    subprocess at XLA's default, what users run.) Set before the first computation
-    initialises the backend; subprocesses inherit it. A level the caller set is kept."""
+    """The tests compile with the cheapest code generation: they are bound by compile time,
+    not run time, and the programs compute the same results. (tests/test_learning.py trains in
+    a subprocess at XLA's defaults, what users run.) Set before the first computation
+    initialises the backend; subprocesses inherit it. A flag the caller set is kept."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_backend_optimization_level" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {TESTS_XLA_FLAG}".strip()
+    for flag in TESTS_XLA_FLAGS:
+        if flag.split("=")[0] not in flags:
+            flags = f"{flags} {flag}".strip()
+    os.environ["XLA_FLAGS"] = flags
 
 
 # The longest module (the smoke run and what reads it) runs first: pytest-xdist hands out

@@ -161,3 +161,11 @@ def test_a_usage_error_is_one_line_too(capsys):
     with pytest.raises(SystemExit):
         main(["train", "--seeds", "two"])
     assert "--seeds" in _error_line(capsys)
+
+
+def test_version_names_the_package_version(capsys):
+    import jaxlc
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0 and capsys.readouterr().out == f"jaxlc {jaxlc.__version__}\n"

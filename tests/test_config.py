@@ -12,6 +12,7 @@ from jaxlc.agent.d3qn import D3QNConfig, D3QNHyper
 from jaxlc.config import (
     CONFIG_DIR,
     DEMONSTRATOR_FIELDS,
+    FORMAT_VERSION,
     SECTIONS,
     AgentSection,
     BCSection,
@@ -22,16 +23,14 @@ from jaxlc.config import (
     TeacherSection,
     apply_overrides,
     builtin_configs,
+    config_path,
     dump_toml,
     dumps_toml,
     field_comments,
-    from_dict,
     load_config,
     parse_override,
-    to_dict,
 )
 from jaxlc.demos import expert as expert_lib
-from jaxlc.training.rundir import config_changes
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BUILTIN = ["default", "quick", "paper", "smoke"]
@@ -139,38 +138,10 @@ def test_schedules_are_fractions_of_the_run(env_steps):
     np.testing.assert_allclose(float(hyper.epsilon_decay_steps), env_steps / 12, rtol=1e-6)
 
 
-def test_schedule_counts_of_earlier_versions_name_their_replacement():
-    for key, new in [
-        ("hyper.lr_decay_steps=14950", "hyper.lr_decay_fraction"),
-        ("hyper.epsilon_decay_steps=10000", "hyper.epsilon_decay_fraction"),
-        ("bc.num_steps=100", "bc.max_steps"),
-        # and the fields that replaced bc.steps_per_env_step name themselves when out of range
-        ("bc.holdout=1", "bc.holdout"),
-        ("bc.patience=0", "bc.patience"),
-        ("bc.max_steps=0", "bc.max_steps"),
-    ]:
-        with pytest.raises(ConfigError, match=new):
+def test_bc_stopping_settings_name_themselves_when_out_of_range():
+    for key in ("bc.holdout=1", "bc.patience=0", "bc.max_steps=0"):
+        with pytest.raises(ConfigError, match=key.split("=")[0]):
             load_config(None, [key])
-
-
-def test_a_config_of_an_earlier_version_means_what_it_meant():
-    """bc.steps_per_env_step (BC on every demo for a share of the run) loads as that many
-    steps without held-out episodes, and resuming such a run sees no change."""
-    old = load_config(None, ["train.env_steps=40000", "bc.steps_per_env_step=0.0625"])
-    assert (old.bc.max_steps, old.bc.holdout) == (2500, 0.0)
-    saved = to_dict(old)  # what an earlier version's checkpoint holds
-    saved["bc"] = {"learning_rate": old.bc.learning_rate, "batch_size": old.bc.batch_size, "steps_per_env_step": 0.0625}
-    assert config_changes(old, saved) == []
-    assert config_changes(load_config(None, ["train.env_steps=40000"]), saved) == ["bc.max_steps"]
-
-
-def test_road_geometry_that_was_static_once_moves_to_the_scenario():
-    """A run directory written when lane and vehicle sizes were [env] fields loads: the
-    defaults vanish, other values become [scenario] overrides with the same meaning."""
-    old = {"env": {"lane_width": 3.5, "vehicle_length": 4.5, "vehicle_width": 1.8, "num_vehicles": 15}}
-    assert from_dict(old) == load_config(None)
-    moved = from_dict({"env": {"lane_width": 3.25}})
-    assert moved.scenario == (("lane_width", 3.25),) and float(moved.env_params().lane_width) == 3.25
 
 
 def test_randomize_ranges_reach_the_params_and_survive_a_round_trip(tmp_path):
@@ -184,12 +155,32 @@ def test_randomize_ranges_reach_the_params_and_survive_a_round_trip(tmp_path):
     assert load_config(None).env_params().randomize.active() == {}
 
 
-def test_a_run_saved_before_pretraining_existed_resumes_without_it():
-    cfg = load_config(None)
-    saved = to_dict(cfg)
-    del saved["train"]["pretrain_updates"]  # what a checkpoint written before the field holds
-    assert config_changes(cfg, saved) == []
-    assert config_changes(load_config(None, ["train.pretrain_updates=5"]), saved) == ["train.pretrain_updates"]
+@pytest.mark.parametrize("edit", [("format_version = 1\n", "format_version = 0\n"), ("format_version = 1\n", "")])
+def test_a_run_config_of_another_format_is_refused_in_one_line_and_nothing_changes(tmp_path, capsys, edit):
+    from jaxlc.cli import main as jaxlc
+    from jaxlc.training.rundir import open_run_dir
+
+    run_dir = tmp_path / "run"
+    open_run_dir(load_config("smoke"), str(run_dir), resume=False)
+    config = run_dir / "config.toml"
+    assert edit[0] in config.read_text()
+    config.write_text(config.read_text().replace(*edit))
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    found = "0" if edit[1] else "none"
+    words = [str(config), f"config file format {found}", f"reads format {FORMAT_VERSION}"]
+    with pytest.raises(ConfigError) as err:
+        open_run_dir(None, str(run_dir), resume=True)
+    assert all(w in str(err.value) for w in words) and "\n" not in str(err.value), str(err.value)
+    for argv in (["train", "--resume", str(run_dir)], ["evaluate", str(run_dir)]):
+        assert jaxlc(argv) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and all(w in err for w in words), err
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before
+    # A hand-written config may leave the version out; one that names another is refused too.
+    if not edit[1]:
+        assert load_config(config) == load_config("smoke")
+    with pytest.raises(ConfigError, match="config file format 0"):
+        load_config(write(tmp_path, "format_version = 0\n[train]\nbatch_size = 4\n"))
 
 
 def test_paper_config_has_table_2_values():
@@ -260,8 +251,21 @@ def test_a_folder_or_a_binary_file_as_config_is_named(tmp_path):
 
 
 def test_missing_file_is_named():
-    with pytest.raises(ConfigError, match="nowhere.toml"):
+    with pytest.raises(ConfigError, match="'nowhere.toml' does not exist"):
         load_config("nowhere.toml")
+    with pytest.raises(ConfigError, match="'nowhere' is not a built-in config"):
+        load_config("nowhere")
+
+
+def test_built_in_names_resolve_before_paths(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "smoke").mkdir()  # a folder named like a built-in config
+    (tmp_path / "quick").write_text("[run]\nseeds = 1\n")  # and a file without the suffix
+    assert load_config("smoke") == load_config(config_path("smoke"))
+    assert config_path("quick") == os.path.join(CONFIG_DIR, "quick.toml")
+    assert load_config("./quick").run.seeds == 1  # a separator makes it a path
+    with pytest.raises(ConfigError, match="is a folder"):
+        load_config("./smoke")
 
 
 def test_overrides_are_typed_and_checked():

@@ -74,7 +74,7 @@ def _write(path, demos, **changes):
         ({"frames": "flip"}, "'frames' must be"),
         ({"lengths": "short"}, "'lengths'"),
         ({"actions": "bad"}, "'actions' must be in"),
-        ({"metadata": "version"}, "unknown format_version 99"),
+        ({"metadata": "version"}, "demo file format 99"),
         ({"rewards": "nan"}, "'rewards' must be finite, got nan at transition 2"),
     ],
 )
@@ -122,33 +122,30 @@ def test_scenario_mismatch_is_reported(demos, tmp_path, params):
         demo_format.load(path, EnvConfig(), params.replace(goal_distance=jnp.float32(300.0)))
 
 
-def test_a_parameter_the_file_predates_counts_as_its_default(demos, tmp_path, params):
-    """A file written before EnvParams gained a field was recorded with that field's
-    default: loading it for a config that sets the field otherwise must fail."""
-    old = dataclasses.replace(
-        demos,
-        metadata={
-            **demos.metadata,
-            "env_params": {k: v for k, v in demos.metadata["env_params"].items() if k != ".bev_signal_width"},
-        },
-    )
-    path = tmp_path / "d.npz"
-    demo_format.save(old, path)
-    demo_format.load(path, EnvConfig(), params)  # the default (no signal): accepted
-    with pytest.raises(demo_format.DemoFormatError, match="bev_signal_width"):
-        demo_format.load(path, EnvConfig(), params.replace(bev_signal_width=jnp.float32(1.0)))
+@pytest.mark.parametrize("version", [demo_format.FORMAT_VERSION - 1, None])
+def test_a_demo_file_of_another_format_is_refused_in_one_line_and_left_alone(demos, tmp_path, capsys, version):
+    metadata = {k: v for k, v in demos.metadata.items() if k != "format_version"}
+    path = tmp_path / "demos.npz"
+    demo_format.save(dataclasses.replace(demos, metadata=metadata | {"format_version": version}), path)
+    before = path.read_bytes()
+    words = [str(path), f"demo file format {'none' if version is None else version}"]
+    words.append(f"reads format {demo_format.FORMAT_VERSION}")
+    with pytest.raises(demo_format.DemoFormatError) as err:
+        demo_format.load(path)
+    assert "\n" not in str(err.value) and all(w in str(err.value) for w in words), str(err.value)
+    assert jaxlc(["demos", "info", str(path)]) == 2
+    out = capsys.readouterr().err
+    assert len(out.strip().splitlines()) == 1 and all(w in out for w in words), out
+    assert path.read_bytes() == before and os.listdir(tmp_path) == ["demos.npz"]
 
 
-def test_a_config_field_the_file_predates_counts_as_its_default(demos, tmp_path, params):
-    """A file written before EnvConfig gained goal_gauge was recorded without a gauge."""
-    recorded = {k: v for k, v in demos.metadata["env_config"].items() if k != "goal_gauge"}
-    old = dataclasses.replace(demos, metadata={**demos.metadata, "env_config": recorded})
+def test_a_parameter_the_file_does_not_record_is_named(demos, tmp_path, params):
+    recorded = {k: v for k, v in demos.metadata["env_params"].items() if k != ".bev_signal_width"}
     path = tmp_path / "d.npz"
-    demo_format.save(old, path)
-    demo_format.load(path, EnvConfig(), params)  # no gauge, as recorded: accepted
-    with pytest.raises(demo_format.DemoFormatError, match="env_config.goal_gauge"):
-        demo_format.load(path, EnvConfig(goal_gauge=300.0), params)
-    demo_format.merge([demo_format.load(path), demos])  # the same scenario as a new file's
+    demo_format.save(dataclasses.replace(demos, metadata={**demos.metadata, "env_params": recorded}), path)
+    demo_format.load(path)  # no scenario asked for
+    with pytest.raises(demo_format.DemoFormatError, match="does not record env_params.bev_signal_width"):
+        demo_format.load(path, EnvConfig(), params)
 
 
 def test_a_crash_while_writing_leaves_the_old_file(demos, tmp_path, monkeypatch):

@@ -31,7 +31,8 @@ def test_a_non_editable_install_runs_from_another_directory(tmp_path):
     running = [*site.getsitepackages(), sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
     with open(os.path.join(own, "running_environment.pth"), "w") as f:
         f.write("\n".join(dict.fromkeys(running)) + "\n")
-    install = [python, "-m", "pip", "install", "-q", "--no-deps", str(source)]
+    # Built with the running environment's setuptools (the dev extra's): no package index needed.
+    install = [python, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", str(source)]
     subprocess.run(install, check=True, capture_output=True)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()

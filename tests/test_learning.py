@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import TESTS_XLA_FLAG
+from conftest import TESTS_XLA_FLAGS
 
 from jaxlc.training.metrics import read_csv
 
@@ -26,7 +26,7 @@ def learned(tmp_path_factory):
     """The run, as a user starts it: `python -m jaxlc train` with XLA's default optimisation
     (conftest.py turns it off for the rest of the tests, which compile far more than they run)."""
     run_dir = str(tmp_path_factory.mktemp("learn") / "run")
-    flags = os.environ.get("XLA_FLAGS", "").replace(TESTS_XLA_FLAG, "").strip()
+    flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if f not in TESTS_XLA_FLAGS)
     env = dict(os.environ, XLA_FLAGS=flags, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "jaxlc", "train", "--config", LEARN, "--out", run_dir]
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800, check=False)

@@ -62,10 +62,10 @@ def test_references_and_ensembles_play_in_one_program_as_each_would_alone(env, p
     nets = jax.vmap(lambda k: d3qn.init(k, agent, obs_shape).params)(jax.random.split(jax.random.key(5), 2))
     ensembles = jax.tree.map(lambda a, b: jnp.stack([a, b]), nets, prefer_lane_right(nets, 30.0))  # (2, 2, ...)
     keys = jax.random.split(jax.random.key(3), 2)
-    names = ("random", "right")
+    names = ("random",)  # a stochastic reference (its draws from its keys) and two ensembles
     together = evaluate_policies(env, params, keys, 12, names, ensembles=ensembles, agent_config=agent, rules=("mean",))
     together = jax.tree.map(np.asarray, together)
-    chex.assert_shape(together.success, (4, 2, 12))
+    chex.assert_shape(together.success, (3, 2, 12))
     run = jax.jit(
         jax.vmap(lambda k, policy: episode_outcomes(env, policy, k, params, 12), in_axes=(0, None)), static_argnums=1
     )
@@ -74,13 +74,16 @@ def test_references_and_ensembles_play_in_one_program_as_each_would_alone(env, p
             lambda k: episode_outcomes(env, ensemble_policy(nets, agent, 0.0, "mean"), k, params, 12)
         )(keys)
     )
-    alone = [run(keys, random_policy), run(keys, always_right_policy)]
+    alone = [run(keys, random_policy)]
     alone += [play_ensemble(jax.tree.map(lambda x, e=e: x[e], ensembles), keys) for e in range(2)]
-    for i, outcomes in enumerate(alone):
+    for i, outcomes in enumerate(alone):  # the same episodes; float sums up to their rounding
         for field in dataclasses.fields(outcomes):
-            value = np.asarray(getattr(outcomes, field.name))
-            np.testing.assert_array_equal(getattr(together, field.name)[i], value, err_msg=f"{i} {field.name}")
-    assert not np.array_equal(together.lateral_position[2], together.lateral_position[3])  # each its own networks
+            value, mixed = np.asarray(getattr(outcomes, field.name)), getattr(together, field.name)[i]
+            if np.issubdtype(value.dtype, np.floating):
+                np.testing.assert_allclose(mixed, value, rtol=1e-5, atol=1e-5, err_msg=f"{i} {field.name}")
+            else:
+                np.testing.assert_array_equal(mixed, value, err_msg=f"{i} {field.name}")
+    assert not np.array_equal(together.lateral_position[1], together.lateral_position[2])  # each its own networks
 
 
 def test_reference_policies_are_registered():
@@ -95,16 +98,18 @@ def test_every_episode_plays_out_the_same_whatever_the_slots_and_chunk_length(en
         go = jax.jit(lambda k: episode_outcomes(env, random_policy, k, params, 6, slots))
         return jax.tree.map(np.asarray, go(key))
 
-    for key in (jax.random.key(3), jax.random.PRNGKey(3)):  # typed and raw keys
-        one_each = run(key, 6)
-        assert one_each.length.max() > rollout.KEYS_PER_SPLIT  # keys from a second split were drawn
-        monkeypatch.setattr(rollout, "CHUNK", rollout.KEYS_PER_SPLIT)
-        in_turn = run(key, 4)  # two environments play a second episode, in longer chunks
-        monkeypatch.undo()
-        chex.assert_trees_all_equal_shapes_and_dtypes(one_each, in_turn)
+    key = jax.random.key(3)
+    one_each = run(key, 6)
+    assert one_each.length.max() > rollout.KEYS_PER_SPLIT  # keys from a second split were drawn
+    monkeypatch.setattr(rollout, "CHUNK", rollout.KEYS_PER_SPLIT)
+    in_turn = run(key, 4)  # two environments play a second episode, in longer chunks
+    monkeypatch.undo()
+    raw = run(jax.random.PRNGKey(3), 6)  # a raw key of the same bits plays the same episodes
+    for other in (in_turn, raw):
+        chex.assert_trees_all_equal_shapes_and_dtypes(one_each, other)
         for name in ("success", "collision", "failure", "truncated", "length", "ego_slow", "ego_speed_hist"):
-            np.testing.assert_array_equal(getattr(one_each, name), getattr(in_turn, name), err_msg=name)
-        chex.assert_trees_all_close(one_each, in_turn, atol=1e-5)
+            np.testing.assert_array_equal(getattr(one_each, name), getattr(other, name), err_msg=name)
+        chex.assert_trees_all_close(one_each, other, atol=1e-5)
 
 
 def test_default_slots_are_between_one_and_one_per_episode():

@@ -44,7 +44,7 @@ def test_only_d3qn_dagger_gets_the_teacher_loss(demo_set):
     assert float(strict.hyper.teacher.front_margin[0]) == ExpertParams.default().front_margin
     with pytest.raises(ValueError, match="teacher.headway"):
         smoke('["d3qn_dagger"]', "teacher.headway=-1")
-    # Without d3qn_dagger the program has no teacher at all (the paper's methods as before).
+    # Without d3qn_dagger the program has no teacher at all (the paper's methods alone).
     assert not build_sweep(smoke('["d3qn_demo", "d3qn"]'), demo_set).program.agent.teacher_margin
     with pytest.raises(ValueError, match="d3qn_dagger need demonstrations"):
         build_sweep(smoke('["d3qn_dagger"]'), None)
@@ -68,43 +68,6 @@ def test_each_transition_is_labelled_with_the_experts_action_in_its_state(demo_s
     plain = build_sweep(smoke('["d3qn_demo"]'), demo_set)
     s, _ = run_members(plain.init(), plain.hyper, plain.env_params, plain.demos, plain.program, False, 3)
     assert (np.asarray(s.buffer.teacher_action) == -1).all()
-
-
-@pytest.mark.parametrize("leave_out", [("teacher_action",), ("long",), ("teacher_action", "long")])
-def test_a_checkpoint_from_before_a_state_field_restores_with_it_filled_in(demo_set, tmp_path, capsys, leave_out):
-    """Runs saved before ReplayState.teacher_action or VehicleState.long existed still
-    evaluate and resume: no teacher labels, and the long vehicles told by their length."""
-    import dataclasses
-
-    from jaxlc.training.checkpoint import Checkpoints
-
-    sweep = build_sweep(smoke('["d3qn_demo"]', "scenario.long_vehicle_share=0.3"), demo_set)
-    state, _ = run_members(sweep.init(), sweep.hyper, sweep.env_params, sweep.demos, sweep.program, False, 3)
-    fields = lambda node, name: {
-        f.name: getattr(node, f.name)
-        for f in dataclasses.fields(node)
-        if f.metadata.get("pytree_node", True) and f.name != name
-    }
-    old = state
-    if "teacher_action" in leave_out:
-        old = old.replace(buffer=fields(state.buffer, "teacher_action"))
-    if "long" in leave_out:
-        old = old.replace(env_state=old.env_state.replace(vehicles=fields(state.env_state.vehicles, "long")))
-    ckpts = Checkpoints(tmp_path / "ckpt")
-    ckpts.save(1, old, {"chunk": 1})
-    step, restored, meta = ckpts.restore_latest(sweep.init())
-    ckpts.close()
-    note = capsys.readouterr().err
-    assert step == 1 and meta == {"chunk": 1} and "predates the state fields" in note
-    assert ("buffer.teacher_action" in note) == ("teacher_action" in leave_out)
-    assert ("env_state.vehicles.long" in note) == ("long" in leave_out)
-    if "teacher_action" in leave_out:
-        assert (np.asarray(restored.buffer.teacher_action) == -1).all()
-    long = np.asarray(state.env_state.vehicles.long)
-    assert long.any() and not long[..., 0].any()  # some trucks; the ego is a car
-    np.testing.assert_array_equal(restored.env_state.vehicles.long, long)
-    np.testing.assert_array_equal(restored.buffer.frames, state.buffer.frames)
-    np.testing.assert_array_equal(restored.agent.step, state.agent.step)
 
 
 def test_the_teacher_baseline_is_the_labelling_expert_on_the_same_scenarios():

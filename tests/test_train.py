@@ -131,31 +131,6 @@ def test_run_directory_is_never_overwritten_or_mixed(smoke_run, capsys):
         run_experiment(None, os.path.dirname(smoke_run), resume=True)
 
 
-def test_resume_after_the_last_checkpoint_ends_like_the_uninterrupted_run(smoke_run, tmp_path):
-    """In-process resume from the older checkpoint (the newest one and the outputs gone, as
-    after a crash between them): the same metrics, networks and evaluation. The real kill -9
-    of a subprocess is in the slow tier."""
-    run_dir = str(tmp_path / "resumed")
-    shutil.copytree(smoke_run, run_dir)
-    ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"))
-    older, newest = ckpts.steps()
-    ckpts.close()
-    shutil.rmtree(os.path.join(run_dir, "checkpoints", str(newest)))
-    for name in ("eval.json", "report.md"):  # the CSV holds rows past the older checkpoint: resume drops them
-        os.remove(os.path.join(run_dir, name))
-    assert jaxlc(["train", "--resume", run_dir]) == 0
-    csv_name = "train_metrics.csv"
-    assert read_csv(os.path.join(run_dir, csv_name)) == read_csv(os.path.join(smoke_run, csv_name))
-    learned = [learning_log.read_csv(os.path.join(d, learning_log.FILE)) for d in (run_dir, smoke_run)]
-    untimed = lambda rows: [{k: v for k, v in r.items() if k != "env_steps_per_s"} for r in rows]
-    assert untimed(learned[0]) == untimed(learned[1]) and len(learned[0]) > 0  # every chunk's row, once
-    for x, y in zip(jax.tree.leaves(final_state(run_dir)[3]), jax.tree.leaves(final_state(smoke_run)[3])):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    ea, eb = (json.loads(Path(d, "eval.json").read_text()) for d in (run_dir, smoke_run))
-    assert ea["methods"] == eb["methods"] and ea["baselines"] == eb["baselines"]
-    assert older < newest and Path(run_dir, "report.md").exists()
-
-
 @pytest.mark.slow
 def test_evaluate_cli_reevaluates_a_saved_run(smoke_run):
     assert jaxlc(["evaluate", smoke_run, "--episodes", "3"]) == 0
@@ -168,12 +143,14 @@ def test_evaluate_cli_reevaluates_a_saved_run(smoke_run):
 def test_evaluate_out_leaves_the_run_directory_untouched(smoke_run, tmp_path, capsys):
     before = {f: Path(smoke_run, f).read_bytes() for f in ("eval.json", "report.md")}
     out = tmp_path / "validation"
-    argv = ["evaluate", smoke_run, "--episodes", "3", "--eval-seed", "123", "--set", 'eval.baselines=["expert"]']
-    assert jaxlc([*argv, "--out", str(out)]) == 0  # shapes of the test above
+    # The shapes and policies of the random-roads test's one-road evaluation: one program for both.
+    argv = ["evaluate", smoke_run, "--episodes", "3", "--eval-seed", "123"]
+    argv += ["--set", "eval.baselines=[]", "--set", "eval.ensembles=[]"]
+    assert jaxlc([*argv, "--out", str(out)]) == 0
     assert {f: Path(smoke_run, f).read_bytes() for f in before} == before
     evaluation = json.loads((out / "eval.json").read_text())
     assert evaluation["eval_seed"] == 123 and evaluation["split"] == "custom" and evaluation["episodes_per_seed"] == 2
-    assert list(evaluation["baselines"]) == ["expert"]  # --set eval.baselines
+    assert evaluation["baselines"] == {} and "ensembles" not in evaluation  # --set, over the run's maintain and rules
     assert evaluation["evaluated_run"] == os.path.abspath(smoke_run)
     assert (out / "report.md").exists()
     capsys.readouterr()
@@ -308,16 +285,19 @@ def test_no_room_for_the_first_checkpoint_is_refused_before_anything_runs(tmp_pa
 def test_a_full_disk_stops_the_run_with_its_last_checkpoint_and_resume_finishes_it(
     smoke_run, tmp_path, capsys, monkeypatch
 ):
-    """The newest checkpoint's save fails as orbax fails on a full disk (a tmpfs run is
-    described in the robustness issue's note): one line with the --resume command, the
-    older checkpoint intact, and that command then ends like the uninterrupted run."""
+    """The newest checkpoint's save fails as orbax fails on a full disk: one line with the
+    --resume command, the older checkpoint intact. That command then resumes in this process
+    from the older checkpoint (the newest one and the outputs gone, as after a crash between
+    them) and ends like the uninterrupted run: the same metrics, networks and evaluation.
+    The real kill -9 of a subprocess is in the slow tier."""
     run_dir = str(tmp_path / "full")
     shutil.copytree(smoke_run, run_dir)
     ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"))
     older, newest = ckpts.steps()
     ckpts.close()
     shutil.rmtree(os.path.join(run_dir, "checkpoints", str(newest)))
-    os.remove(os.path.join(run_dir, "eval.json"))
+    for name in ("eval.json", "report.md"):  # the CSV holds rows past the older checkpoint: resume drops them
+        os.remove(os.path.join(run_dir, name))
     import orbax.checkpoint as ocp
 
     save = ocp.CheckpointManager.save
@@ -341,6 +321,14 @@ def test_a_full_disk_stops_the_run_with_its_last_checkpoint_and_resume_finishes_
     assert jaxlc(["train", "--resume", run_dir]) == 0
     csv_name = "train_metrics.csv"
     assert read_csv(os.path.join(run_dir, csv_name)) == read_csv(os.path.join(smoke_run, csv_name))
+    learned = [learning_log.read_csv(os.path.join(d, learning_log.FILE)) for d in (run_dir, smoke_run)]
+    untimed = lambda rows: [{k: v for k, v in r.items() if k != "env_steps_per_s"} for r in rows]
+    assert untimed(learned[0]) == untimed(learned[1]) and len(learned[0]) > 0  # every chunk's row, once
+    for x, y in zip(jax.tree.leaves(final_state(run_dir)[3]), jax.tree.leaves(final_state(smoke_run)[3])):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    ea, eb = (json.loads(Path(d, "eval.json").read_text()) for d in (run_dir, smoke_run))
+    assert ea["methods"] == eb["methods"] and ea["baselines"] == eb["baselines"]
+    assert Path(run_dir, "report.md").exists()
 
 
 def test_non_finite_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
@@ -397,22 +385,34 @@ def test_a_bad_demo_file_is_refused_before_the_run_folder_exists(tmp_path, capsy
         assert not out.exists()  # the same command, corrected, can run
 
 
+# The interrupted runs' config: long enough to be signalled between checkpoints.
+INTERRUPTED = ["--set", "train.env_steps=400", "--set", "train.checkpoint_every=1", "--set", "eval.baselines=[]"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(smoke_run, tmp_path_factory):
+    """The interrupted runs' config run through once, in this process (its compiled programs
+    shared with the smoke run): what both signals' resumed runs must end like."""
+    whole = str(tmp_path_factory.mktemp("uninterrupted") / "whole")
+    assert jaxlc(["train", "--config", SMOKE, *INTERRUPTED, "--out", whole]) == 0
+    return whole
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("signal_name", ["SIGKILL", "SIGINT"])
-def test_a_killed_or_interrupted_run_resumes_like_an_uninterrupted_one(smoke_run, tmp_path, signal_name):
+def test_a_killed_or_interrupted_run_resumes_like_an_uninterrupted_one(uninterrupted, tmp_path, capsys, signal_name):
     """A real kill -9 (or Ctrl-C) of `python -m jaxlc train` after its first checkpoints, then --resume."""
     import signal
     import subprocess
     import sys
     import time
 
-    overrides = ["--set", "train.env_steps=400", "--set", "train.checkpoint_every=1", "--set", "eval.baselines=[]"]
     killed = str(tmp_path / "killed")
     root = os.path.dirname(os.path.dirname(SMOKE))
-    # Both processes inherit the session's persistent compilation cache (conftest.py): they
-    # load the smoke run's compiled programs instead of compiling them again.
+    # The process inherits the session's persistent compilation cache (conftest.py): it loads
+    # the programs compiled here for the uninterrupted run instead of compiling them again.
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    cmd = [sys.executable, "-m", "jaxlc", "train", "--config", SMOKE, *overrides]
+    cmd = [sys.executable, "-m", "jaxlc", "train", "--config", SMOKE, *INTERRUPTED]
     proc = subprocess.Popen(
         [*cmd, "--out", killed], cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
     )
@@ -438,19 +438,13 @@ def test_a_killed_or_interrupted_run_resumes_like_an_uninterrupted_one(smoke_run
     if signal_name == "SIGINT":  # one line saying how to continue, no traceback
         assert proc.returncode == 130 and "Traceback" not in err, seen
         assert f"continue from the last checkpoint with: jaxlc train --resume {killed}" in err
-    resumed = subprocess.run(
-        [sys.executable, "-m", "jaxlc", "train", "--resume", killed],
-        cwd=root,
-        env=env,
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
-    assert "resumed from checkpoint" in resumed.stdout
+    # Resumed in this process: the signal's effect on the files is what a resume must survive,
+    # and the programs compiled here for the uninterrupted run are reused.
+    capsys.readouterr()
+    assert jaxlc(["train", "--resume", killed]) == 0
+    assert "resumed from checkpoint" in capsys.readouterr().out
 
-    whole = str(tmp_path / "whole")  # the same config, uninterrupted (compiled programs shared in-process)
-    assert jaxlc([*cmd[3:], "--out", whole]) == 0
+    whole = uninterrupted
     assert read_csv(os.path.join(killed, "train_metrics.csv")) == read_csv(os.path.join(whole, "train_metrics.csv"))
     for x, y in zip(jax.tree.leaves(final_state(killed)[3]), jax.tree.leaves(final_state(whole)[3])):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

@@ -235,7 +235,7 @@ def rewrite_outputs(run_dir: str) -> dict:
         old = json.load(f)
     return write_study_outputs(
         run_dir,
-        load_config(paths[0]),
+        load_config(paths[0], saved=True),
         study["study"],
         study["values"],
         old["arms"],

@@ -70,7 +70,7 @@ def condition_config(run_dir: str, overrides: tuple[str, ...], as_trained: bool 
     """The run's config under a condition: one fixed road, the run's [scenario.randomize]
     left out (kept only ``as_trained``), then ``overrides``."""
     try:
-        cfg = load_config(os.path.join(run_dir, CONFIG_FILE))
+        cfg = load_config(os.path.join(run_dir, CONFIG_FILE), saved=True)
         return apply_overrides(cfg if as_trained else dataclasses.replace(cfg, randomize=()), list(overrides))
     except ConfigError as err:
         raise RunError(f"robustness condition {list(overrides)}: {err}") from None

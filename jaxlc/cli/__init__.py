@@ -11,7 +11,7 @@ first scenario of a generated, recorded or viewed episode, ``--episodes N`` epis
 
 from __future__ import annotations
 
-from jaxlc import compile_cache
+from jaxlc import __version__, compile_cache
 from jaxlc.cli import ablate, analyse, common, config, demos, evaluate, train, viz
 
 COMMANDS = (train, evaluate, ablate, analyse, demos, viz, config)
@@ -23,6 +23,7 @@ def build_parser() -> common.Parser:
         description="jaxlc: lane-change decisions with demonstration-aided D3QN, in JAX.",
         epilog="`jaxlc COMMAND --help` shows a command's flags and examples.",
     )
+    p.add_argument("--version", action="version", version=f"jaxlc {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
         command.add_parser(sub)

@@ -149,7 +149,7 @@ def saved_config(run_dir: str, flag: str):
     path = os.path.join(run_dir, CONFIG_FILE)
     if not os.path.exists(path):
         raise CliError(f"{flag} {run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
-    return load_config(path)
+    return load_config(path, saved=True)
 
 
 def print_config(cfg) -> int:

@@ -1,4 +1,4 @@
-"""The demonstration file format (one for human and expert demos), version 1.
+"""The demonstration file format (one for human and expert demos), version ``FORMAT_VERSION``.
 
 A demo file is an ``.npz`` archive holding E episodes, N = sum(lengths) transitions and
 F = N + E frames:
@@ -28,6 +28,8 @@ The observation of transition t of episode e is the frame stack ending at its fr
 oldest first, with the episode's first frame repeated before it started (exactly what
 the environment returns); the next observation ends at frame t + 1. ``observations``
 rebuilds them. Writes are atomic: a temporary file in the target folder, then a rename.
+A file of another format version is refused in one line; the metadata records every
+EnvConfig and EnvParams field, and a file must hold them all to load for a scenario.
 """
 
 from __future__ import annotations
@@ -42,10 +44,13 @@ import jax
 import numpy as np
 
 from jaxlc import __version__
+from jaxlc.errors import other_format
 from jaxlc.files import atomic_write
 from jaxlc.sim.params import EnvConfig, EnvParams
 
-FORMAT_VERSION = 1
+# The layout of a demo file: its arrays and metadata keys, and the EnvConfig and EnvParams
+# fields its metadata records. A field added, removed or meaning something else is a new version.
+FORMAT_VERSION = 2
 SOURCES = ("human", "expert", "mixed")  # "mixed": merged from both
 _ARRAYS = {
     "frames": (np.uint8, 3),
@@ -59,15 +64,7 @@ _ARRAYS = {
     "collision": (np.bool_, 1),
 }
 # EnvConfig fields that change what a demonstration means (not just how it is drawn).
-# Files recorded before lane and vehicle sizes were scenario parameters hold them here.
-MOVED_TO_SCENARIO = ("lane_width", "vehicle_length", "vehicle_width")
 _SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(EnvConfig) if not f.name.startswith("render_"))
-
-
-def recorded_config(metadata: dict) -> dict:
-    """A file's env_config, with the EnvConfig fields newer than the file at their defaults
-    (a new field defaults to the behaviour from before it existed)."""
-    return dataclasses.asdict(EnvConfig()) | metadata["env_config"]
 
 
 class DemoFormatError(ValueError):
@@ -222,9 +219,11 @@ def load(path: str | os.PathLike, config: EnvConfig | None = None, params: EnvPa
         metadata = json.loads(str(contents.pop("metadata")))
     except json.JSONDecodeError as e:
         raise DemoFormatError(f"{path}: 'metadata' is not valid JSON: {e}") from e
-    version = metadata.get("format_version")
+    version = metadata.get("format_version") if isinstance(metadata, dict) else None
     if version != FORMAT_VERSION:
-        raise DemoFormatError(f"{path}: unknown format_version {version!r}; this jaxlc reads version {FORMAT_VERSION}")
+        fix = "regenerate it (jaxlc demos generate, or record it again), or use the jaxlc that wrote it"
+        writer = metadata.get("jaxlc_version") if isinstance(metadata, dict) else None
+        raise DemoFormatError(other_format(path, "demo file", version, FORMAT_VERSION, __version__, fix, writer))
     for name, (dtype, ndim) in _ARRAYS.items():
         if name not in contents:
             raise DemoFormatError(f"{path}: missing array {name!r}")
@@ -284,7 +283,7 @@ def validate(demos: DemoSet, where: str = "demos") -> None:
 
 def check_scenario(demos: DemoSet, config: EnvConfig, params: EnvParams | None = None, where: str = "demos") -> None:
     """The demos were recorded for this scenario: same static config, same parameters."""
-    recorded = recorded_config(demos.metadata)
+    recorded = demos.metadata["env_config"]
     current = dataclasses.asdict(config)
     for name in _SCENARIO_FIELDS:
         if recorded.get(name) != current[name]:
@@ -293,19 +292,14 @@ def check_scenario(demos: DemoSet, config: EnvConfig, params: EnvParams | None =
                 f"config has {current[name]!r}"
             )
     if params is not None and "env_params" in demos.metadata:
-        mine = _params_dict(params)
-        # A field the file does not record did not exist yet: it was recorded with that
-        # field's default (new fields default to the behaviour from before they existed),
-        # or, for the geometry that was static once, with its env_config value.
-        legacy = {f".{name}": recorded[name] for name in MOVED_TO_SCENARIO if name in recorded}
-        recorded_params = {**_params_dict(EnvParams.default()), **legacy, **demos.metadata["env_params"]}
-        for name, value in recorded_params.items():
-            same = np.allclose(
-                np.asarray(value, float), np.asarray(mine.get(name, value), float), rtol=1e-6, equal_nan=True
-            )
-            if name in mine and not same:
+        recorded_params = demos.metadata["env_params"]
+        for name, value in _params_dict(params).items():
+            if name not in recorded_params:
+                raise DemoFormatError(f"{where}: its metadata does not record env_params{name}")
+            recorded_value = recorded_params[name]
+            if not np.allclose(np.asarray(recorded_value, float), np.asarray(value, float), rtol=1e-6, equal_nan=True):
                 raise DemoFormatError(
-                    f"{where}: recorded with env_params{name} = {value}, but the training config has {mine[name]}"
+                    f"{where}: recorded with env_params{name} = {recorded_value}, but the training config has {value}"
                 )
 
 
@@ -314,9 +308,9 @@ def merge(sets: list[DemoSet]) -> DemoSet:
     if not sets:
         raise ValueError("merge needs at least one demo set")
     first = sets[0]
-    mine = recorded_config(first.metadata)
+    mine = first.metadata["env_config"]
     for i, other in enumerate(sets[1:], start=1):
-        theirs = recorded_config(other.metadata)
+        theirs = other.metadata["env_config"]
         if theirs != mine:
             diff = [k for k in mine if mine[k] != theirs.get(k)]
             raise DemoFormatError(f"demo set {i} was recorded for another scenario (env_config differs in {diff})")

@@ -5,17 +5,15 @@ states, keys and counters, plus a small JSON of host-side counters, so a resumed
 continues exactly where the saved one stood. orbax lists only finished checkpoints;
 ``restore_latest`` additionally reports and skips one that cannot be read (and, resuming,
 moves it aside to ``<step>.damaged``, so that step can be saved again), and refuses when
-none can (rather than letting a resumed run start over on top of them). A checkpoint
-written before a state field existed (``ADDED_FIELDS``: a replay-buffer field, or a
-vehicle field) is restored with that field left out, which is then filled in: the
-buffer's from the fresh state passed as ``like``, the vehicles' derived from what the
-checkpoint holds.
+none can (rather than letting a resumed run start over on top of them). The JSON meta
+carries ``format_version``: a checkpoint of another format (the state's fields or the meta's
+keys laid out otherwise) is refused in one line before its state is read, and nothing is
+moved aside.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import logging
 import os
 import signal
@@ -27,28 +25,18 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
+from jaxlc import __version__
+from jaxlc.errors import other_format
 from jaxlc.files import DiskFullError, is_disk_full
-from jaxlc.replay import ReplayState
-from jaxlc.sim.state import VehicleState
 
-# MemberState fields newer than some checkpoints: {dotted part: (fields, fill)}, where
-# fill(the part as restored, a dict of the fields it holds; the restored state; like) gives
-# the whole part. The buffer's teacher_action comes from ``like`` (-1, no teacher labels);
-# the vehicles' ``long`` from their lengths, as the code before the field told a long
-# vehicle (longer than its episode's cars).
-ADDED_FIELDS = {
-    "buffer": (("teacher_action",), lambda old, state, like: like.buffer.replace(**old)),
-    "env_state.vehicles": (
-        ("long",),
-        lambda old, state, like: VehicleState(
-            **old, long=old["length"] > state.env_state.scenario.vehicle_length[..., None]
-        ),
-    ),
-}
+# The layout of a checkpoint: the state's fields (the sweep's MemberState and all it holds)
+# and the meta's keys. A field added, removed or meaning something else is a new version.
+FORMAT_VERSION = 1
 
 
 class CheckpointError(RuntimeError):
-    """Checkpoints exist but none of them reads back into the state asked for."""
+    """Checkpoints exist but none of them reads back into the state asked for, or one is of
+    another format."""
 
 
 class _DropDiskFullReports(logging.Filter):
@@ -76,7 +64,9 @@ class Checkpoints:
         self.manager = ocp.CheckpointManager(self.directory, options=options)
 
     def save(self, step: int, state: Any, meta: dict) -> None:
-        """Checkpoint ``step``; a full disk is a DiskFullError (the older checkpoints stay intact)."""
+        """Checkpoint ``step`` (``meta`` gains the format and jaxlc versions); a full disk is a
+        DiskFullError (the older checkpoints stay intact)."""
+        meta = meta | {"format_version": FORMAT_VERSION, "jaxlc_version": __version__}
         args = ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta))
         try:
             with ctrl_c_held():
@@ -93,37 +83,40 @@ class Checkpoints:
         self.manager.reload()
         return sorted(self.manager.all_steps())
 
-    def _restore(self, step: int, like: Any) -> tuple[Any, dict]:
+    def meta(self, step: int) -> dict:
+        """Checkpoint ``step``'s JSON meta, its state left unread."""
+        return dict(self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"])
+
+    def check_format(self, step: int, meta: dict) -> None:
+        """A CheckpointError when ``meta`` (checkpoint ``step``'s) is of another format."""
+        if meta.get("format_version") != FORMAT_VERSION:
+            where = os.path.join(self.directory, str(step))
+            fix = "train a new run, or use the jaxlc that wrote it"
+            version, writer = meta.get("format_version"), meta.get("jaxlc_version")
+            raise CheckpointError(other_format(where, "checkpoint", version, FORMAT_VERSION, __version__, fix, writer))
+
+    def restore(self, step: int, like: Any) -> tuple[Any, dict]:
+        """Checkpoint ``step`` read into the structure of ``like``, and its meta; a
+        CheckpointError if it is of another format."""
+        self.check_format(step, self.meta(step))
+        return self._read(step, like)
+
+    def _read(self, step: int, like: Any) -> tuple[Any, dict]:
         args = ocp.args.Composite(state=ocp.args.StandardRestore(_abstract(like)), meta=ocp.args.JsonRestore())
         out = self.manager.restore(step, args=args)
         return out["state"], dict(out["meta"])
 
-    def restore(self, step: int, like: Any) -> tuple[Any, dict]:
-        try:
-            return self._restore(step, like)
-        except Exception as err:
-            for parts in _older_layouts(like):  # the checkpoint may predate some of ADDED_FIELDS
-                try:
-                    state, meta = self._restore(step, _without(like, parts))
-                except Exception:  # noqa: BLE001, S112 (orbax raises many kinds; the first is reported)
-                    continue
-                fields = [f"{part}.{name}" for part in parts for name in ADDED_FIELDS[part][0]]
-                print(
-                    f"note: checkpoint {step} in {self.directory} predates the state fields {', '.join(fields)}; "
-                    "filled in",
-                    file=sys.stderr,
-                )
-                return _filled(state, like, parts), meta
-            raise err from None
-
     def restore_latest(self, like: Any, set_aside: bool = False) -> tuple[int, Any, dict] | None:
         """The newest checkpoint that reads back; None if there is none. With ``set_aside``,
         newer ones that cannot be read are renamed ``<step>.damaged`` (kept, not deleted).
-        A CheckpointError when there are checkpoints but none reads back."""
+        A CheckpointError when there are checkpoints but none reads back, and when one of
+        another format is found (then nothing is moved)."""
         steps, failed = self.steps(), []
         for step in reversed(steps):
             try:
-                state, meta = self.restore(step, like)
+                meta = self.meta(step)
+                if meta.get("format_version") == FORMAT_VERSION:
+                    state, meta = self._read(step, like)
             except Exception as err:  # noqa: BLE001 - a damaged checkpoint (of many kinds): say so, try the one before
                 print(
                     f"warning: checkpoint {step} in {self.directory} cannot be read ({type(err).__name__}: "
@@ -132,6 +125,7 @@ class Checkpoints:
                 )
                 failed.append((step, err))
                 continue
+            self.check_format(step, meta)  # another format is refused, not skipped as damaged
             if set_aside:
                 for bad, _ in failed:
                     self._set_aside(bad)
@@ -159,28 +153,6 @@ class Checkpoints:
         self.manager.close()
 
 
-def _older_layouts(like: Any) -> list[tuple[str, ...]]:
-    """Every non-empty set of ``ADDED_FIELDS`` parts that ``like`` (a MemberState) has."""
-    if not isinstance(getattr(like, "buffer", None), ReplayState):
-        return []
-    parts = tuple(ADDED_FIELDS)
-    return [tuple(p for i, p in enumerate(parts) if mask >> i & 1) for mask in range(1, 2 ** len(parts))]
-
-
-def _fields(node: Any, leave_out: tuple[str, ...]) -> dict:
-    return {
-        f.name: getattr(node, f.name)
-        for f in dataclasses.fields(node)
-        if f.metadata.get("pytree_node", True) and f.name not in leave_out
-    }
-
-
-def _get(tree: Any, part: str) -> Any:
-    for name in part.split("."):
-        tree = getattr(tree, name)
-    return tree
-
-
 @contextlib.contextmanager
 def ctrl_c_held():
     """A Ctrl-C (SIGINT) inside the block is held, then raised as KeyboardInterrupt once the
@@ -200,26 +172,6 @@ def ctrl_c_held():
         signal.signal(signal.SIGINT, signal.default_int_handler)
     if held:
         raise KeyboardInterrupt
-
-
-def _replaced(tree: Any, part: str, value: Any) -> Any:
-    """``tree`` with its dotted ``part`` replaced by ``value``."""
-    head, _, rest = part.partition(".")
-    return tree.replace(**{head: _replaced(getattr(tree, head), rest, value) if rest else value})
-
-
-def _without(like: Any, parts: tuple[str, ...]) -> Any:
-    """``like`` with each of ``parts`` as a dict of its fields less the added ones."""
-    for part in parts:
-        like = _replaced(like, part, _fields(_get(like, part), ADDED_FIELDS[part][0]))
-    return like
-
-
-def _filled(state: Any, like: Any, parts: tuple[str, ...]) -> Any:
-    """A state restored with ``_without(like, parts)``, its added fields filled in."""
-    for part in parts:
-        state = _replaced(state, part, ADDED_FIELDS[part][1](_get(state, part), state, like))
-    return state
 
 
 def save_params(directory: str | os.PathLike, params: Any) -> None:

@@ -190,11 +190,11 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
         raise RunError(f"--resume {run_dir}: {err}") from None
     if restored is not None:
         chunk_done, state, meta = restored
-        check_unchanged(cfg, meta.get("config"), run_dir)
+        check_unchanged(cfg, meta["config"], run_dir)
         env_steps = int(meta["env_steps"])
         rows = [r for r in read_csv(csv_path) if r["env_steps"] <= env_steps] if os.path.exists(csv_path) else []
         learning.resume(env_steps)
-        elapsed = float(meta.get("seconds", 0.0))
+        elapsed = float(meta["seconds"])
         hosts.say(
             f"resumed from checkpoint {chunk_done} ({env_steps} env steps per member, {len(rows)} episodes logged)"
         )

@@ -7,8 +7,9 @@
 and BC seed: a flax msgpack of the network's parameters, the network config
 (``D3QNConfig`` fields), the method and seed, the run's config (``to_dict``: what
 ``Config.make_env()`` needs to build the observations the network reads, and the run's
-``eval.change_margin``) and the jaxlc version. A checkpoint holds replay buffers and
-optimiser state too; a policy file holds only the network.
+``eval.change_margin``), the jaxlc version and ``format_version``: a file of another format is
+refused in one line. A checkpoint holds replay buffers and optimiser state too; a policy file
+holds only the network.
 """
 
 from __future__ import annotations
@@ -25,12 +26,15 @@ from flax import serialization
 from jaxlc import __version__
 from jaxlc.agent import d3qn
 from jaxlc.config import ConfigError, from_dict, to_dict
+from jaxlc.errors import other_format
 from jaxlc.evaluation import heldout as ev
 from jaxlc.evaluation.decisions import cautious_argmax
 from jaxlc.files import atomic_write
 
 FORMAT = "jaxlc-policy"
-FORMAT_VERSION = 1
+# The layout of a policy file: its keys, the network's parameters and the config it holds
+# (``to_dict``: a new jaxlc.config.FORMAT_VERSION is a new version here too).
+FORMAT_VERSION = 2
 POLICY_DIR = "policies"
 
 
@@ -139,11 +143,9 @@ def load_policy(path: str | os.PathLike) -> LoadedPolicy:
         raise _fail(path, "not a jaxlc policy (expected a <run>/policies/*.msgpack file that jaxlc train writes)")
     version = payload.get("jaxlc_version", "?")
     if payload.get("format_version") != FORMAT_VERSION:
-        raise _fail(
-            path,
-            f"format version {payload.get('format_version')} (jaxlc {version}); this jaxlc reads "
-            f"version {FORMAT_VERSION}",
-        )
+        fix = "train its run again, or use the jaxlc that wrote it"
+        found, writer = payload.get("format_version"), payload.get("jaxlc_version")
+        raise PolicyFileError(other_format(path, "policy file", found, FORMAT_VERSION, __version__, fix, writer))
     try:
         agent_fields = {k: tuple(v) if isinstance(v, list) else v for k, v in payload["agent"].items()}
         agent = d3qn.D3QNConfig(**agent_fields).validate()

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 
-from jaxlc.config import ADDED_FIELDS, Config, dump_toml, load_config, to_dict, upgrade
+from jaxlc.config import Config, dump_toml, load_config, to_dict
 from jaxlc.errors import RunError
 from jaxlc.training import hosts
 
@@ -23,7 +23,7 @@ def open_run_dir(cfg: Config | None, run_dir: str, resume: bool) -> Config:
     if resume:
         if not os.path.exists(path):
             raise RunError(f"--resume {run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
-        saved = load_config(path)
+        saved = load_config(path, saved=True)
         if cfg is None or cfg == saved:
             return saved
         changed = config_changes(cfg, to_dict(saved))
@@ -61,21 +61,19 @@ RESUMABLE_CHANGES = ("train.checkpoint_every", "train.keep_checkpoints", "eval."
 
 def config_changes(cfg: Config, saved: dict) -> list[str]:
     """The ``section.key`` names where ``cfg`` differs from ``saved`` (a ``to_dict``, as saved in JSON)."""
-    now, saved = to_dict(cfg), upgrade(saved)
+    now = to_dict(cfg)
     changed = [
         f"{name}.{key}"
         for name, table in now.items()
         for key, value in table.items()
-        if saved.get(name, {}).get(key, ADDED_FIELDS.get(f"{name}.{key}")) != value
+        if saved.get(name, {}).get(key) != value
     ]
     return changed + [f"{name}.{key}" for name, table in saved.items() for key in table if key not in now.get(name, {})]
 
 
-def check_unchanged(cfg: Config, saved: dict | None, run_dir: str) -> None:
+def check_unchanged(cfg: Config, saved: dict, run_dir: str) -> None:
     """Refuse to resume when the run's config differs from the one its checkpoint was
     written with (beyond ``RESUMABLE_CHANGES``): the result would be neither run."""
-    if saved is None:  # a checkpoint from before the config was saved with it
-        return
     refused = [k for k in config_changes(cfg, saved) if not k.startswith(RESUMABLE_CHANGES)]
     if refused:
         raise RunError(
@@ -97,7 +95,7 @@ def open_run_dir_everywhere(cfg: Config | None, run_dir: str, resume: bool) -> C
             error = err
     if not hosts.agree(error is None):
         raise error or RunError(f"process 0 could not open the run directory {run_dir} (see its output)")
-    return cfg if hosts.is_primary() else load_config(os.path.join(run_dir, CONFIG_FILE))
+    return cfg if hosts.is_primary() else load_config(os.path.join(run_dir, CONFIG_FILE), saved=True)
 
 
 def check_out_dir(out_dir: str | None) -> None:

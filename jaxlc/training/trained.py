@@ -73,7 +73,7 @@ def load_trained(run_dir: str) -> TrainedRun:
     path = os.path.join(run_dir, CONFIG_FILE)
     if not os.path.exists(path):
         raise RunError(f"{run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
-    cfg = load_config(path)
+    cfg = load_config(path, saved=True)
     demos_path = os.path.join(run_dir, "demos.npz")
     demos = (
         demo_format.load(demos_path, cfg.make_env().config, cfg.env_params()) if os.path.exists(demos_path) else None
