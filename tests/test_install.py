@@ -20,12 +20,14 @@ def test_a_non_editable_install_runs_from_another_directory(tmp_path):
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(os.path.join(ROOT, name), source / name)
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    # Without pip: a venv's own pip and setuptools would come first on its path, and the
+    # bundled setuptools may be too old to build the wheel.
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     python, jaxlc = str(venv / "bin" / "python"), str(venv / "bin" / "jaxlc")
-    # The dependencies come from the environment running the tests, a virtual one or the
-    # system's: its site-packages, appended to the new venv's path (after the venv's own, so
-    # the installed jaxlc is the one imported). --system-site-packages would reach the base
-    # interpreter's instead, which inside a venv lacks them.
+    # The dependencies, pip and setuptools come from the environment running the tests, a
+    # virtual one or the system's: its site-packages, appended to the new venv's path (after the
+    # venv's own, so the installed jaxlc is the one imported). --system-site-packages would
+    # reach the base interpreter's instead, which inside a venv lacks them.
     ask = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
     own = subprocess.run([python, "-c", ask], check=True, capture_output=True, text=True).stdout.strip()
     running = [*site.getsitepackages(), sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]]
@@ -33,7 +35,8 @@ def test_a_non_editable_install_runs_from_another_directory(tmp_path):
         f.write("\n".join(dict.fromkeys(running)) + "\n")
     # Built with the running environment's setuptools (the dev extra's): no package index needed.
     install = [python, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", str(source)]
-    subprocess.run(install, check=True, capture_output=True)
+    built = subprocess.run(install, capture_output=True, text=True, check=False)
+    assert built.returncode == 0, built.stderr[-3000:]
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
