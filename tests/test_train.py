@@ -485,7 +485,7 @@ def test_a_damaged_checkpoint_is_reported_and_skipped(smoke_run, tmp_path, capsy
 
 @pytest.mark.parametrize(
     "edit",
-    [(("hidden = [16]", "hidden = [32]"), "config.toml edited"), (("gamma = 0.9", "gamma = 0.5"), "hyper.gamma")],
+    [(("hidden = [16]", "hidden = [32]"), "agent.hidden"), (("gamma = 0.9", "gamma = 0.5"), "hyper.gamma")],
 )
 def test_resume_refuses_a_changed_config_and_changes_nothing(smoke_run, tmp_path, capsys, edit):
     run_dir = tmp_path / "copy"
@@ -667,3 +667,11 @@ def test_a_damaged_policy_file_is_one_line_naming_it(smoke_run, tmp_path, capsys
             assert path in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert jaxlc(["viz", "--policy", "no-such-policy"]) == 2
     assert "expected one of" in capsys.readouterr().err
+
+
+def test_the_progress_bar_shows_no_nan_before_a_methods_first_episode():
+    from jaxlc.training.loop import _recent_outcomes
+
+    assert _recent_outcomes("d3qn_demo", []) == "d3qn_demo: no episode yet"
+    rows = [{"return": 1.0, "success": 1, "collision": 0}, {"return": -2.0, "success": 0, "collision": 1}]
+    assert _recent_outcomes("d3qn", rows) == "d3qn: R -0.50 succ 0.50 coll 0.50"

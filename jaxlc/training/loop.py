@@ -24,7 +24,7 @@ from jaxlc.agent import bc as bc_lib
 from jaxlc.config import Config, to_dict
 from jaxlc.errors import NonFiniteError, RunError
 from jaxlc.training import hosts
-from jaxlc.training.checkpoint import CheckpointError, Checkpoints
+from jaxlc.training.checkpoint import FORMAT_VERSION, CheckpointError, Checkpoints
 from jaxlc.training.learning_log import LearningLog
 from jaxlc.training.metrics import episode_rows, read_csv, write_csv
 from jaxlc.training.rundir import check_unchanged
@@ -172,6 +172,29 @@ def _pretrain(sweep, state):
     return state
 
 
+def _newest_config(ckpts: Checkpoints) -> dict | None:
+    """The config the newest checkpoint was written with, from its meta alone; None when there
+    is no checkpoint or its meta cannot be read or is of another format (``restore_latest``
+    then reports it)."""
+    steps = ckpts.steps()
+    if not steps:
+        return None
+    try:
+        meta = ckpts.meta(steps[-1])
+    except Exception:  # noqa: BLE001 - a damaged meta, of many kinds: restore_latest says so
+        return None
+    return meta.get("config") if meta.get("format_version") == FORMAT_VERSION else None
+
+
+def _recent_outcomes(method: str, rows: list[dict]) -> str:
+    """The progress bar's summary of a method's recent training episodes; "no episode yet"
+    until one has ended (rather than means of nothing)."""
+    if not rows:
+        return f"{method}: no episode yet"
+    mean = lambda key: np.mean([r[key] for r in rows])
+    return f"{method}: R {mean('return'):.2f} succ {mean('success'):.2f} coll {mean('collision'):.2f}"
+
+
 def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     """Train every D3QN member (of cfg's methods, or of the ablation ``variants``);
     returns (sweep, final state, rows, seconds)."""
@@ -185,6 +208,10 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     chunk_done, rows, elapsed = 0, [], 0.0
     learning = LearningLog(run_dir, sweep.members, write=hosts.is_primary())
     try:
+        if resume:  # a changed config is refused from the newest meta, before any state is read
+            newest = _newest_config(ckpts)
+            if newest is not None:
+                check_unchanged(cfg, newest, run_dir)
         restored = ckpts.restore_latest(state, set_aside=True) if resume else None
     except CheckpointError as err:
         raise RunError(f"--resume {run_dir}: {err}") from None
@@ -262,12 +289,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
                 steps_per_s = len(members) * t.num_envs * t.chunk_steps / dt
                 bar.set_postfix_str(
                     f"{steps_per_s:,.0f} env steps/s, {sum(episodes.values())} episodes, "
-                    + ", ".join(
-                        f"{m}: R {np.mean([r['return'] for r in recent if r['method'] == m] or [np.nan]):.2f} "
-                        f"succ {np.mean([r['success'] for r in recent if r['method'] == m] or [np.nan]):.2f} "
-                        f"coll {np.mean([r['collision'] for r in recent if r['method'] == m] or [np.nan]):.2f}"
-                        for m in arms(members)
-                    ),
+                    + ", ".join(_recent_outcomes(m, [r for r in recent if r["method"] == m]) for m in arms(members)),
                     refresh=False,
                 )
                 bar.update(1)
