@@ -19,6 +19,7 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -106,26 +107,38 @@ class Checkpoints:
         out = self.manager.restore(step, args=args)
         return out["state"], dict(out["meta"])
 
-    def restore_latest(self, like: Any, set_aside: bool = False) -> tuple[int, Any, dict] | None:
+    def restore_latest(
+        self, like: Any, set_aside: bool = False, check: Callable[[dict], None] | None = None
+    ) -> tuple[int, Any, dict] | None:
         """The newest checkpoint that reads back; None if there is none. With ``set_aside``,
         newer ones that cannot be read are renamed ``<step>.damaged`` (kept, not deleted).
-        A CheckpointError when there are checkpoints but none reads back, and when one of
-        another format is found (then nothing is moved)."""
+        ``check(meta)`` sees each checkpoint's meta before its state is read, and may refuse it
+        by raising. A CheckpointError when there are checkpoints but none reads back, and when
+        one of another format is found (then nothing is moved)."""
         steps, failed = self.steps(), []
+
+        def damaged(step: int, err: Exception) -> None:
+            print(
+                f"warning: checkpoint {step} in {self.directory} cannot be read ({type(err).__name__}: "
+                f"{str(err)[:200]}); trying an older one",
+                file=sys.stderr,
+            )
+            failed.append((step, err))
+
         for step in reversed(steps):
             try:
                 meta = self.meta(step)
-                if meta.get("format_version") == FORMAT_VERSION:
-                    state, meta = self._read(step, like)
             except Exception as err:  # noqa: BLE001 - a damaged checkpoint (of many kinds): say so, try the one before
-                print(
-                    f"warning: checkpoint {step} in {self.directory} cannot be read ({type(err).__name__}: "
-                    f"{str(err)[:200]}); trying an older one",
-                    file=sys.stderr,
-                )
-                failed.append((step, err))
+                damaged(step, err)
                 continue
             self.check_format(step, meta)  # another format is refused, not skipped as damaged
+            if check is not None:
+                check(meta)
+            try:
+                state, meta = self._read(step, like)
+            except Exception as err:  # noqa: BLE001 - as above
+                damaged(step, err)
+                continue
             if set_aside:
                 for bad, _ in failed:
                     self._set_aside(bad)

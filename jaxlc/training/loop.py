@@ -24,7 +24,7 @@ from jaxlc.agent import bc as bc_lib
 from jaxlc.config import Config, to_dict
 from jaxlc.errors import NonFiniteError, RunError
 from jaxlc.training import hosts
-from jaxlc.training.checkpoint import FORMAT_VERSION, CheckpointError, Checkpoints
+from jaxlc.training.checkpoint import CheckpointError, Checkpoints
 from jaxlc.training.learning_log import LearningLog
 from jaxlc.training.metrics import episode_rows, read_csv, write_csv
 from jaxlc.training.rundir import check_unchanged
@@ -172,20 +172,6 @@ def _pretrain(sweep, state):
     return state
 
 
-def _newest_config(ckpts: Checkpoints) -> dict | None:
-    """The config the newest checkpoint was written with, from its meta alone; None when there
-    is no checkpoint or its meta cannot be read or is of another format (``restore_latest``
-    then reports it)."""
-    steps = ckpts.steps()
-    if not steps:
-        return None
-    try:
-        meta = ckpts.meta(steps[-1])
-    except Exception:  # noqa: BLE001 - a damaged meta, of many kinds: restore_latest says so
-        return None
-    return meta.get("config") if meta.get("format_version") == FORMAT_VERSION else None
-
-
 def _recent_outcomes(method: str, rows: list[dict]) -> str:
     """The progress bar's summary of a method's recent training episodes; "no episode yet"
     until one has ended (rather than means of nothing)."""
@@ -208,16 +194,13 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
     chunk_done, rows, elapsed = 0, [], 0.0
     learning = LearningLog(run_dir, sweep.members, write=hosts.is_primary())
     try:
-        if resume:  # a changed config is refused from the newest meta, before any state is read
-            newest = _newest_config(ckpts)
-            if newest is not None:
-                check_unchanged(cfg, newest, run_dir)
-        restored = ckpts.restore_latest(state, set_aside=True) if resume else None
+        # A changed config is refused from a checkpoint's meta, before its state is read.
+        unchanged = lambda meta: check_unchanged(cfg, meta["config"], run_dir)
+        restored = ckpts.restore_latest(state, set_aside=True, check=unchanged) if resume else None
     except CheckpointError as err:
         raise RunError(f"--resume {run_dir}: {err}") from None
     if restored is not None:
         chunk_done, state, meta = restored
-        check_unchanged(cfg, meta["config"], run_dir)
         env_steps = int(meta["env_steps"])
         rows = [r for r in read_csv(csv_path) if r["env_steps"] <= env_steps] if os.path.exists(csv_path) else []
         learning.resume(env_steps)
