@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.config, args.episodes, args.repeats = "smoke", 8, 1
     if args.run:
-        from jaxlc.training.trained import load_trained
+        from jaxlc.harness.trained import load_trained
 
         trained = load_trained(args.run)
         cfg = trained.cfg

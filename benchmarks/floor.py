@@ -77,7 +77,7 @@ def measured_updates_per_s(cfg, chunks: int) -> float:
     """Member-updates/s of the config's training program over ``chunks`` compiled chunks
     (its environments stepping and its buffer filling included), after one to compile."""
     from benchmarks.suite import _fake_demos, _time_chunks
-    from jaxlc.training.sweep import build_sweep
+    from jaxlc.harness.sweep import build_sweep
 
     sweep = build_sweep(cfg, _fake_demos(cfg))
     _, times, _ = _time_chunks(sweep, sweep.init(), chunks)

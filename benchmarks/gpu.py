@@ -21,7 +21,7 @@ paper     the paper's Algorithm 1 (one environment, one update of batch 64 per e
 Why: the CPU figures (benchmarks/README.md) say training time is the network's, and that
 one member leaves a GPU mostly idle; this script measures both claims where they matter.
 The replay buffers are timed from empty (their shapes, not their contents, set the cost).
-A size that would not fit the device (``jaxlc.training.memory.check_fits``), or that XLA
+A size that would not fit the device (``jaxlc.harness.memory.check_fits``), or that XLA
 refuses with RESOURCE_EXHAUSTED, is recorded as "out of memory"; sizes the ``--budget-s``
 cannot afford (predicted from the size before) are recorded as skipped. Results:
 ``benchmarks/results/gpu_<backend>.json`` (``_quick`` added with --quick) and a markdown
@@ -44,8 +44,8 @@ from benchmarks.suite import _fake_demos, _time_chunks
 from jaxlc import LaneChangeEnv
 from jaxlc.config import load_config
 from jaxlc.files import write_text
-from jaxlc.training.memory import GiB, check_fits, device_memory_bytes, tree_bytes
-from jaxlc.training.sweep import build_sweep
+from jaxlc.harness.memory import GiB, check_fits, device_memory_bytes, tree_bytes
+from jaxlc.harness.sweep import build_sweep
 
 ENV_COUNTS = (4096, 16384, 65536)
 MEMBER_COUNTS = (1, 2, 4, 8, 16, 32)

@@ -47,9 +47,9 @@ from benchmarks.suite import _fake_demos
 from jaxlc import replay
 from jaxlc.agent import d3qn
 from jaxlc.config import load_config
+from jaxlc.core import train_d3qn as prog
 from jaxlc.files import write_text
-from jaxlc.training import program as prog
-from jaxlc.training.sweep import build_sweep, run_members
+from jaxlc.harness.sweep import build_sweep, run_members
 
 MEASURED = ("step", "collect", "act", "env", "learn", "sample", "update", "sample+update", "priorities")
 

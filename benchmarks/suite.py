@@ -43,8 +43,8 @@ from jaxlc.agent.networks import resolve_conv_impl
 from jaxlc.config import Config, load_config
 from jaxlc.evaluation import heldout as ev
 from jaxlc.files import write_text
-from jaxlc.training.memory import tree_bytes
-from jaxlc.training.sweep import build_sweep, init_members, run_members
+from jaxlc.harness.memory import tree_bytes
+from jaxlc.harness.sweep import build_sweep, init_members, run_members
 
 SECTIONS = ("env", "peer", "replay", "update", "train", "scaling", "ttr", "memory")
 CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs")

@@ -11,9 +11,9 @@ __version__ = "0.1.0"
 
 def __getattr__(name: str):
     """``jaxlc.load_policy``: read an exported policy (``<run>/policies/<method>_seed<seed>.msgpack``,
-    jaxlc.training.policy_file), imported on first use so that ``import jaxlc`` stays light."""
+    jaxlc.harness.policy_file), imported on first use so that ``import jaxlc`` stays light."""
     if name == "load_policy":
-        from jaxlc.training.policy_file import load_policy
+        from jaxlc.harness.policy_file import load_policy
 
         return load_policy
     raise AttributeError(f"module 'jaxlc' has no attribute {name!r}")

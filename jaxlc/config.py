@@ -145,7 +145,7 @@ class AgentSection:
     dueling: bool = True  # value and advantage streams
     conv_impl: str = "auto"  # "xla", "im2col" or "auto" (the faster on this backend)
     loss: str = "squared"  # TD loss: "squared" or "huber"
-    twin: bool = False  # two Q-networks, the target the minimum of both (clipped double Q)
+    twin: bool = False  # two Q-networks (the paper's Eq. 3), each one's target evaluated by the other's target copy
     target_update: str = "period"  # "period" (a copy every target_period updates) or "polyak"
     target_period: int = 500  # updates between target-network copies
     max_grad_norm: float = 10.0  # the gradient's global norm is clipped to this

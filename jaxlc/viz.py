@@ -17,6 +17,7 @@ from jaxlc import actions
 from jaxlc.env import LaneChangeEnv
 from jaxlc.evaluation.policies import Policy, make_policy
 from jaxlc.files import atomic_write
+from jaxlc.render import RGB_PALETTE
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EGO, EnvState
 
@@ -100,7 +101,8 @@ def compose_frame(scene: np.ndarray, obs: np.ndarray, hud: dict, bev_scale: int 
     bev = np.repeat(np.repeat(obs[..., -1], bev_scale, axis=0), bev_scale, axis=1)
     bev_rgb = np.stack([bev] * 3, axis=-1)
     width = max(scene.shape[1], bev_rgb.shape[1] + 260)
-    height = scene.shape[0] + bev_rgb.shape[0] + 8
+    hud_height = 18 * 7 + 6 + 16 * len(COLOUR_KEY) + 8  # the HUD's lines, then the colour key
+    height = scene.shape[0] + max(bev_rgb.shape[0], hud_height) + 8
     canvas = Image.new("RGB", (width, height), (24, 24, 28))
     canvas.paste(Image.fromarray(scene), (0, 0))
     canvas.paste(Image.fromarray(bev_rgb), (0, scene.shape[0] + 8))
@@ -119,7 +121,22 @@ def compose_frame(scene: np.ndarray, obs: np.ndarray, hud: dict, bev_scale: int 
     x0, y0 = bev_rgb.shape[1] + 12, scene.shape[0] + 14
     for i, line in enumerate(lines):
         draw.text((x0, y0 + 18 * i), line, fill=(235, 235, 235))
+    y = y0 + 18 * len(lines) + 6
+    for name, label in COLOUR_KEY:  # the scene's colours, from the render's own palette
+        draw.rectangle((x0, y + 2, x0 + 12, y + 12), fill=RGB_PALETTE[name])
+        draw.text((x0 + 18, y), label, fill=(235, 235, 235))
+        y += 16
     return canvas
+
+
+# The colour key under the HUD: (render.RGB_PALETTE name, what it marks).
+COLOUR_KEY = (
+    ("ego", "ego"),
+    ("ego_collided", "ego, collided"),
+    ("vehicle", "traffic"),
+    ("changing", "traffic changing lane"),
+    ("shoulder", "shoulder lane (the goal lane)"),
+)
 
 
 def write_gif(frames: EpisodeFrames, path: str, fps: float = 2.0) -> None:

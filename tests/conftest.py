@@ -160,3 +160,9 @@ def prefer_lane_right(net_params, by: float):
         return leaf
 
     return jax.tree_util.tree_map_with_path(shift, net_params)
+
+
+def messages(stderr: str) -> list[str]:
+    """stderr's lines without the progress bars' (tqdm redraws a bar's line after a carriage
+    return): what a command said, e.g. its one-line error."""
+    return [line for line in stderr.split("\n") if "\r" not in line and line.strip()]

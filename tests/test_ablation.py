@@ -12,7 +12,7 @@ import pytest
 from conftest import ego_start_lateral, prefer_lane_right
 from PIL import Image
 
-from jaxlc.analysis.ablation import learning_summary, parse_arms, parse_values, study_config
+from jaxlc.analysis.ablation import learning_summary, parse_arms, parse_values, study_arms, study_config
 from jaxlc.analysis.caution import caution_curve
 from jaxlc.analysis.robustness import ROAD_GRID, evaluate_robustness
 from jaxlc.cli import main as jaxlc
@@ -21,11 +21,10 @@ from jaxlc.demos import format as demo_format
 from jaxlc.errors import RunError
 from jaxlc.evaluation import heldout as ev
 from jaxlc.evaluation.decisions import cautious_argmax, ensemble_argmax
-from jaxlc.training.metrics import read_csv
-from jaxlc.training.results import reevaluate
-from jaxlc.training.studies import study_arms
-from jaxlc.training.sweep import Variant, build_sweep
-from jaxlc.training.trained import load_trained
+from jaxlc.harness.metrics import read_csv
+from jaxlc.harness.results import reevaluate
+from jaxlc.harness.sweep import Variant, build_sweep
+from jaxlc.harness.trained import load_trained
 
 SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
 
@@ -158,7 +157,7 @@ def test_study_outputs(study_run):
 
 
 @pytest.mark.slow
-def test_a_hyper_study_records_its_arms(tmp_path):
+def test_a_hyper_study_records_its_arms(tmp_path, capsys):
     """The hyper study through the command line (the study fixture's shapes: 2 arms x 2
     seeds): arms named by their overrides, kept in study.json for --report and load_trained."""
     run_dir = str(tmp_path / "hyper")
@@ -166,13 +165,22 @@ def test_a_hyper_study_records_its_arms(tmp_path):
     assert jaxlc(["ablate", "hyper", *arms, "--config", SMOKE, "--out", run_dir]) == 0
     labels = ["config", "hyper.gamma=0.9 hyper.lr_decay_fraction=0.5"]
     study = json.loads(Path(run_dir, "study.json").read_text())
-    assert study == {"study": "hyper", "values": [[], ["hyper.gamma=0.9", "hyper.lr_decay_fraction=0.5"]]}
+    assert study["study"] == "hyper" and study["values"] == [[], ["hyper.gamma=0.9", "hyper.lr_decay_fraction=0.5"]]
+    assert [a["name"] for a in study["arms"]] == labels and study["arms"][1]["overrides"] == study["values"][1]
     assert list(json.loads(Path(run_dir, "ablation.json").read_text())["arms"]) == labels
     os.remove(os.path.join(run_dir, "report.md"))
     assert jaxlc(["ablate", "--report", run_dir]) == 0
     assert f"# Ablation `hyper`: {', '.join(labels)}" in Path(run_dir, "report.md").read_text()
     run = load_trained(run_dir)
     assert [m for m, _ in run.members] == [labels[0]] * 2 + [labels[1]] * 2
+    # A study.json of another format is refused in one line, naming the file, and left alone.
+    Path(run_dir, "study.json").write_text(json.dumps({**study, "format": 0}))
+    before = {p.name: p.read_bytes() for p in Path(run_dir).iterdir() if p.is_file()}
+    capsys.readouterr()
+    assert jaxlc(["ablate", "--report", run_dir]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "study.json: study file format 0" in err and "reads format 1" in err, err
+    assert {p.name: p.read_bytes() for p in Path(run_dir).iterdir() if p.is_file()} == before
 
 
 @pytest.mark.slow
@@ -274,10 +282,10 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
     ]:
         with pytest.raises(RunError, match=match):
             caution_curve(study_run, margins, methods=methods, out_dir=out)
-    for seeds in ([], [5, 5]):  # --eval-seed
+    for seeds in ([], [5, 5]):  # --eval-seeds
         with pytest.raises(RunError, match="distinct scenario seeds"):
             caution_curve(study_run, (0.1,), eval_seeds=seeds, out_dir=out)
-    assert jaxlc(["analyse", "caution", study_run, "--margins", "0,-2", "--eval-seed", "1,2", "--out", out]) == 2
+    assert jaxlc(["analyse", "caution", study_run, "--margins", "0,-2", "--eval-seeds", "1,2", "--out", out]) == 2
 
 
 @pytest.mark.slow

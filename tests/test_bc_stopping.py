@@ -1,4 +1,4 @@
-"""Behaviour cloning's held-out early stopping (jaxlc.training.loop.train_bc_seeds)."""
+"""Behaviour cloning's held-out early stopping (jaxlc.harness.bc_fit.train_bc_seeds)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from jaxlc.agent import bc
 from jaxlc.config import load_config
 from jaxlc.demos.generate import generate_demos
 from jaxlc.errors import RunError
-from jaxlc.training.loop import held_out_episodes, train_bc_seeds
-from jaxlc.training.trained import bc_agent
+from jaxlc.harness.bc_fit import held_out_episodes, train_bc_seeds
+from jaxlc.harness.trained import bc_agent
 
 
 @pytest.fixture(scope="module")

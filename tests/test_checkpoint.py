@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlc.training.checkpoint import FORMAT_VERSION, CheckpointError, Checkpoints, ctrl_c_held
+from jaxlc.harness.checkpoint import FORMAT_VERSION, CheckpointError, Checkpoints, ctrl_c_held
 
 
 @pytest.fixture

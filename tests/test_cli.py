@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from jaxlc.cli import build_parser, main
+from jaxlc.cli.common import SPLIT_NAMES, ensemble_rules
 from jaxlc.config import builtin_configs, load_config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -82,7 +83,39 @@ def test_a_flag_means_the_same_on_every_command():
             assert "--set" in flags, path  # a config read is always overridable
         if "--set" in flags:
             assert flags["--set"].metavar == "SECTION.KEY=VALUE" and flags["--set"].default == [], path
-    assert {"--seeds", "--eval-seed", "--scenario-seed", "--out", "--config", "--set", "--episodes"} <= seen
+        if "--eval-seed" in flags:  # one scenario seed; a list is --eval-seeds
+            assert flags["--eval-seed"].type is int and flags["--eval-seed"].metavar == "S", path
+        if "--eval-seeds" in flags:
+            assert flags["--eval-seeds"].type("5, 6") == [5, 6] and flags["--eval-seeds"].metavar == "S1,S2,...", path
+        if "--split" in flags:  # a command that chooses a setting defaults to tuning, one that reports to the run's
+            split = flags["--split"]
+            assert split.choices == SPLIT_NAMES and split.default is None, path
+            assert "default: tuning" in split.help or "default: the run's" in split.help, path
+        if "--ensemble" in flags:  # the run's eval.ensembles by default, "none" for none
+            ensemble = flags["--ensemble"]
+            assert ensemble.default is None and ensemble.metavar == "RULES|none", path
+            assert "default: the run's eval.ensembles" in ensemble.help, path
+        if "--policy" in flags:
+            assert flags["--policy"].metavar in ("P|PATH", "PATH"), path
+    assert {"--seeds", "--eval-seed", "--eval-seeds", "--scenario-seed", "--out", "--config"} <= seen
+    assert {"--set", "--episodes", "--split", "--ensemble"} <= seen
+    assert (
+        ensemble_rules(None) is None
+        and ensemble_rules("none") == []
+        and ensemble_rules("mean, unanimous")
+        == [
+            "mean",
+            "unanimous",
+        ]
+    )
+
+
+def test_every_analysis_is_listed_in_the_help():
+    parser = dict(commands())[("analyse",)]
+    choices = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    assert set(choices) == {"caution", "collisions", "robustness", "tradeoff", "fisher"}
+    for name in choices:
+        assert name in parser.description, name
 
 
 def test_print_config_prints_toml_that_loads_back(tmp_path, capsys):

@@ -158,7 +158,7 @@ def test_randomize_ranges_reach_the_params_and_survive_a_round_trip(tmp_path):
 @pytest.mark.parametrize("edit", [("format_version = 1\n", "format_version = 0\n"), ("format_version = 1\n", "")])
 def test_a_run_config_of_another_format_is_refused_in_one_line_and_nothing_changes(tmp_path, capsys, edit):
     from jaxlc.cli import main as jaxlc
-    from jaxlc.training.rundir import open_run_dir
+    from jaxlc.harness.rundir import open_run_dir
 
     run_dir = tmp_path / "run"
     open_run_dir(load_config("smoke"), str(run_dir), resume=False)

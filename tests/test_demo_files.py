@@ -204,7 +204,19 @@ def test_cli_generate_and_info(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "episodes 3" in text and "collisions 0" in text and "lane_right" in text
     assert "all 2 files merged" in text and "episodes 6" in text
-    assert jaxlc(["demos", "info", str(tmp_path / "missing.npz")]) == 2
+    # A file that is not a demo file is named, with what is wrong with it, in one line.
+    (tmp_path / "notes.txt").write_text("not an archive")
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    for name, words in [
+        ("missing.npz", "no such demo file"),
+        ("notes.txt", "not a demo file"),
+        ("array.npy", "not a demo file"),
+        (".", "a folder, not a demo file"),
+    ]:
+        capsys.readouterr()
+        assert jaxlc(["demos", "info", str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"{tmp_path / name}: {words}" in err and "pickle" not in err, err
     bad = tmp_path / "bad"
     assert jaxlc(["demos", "generate", "--set", "demos.observe_steps=-1", "--out", str(bad)]) == 2
     assert jaxlc(["demos", "generate", "--set", "demos.speed_noise=1.5", "--out", str(bad)]) == 2

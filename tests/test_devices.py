@@ -38,7 +38,7 @@ def test_member_axis_sharded_over_two_devices_matches_one_device():
 def test_members_that_do_not_divide_stay_on_one_device(capsys):
     import jax
 
-    from jaxlc.training.devices import member_shardings
+    from jaxlc.harness.devices import member_shardings
 
     devices = jax.devices() * 2  # pretend two devices: the same device twice is enough for the rule
     assert member_shardings(3, devices=devices) == (None, None)

@@ -9,8 +9,8 @@ import pytest
 
 from jaxlc.config import load_config
 from jaxlc.files import DiskFullError, atomic_write, free_bytes, is_disk_full, write_text
-from jaxlc.training import checkpoint  # noqa: F401 - installs the log filter under test
-from jaxlc.training.memory import check_disk, config_state_bytes
+from jaxlc.harness import checkpoint  # noqa: F401 - installs the log filter under test
+from jaxlc.harness.memory import check_disk, config_state_bytes
 
 
 def test_disk_full_is_recognised_through_wrappers():

@@ -19,6 +19,7 @@ LAYERS = {
     "jaxlc.framestack": 0,
     "jaxlc.spaces": 0,
     "jaxlc.compile_cache": 0,
+    "jaxlc.plotting": 0,
     "jaxlc": 1,
     "jaxlc.env": 1,
     "jaxlc.render": 1,  # the package itself exports the env
@@ -27,19 +28,20 @@ LAYERS = {
     "jaxlc.demos": 2,
     "jaxlc.interop": 2,
     "jaxlc.evaluation": 3,
+    "jaxlc.core": 3,  # the compiled training step: below the config, so it never sees one
     "jaxlc.viz": 3,
     "jaxlc.config": 4,
-    "jaxlc.training": 5,
+    "jaxlc.harness": 5,
     "jaxlc.analysis": 6,
     "jaxlc.cli": 7,
     "jaxlc.__main__": 7,
     "jaxlc.train": 7,
 }
-LAYER_NAMES = ["base", "env", "agent/replay/demos", "evaluation", "config", "training", "analysis", "cli"]
+LAYER_NAMES = ["base", "env", "agent/replay/demos", "evaluation/core", "config", "harness", "analysis", "cli"]
 
 # The package's public attributes that live higher up, imported by its ``__getattr__`` on
 # first use (PEP 562): not a dependency of ``import jaxlc``, so no layer, cycle or lazy check.
-FACADE = {("jaxlc", "jaxlc.training.policy_file"): "load_policy"}
+FACADE = {("jaxlc", "jaxlc.harness.policy_file"): "load_policy"}
 
 # Where a jaxlc import may sit inside a function, and why.
 LAZY_ALLOWED = {
@@ -108,8 +110,8 @@ def _where(module: str, line: int) -> str:
 
 def test_the_graph_is_read():
     """The parser sees the imports it should (a guard against a test that checks nothing)."""
-    assert len(MODULES) > 40 and "jaxlc.training.pipeline" in MODULES
-    assert ("jaxlc.training.trained", False) in {(m, lazy) for m, _, lazy in GRAPH["jaxlc.training.results"]}
+    assert len(MODULES) > 40 and "jaxlc.harness.experiment" in MODULES
+    assert ("jaxlc.harness.trained", False) in {(m, lazy) for m, _, lazy in GRAPH["jaxlc.harness.results"]}
     assert any(lazy for _, _, lazy in GRAPH["jaxlc.cli.train"])
 
 
@@ -171,3 +173,41 @@ def test_imports_inside_functions_only_where_allowed():
         if lazy and not any(m == p or m.startswith(p + ".") for p in LAZY_ALLOWED)
     ]
     assert not bad, "\n".join(bad)
+
+
+def _reachable(module: str) -> set[str]:
+    seen, todo = set(), [module]
+    while todo:
+        for target, _, _ in GRAPH.get(todo.pop(), []):
+            if target not in seen:
+                seen.add(target)
+                todo.append(target)
+    return seen
+
+
+def test_the_compiled_core_never_sees_the_config():
+    """jaxlc.core reaches neither the run's Config nor the harness through any chain of imports,
+    and no parameter or return annotation of its functions names ``Config``."""
+    core = [m for m in MODULES if m.startswith("jaxlc.core.")]
+    assert {"jaxlc.core.train_d3qn", "jaxlc.core.train_bc"} <= set(core)
+    for module in core:
+        bad = sorted(t for t in _reachable(module) if t == "jaxlc.config" or t.startswith("jaxlc.harness"))
+        assert not bad, f"{module} reaches {bad}"
+        for node in ast.walk(ast.parse(MODULES[module].read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                args = node.args.posonlyargs + node.args.args + node.args.kwonlyargs
+                notes = [a.annotation for a in args if a.annotation is not None] + [node.returns]
+                names = {n.id for note in notes if note is not None for n in ast.walk(note) if isinstance(n, ast.Name)}
+                assert "Config" not in names, f"{module}.{node.name} takes or returns a Config"
+
+
+def test_only_the_harness_builds_environments_from_a_config():
+    """``cfg.make_env()`` is called in jaxlc.harness (and the config that defines it) only."""
+    calls = [
+        f"{_where(m, node.lineno)}"
+        for m, path in MODULES.items()
+        if not m.startswith(("jaxlc.harness", "jaxlc.config"))
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "make_env"
+    ]
+    assert not calls, "make_env() outside the harness: " + ", ".join(calls)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import TESTS_XLA_FLAGS
 
-from jaxlc.training.metrics import read_csv
+from jaxlc.harness.metrics import read_csv
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LEARN = os.path.join(ROOT, "tests", "configs", "learn.toml")

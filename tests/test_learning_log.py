@@ -7,7 +7,7 @@ import types
 import numpy as np
 import pytest
 
-from jaxlc.training import learning_log as ll
+from jaxlc.harness import learning_log as ll
 
 MEMBERS = [("d3qn_demo", 0), ("d3qn", 0)]
 

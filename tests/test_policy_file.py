@@ -7,7 +7,7 @@ from flax import serialization
 from jaxlc.agent import d3qn
 from jaxlc.cli import main as jaxlc
 from jaxlc.config import load_config
-from jaxlc.training.policy_file import FORMAT_VERSION, PolicyFileError, load_policy, save_policy
+from jaxlc.harness.policy_file import FORMAT_VERSION, PolicyFileError, load_policy, save_policy
 
 
 @pytest.fixture(scope="module")

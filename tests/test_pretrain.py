@@ -12,8 +12,8 @@ from jaxlc.agent import d3qn
 from jaxlc.config import load_config
 from jaxlc.demos.generate import generate_demos
 from jaxlc.errors import NonFiniteError
-from jaxlc.training.loop import _pretrain
-from jaxlc.training.sweep import build_sweep, member_hyper
+from jaxlc.harness.sweep import build_sweep, member_hyper
+from jaxlc.harness.sweep_loop import _pretrain
 
 SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
 UPDATES = 6

@@ -21,7 +21,7 @@ from jaxlc.evaluation.stats import (
     fisher_one_sided,
     seed_interval,
 )
-from jaxlc.training.sweep import member_key
+from jaxlc.harness.sweep import member_key
 
 SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
 

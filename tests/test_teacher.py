@@ -9,7 +9,7 @@ import pytest
 from jaxlc.config import load_config
 from jaxlc.demos.expert import ExpertParams, expert_action
 from jaxlc.demos.generate import generate_demos
-from jaxlc.training.sweep import build_sweep, run_members
+from jaxlc.harness.sweep import build_sweep, run_members
 
 SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
 

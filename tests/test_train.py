@@ -7,21 +7,22 @@ import os
 import shutil
 from pathlib import Path
 
+import chex
 import jax
 import numpy as np
 import pytest
-from conftest import ego_start_lateral, prefer_lane_right
+from conftest import ego_start_lateral, messages, prefer_lane_right
 from PIL import Image
 
 from jaxlc.cli import main as jaxlc
 from jaxlc.cli.common import fresh_run_dir
 from jaxlc.config import load_config
 from jaxlc.errors import RunError
-from jaxlc.training import learning_log
-from jaxlc.training.checkpoint import Checkpoints
-from jaxlc.training.metrics import COLUMNS, read_csv
-from jaxlc.training.pipeline import run_experiment
-from jaxlc.training.sweep import build_sweep
+from jaxlc.harness import learning_log
+from jaxlc.harness.checkpoint import Checkpoints
+from jaxlc.harness.experiment import run_experiment
+from jaxlc.harness.metrics import COLUMNS, read_csv
+from jaxlc.harness.sweep import build_sweep
 
 SMOKE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "smoke.toml")
 
@@ -49,6 +50,10 @@ def final_state(run_dir):
 def test_outputs_are_present_and_well_formed(smoke_run):
     cfg = load_config(os.path.join(smoke_run, "config.toml"))
     assert cfg == load_config(SMOKE)  # the resolved config is saved as it ran
+    from jaxlc.cli.train import DESCRIPTION
+
+    for name in os.listdir(smoke_run):  # jaxlc train --help names every file a run writes
+        assert (name + "/" if os.path.isdir(os.path.join(smoke_run, name)) else name) in DESCRIPTION, name
     with open(os.path.join(smoke_run, "train_metrics.csv")) as f:
         header = next(csv.reader(f))
     assert tuple(header) == COLUMNS
@@ -96,6 +101,11 @@ def test_outputs_are_present_and_well_formed(smoke_run):
     assert "| policy | collision %" in report and "curves.png" in report
     assert "| seed CI |" in report and "| d3qn_demo, 2 seeds together (unanimous) |" in report
     assert "| method | success % per seed |" in report and "ego speed m/s, mean" in report
+    # Only what is true of this run: its methods and reference policies, and why its episode was shown.
+    assert "d3qn_dagger" not in report and "`random`" not in report and "`maintain` never changes lane" in report
+    assert "earlier sessions" not in report and "best method" not in report
+    best = max(evaluation["methods"].values(), key=lambda r: r["success_rate"])["success_rate"]
+    assert ("highest held-out success rate" in report) == (best > 0), best
     for name in ("curves.png", "trace.png"):
         with Image.open(os.path.join(smoke_run, name)) as im:
             assert im.format == "PNG" and im.size[0] > 300
@@ -217,8 +227,8 @@ def test_a_change_margin_is_recorded_and_leaves_bc_alone(smoke_run, tmp_path):
     run_dir = str(tmp_path / "copy")
     shutil.copytree(smoke_run, run_dir)
     from jaxlc.analysis.collisions import diagnose_collisions
-    from jaxlc.training.results import evaluate_run, reevaluate
-    from jaxlc.training.trained import load_trained
+    from jaxlc.harness.results import evaluate_run, reevaluate
+    from jaxlc.harness.trained import load_trained
 
     plain = reevaluate(run_dir, episodes=3, out_dir=str(tmp_path / "plain"))  # the shapes of the tests above
     plain_bc = diagnose_collisions(run_dir, episodes=3)["policies"]["bc"]
@@ -251,7 +261,7 @@ def test_bad_command_line_values_are_reported(tmp_path, capsys):
 
 
 def test_chunks_compile_once_and_vanilla_takes_no_demos(smoke_run):
-    from jaxlc.training.sweep import run_members
+    from jaxlc.harness.sweep import run_members
 
     cfg, sweep, _, state, _ = final_state(smoke_run)
     shares = np.asarray(sweep.hyper.demo_share)
@@ -265,6 +275,23 @@ def test_chunks_compile_once_and_vanilla_takes_no_demos(smoke_run):
     assert np.isfinite(np.asarray(logs.loss)).all()
 
 
+@pytest.mark.slow
+def test_make_train_in_one_call_trains_as_the_chunked_run(smoke_run):
+    """The core's whole training as one jitted function (``Sweep.make_train``, the notebook's
+    first cell) reaches the run's final state: every env step, episode and network weight of
+    the harness's chunk-by-chunk loop (float sums compiled in one program differ in rounding)."""
+    cfg, sweep, _, state, _ = final_state(smoke_run)
+    trained, logs = jax.jit(sweep.make_train())(*sweep.inputs())
+    chex.assert_shape(logs.done, (cfg.num_chunks, sweep.size, cfg.train.chunk_steps, cfg.train.num_envs))
+    np.testing.assert_array_equal(trained.env_steps, state.env_steps)
+    rows = read_csv(os.path.join(smoke_run, "train_metrics.csv"))
+    done = np.asarray(logs.done)
+    warmup = [r for r in rows if r["env_steps"] <= cfg.warmup_steps * cfg.train.num_envs]
+    assert done.sum() == len(rows) - len(warmup) and done.sum() > 0
+    assert np.asarray(logs.success)[done].sum() == sum(r["success"] for r in rows if r not in warmup)
+    chex.assert_trees_all_close(trained.agent.params, state.agent.params, atol=1e-4, rtol=1e-4)
+
+
 def test_a_sweep_that_cannot_fit_is_refused_before_anything_runs(tmp_path, capsys):
     out = tmp_path / "huge"
     assert jaxlc(["train", "--config", SMOKE, "--set", "replay.capacity=100000000", "--out", str(out)]) == 2
@@ -274,7 +301,7 @@ def test_a_sweep_that_cannot_fit_is_refused_before_anything_runs(tmp_path, capsy
 
 
 def test_no_room_for_the_first_checkpoint_is_refused_before_anything_runs(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr("jaxlc.training.memory.free_bytes", lambda path: 1000)
+    monkeypatch.setattr("jaxlc.harness.memory.free_bytes", lambda path: 1000)
     out = tmp_path / "small-disk"
     assert jaxlc(["train", "--config", SMOKE, "--out", str(out)]) == 2
     err = capsys.readouterr().err
@@ -313,7 +340,7 @@ def test_a_full_disk_stops_the_run_with_its_last_checkpoint_and_resume_finishes_
     monkeypatch.setattr(ocp.CheckpointManager, "save", save_into_a_full_disk)
     assert jaxlc(["train", "--resume", run_dir]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "Traceback" not in err
+    assert len(messages(err)) == 1 and "Traceback" not in err
     assert f"checkpoint {newest}" in err and f"jaxlc train --resume {run_dir}" in err
     assert Checkpoints(os.path.join(run_dir, "checkpoints")).steps() == [older]
     assert not os.path.exists(os.path.join(run_dir, "eval.json"))
@@ -377,7 +404,7 @@ def test_out_on_foreign_files_or_a_file_is_refused_and_changes_nothing(tmp_path,
 def test_a_bad_demo_file_is_refused_before_the_run_folder_exists(tmp_path, capsys):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file")
-    for demos, words in [(bad, "not a readable demo file"), (tmp_path / "missing.npz", "does not exist")]:
+    for demos, words in [(bad, "not a readable demo file"), (tmp_path / "missing.npz", "no such demo file")]:
         out = tmp_path / "run"
         assert jaxlc(["train", "--config", SMOKE, "--demos", str(demos), "--out", str(out)]) == 2
         err = capsys.readouterr().err
@@ -595,7 +622,7 @@ def test_exported_policies_are_small_and_act_like_the_trained_networks(smoke_run
     import jaxlc
     from jaxlc.agent import d3qn
     from jaxlc.demos import format as demo_format
-    from jaxlc.training.trained import load_trained
+    from jaxlc.harness.trained import load_trained
 
     cfg, sweep, newest, state, _ = final_state(smoke_run)
     run = load_trained(smoke_run)
@@ -647,7 +674,7 @@ def test_evaluate_and_viz_play_an_exported_policy(smoke_run, tmp_path, capsys):
 def test_a_damaged_policy_file_is_one_line_naming_it(smoke_run, tmp_path, capsys):
     from flax import serialization
 
-    from jaxlc.training.policy_file import PolicyFileError, load_policy
+    from jaxlc.harness.policy_file import PolicyFileError, load_policy
 
     good = Path(smoke_run, "policies", "d3qn_seed0.msgpack").read_bytes()
     cases = {
@@ -670,7 +697,7 @@ def test_a_damaged_policy_file_is_one_line_naming_it(smoke_run, tmp_path, capsys
 
 
 def test_the_progress_bar_shows_no_nan_before_a_methods_first_episode():
-    from jaxlc.training.loop import _recent_outcomes
+    from jaxlc.harness.sweep_loop import _recent_outcomes
 
     assert _recent_outcomes("d3qn_demo", []) == "d3qn_demo: no episode yet"
     rows = [{"return": 1.0, "success": 1, "collision": 0}, {"return": -2.0, "success": 0, "collision": 1}]

@@ -34,8 +34,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import sys
-import time
 
 import numpy as np
 
@@ -43,23 +41,45 @@ from jaxlc.analysis.figures import plot_rates
 from jaxlc.config import Config, ConfigError, apply_overrides, load_config, parse_override
 from jaxlc.errors import RunError
 from jaxlc.files import write_text
-from jaxlc.training.loop import train_sweep
-from jaxlc.training.memory import check_disk, check_fits
-from jaxlc.training.metrics import read_csv
-from jaxlc.training.pipeline import load_demo_files, prepare_demos
-from jaxlc.training.report import margin_note, plot_curves, table
-from jaxlc.training.results import evaluate_run
-from jaxlc.training.rundir import open_run_dir
-from jaxlc.training.studies import (
-    DEFAULT_VALUES,
-    SAMPLING,
-    STUDIES,
-    STUDY_FILE,
-    arm_label,
-    saved_values,
-    study_arms,
-)
-from jaxlc.training.sweep import TRACED_SECTIONS
+from jaxlc.harness.experiment import train_and_evaluate
+from jaxlc.harness.hosts import is_primary
+from jaxlc.harness.metrics import read_csv
+from jaxlc.harness.report import margin_note, plot_curves, table
+from jaxlc.harness.sweep import TRACED_SECTIONS, Variant
+from jaxlc.harness.trained import STUDY_FILE, read_study, study_record
+
+STUDIES = ("demo_share", "demo_episodes", "sampling", "hyper")
+DEFAULT_VALUES = {
+    "demo_share": (0.0, 0.1, 0.25, 0.5),
+    "demo_episodes": (5, 20, 50),
+    "sampling": ("uniform", "ratio", "prioritized"),
+    "hyper": None,
+}
+SAMPLING = {
+    "uniform": {"pool_share": True, "alpha": 0.0, "beta": 0.0},
+    "ratio": {"pool_share": False, "alpha": 0.0, "beta": 0.0},
+    "prioritized": {"pool_share": False},
+}
+
+
+def arm_label(arm) -> str:
+    """A hyper arm's name in reports: its overrides joined, or "config" for none."""
+    return " ".join(arm) or "config"
+
+
+def saved_values(study: str, values: list) -> tuple:
+    """A study's values as study.json holds them (lists) back as parse_values / parse_arms give them."""
+    return tuple(tuple(v) for v in values) if study == "hyper" else tuple(values)
+
+
+def study_arms(study: str, values: tuple) -> list[Variant]:
+    if study == "demo_share":
+        return [Variant(f"share {v:g}", demo_share=float(v)) for v in values]
+    if study == "demo_episodes":
+        return [Variant(f"{n} episodes", demo_episodes=int(n)) for n in values]
+    if study == "hyper":
+        return [Variant(arm_label(arm), overrides=tuple(arm)) for arm in values]
+    return [Variant(v, **SAMPLING[v]) for v in values]
 
 
 def check_study(study: str) -> str:
@@ -174,10 +194,10 @@ def study_config(cfg: Config, study: str, values: tuple) -> Config:
 
 
 def _check_study(run_dir: str, study: dict, resume: bool) -> None:
+    """Write study.json in a new study's directory; on resume, refuse another study."""
     path = os.path.join(run_dir, STUDY_FILE)
     if resume:
-        with open(path) as f:
-            saved = json.load(f)
+        saved = read_study(run_dir)
         if saved != json.loads(json.dumps(study)):  # tuples as the JSON lists they were saved as
             raise RunError(f"--resume {run_dir}: that directory holds the study {saved}, not {study}")
     else:
@@ -187,10 +207,12 @@ def _check_study(run_dir: str, study: dict, resume: bool) -> None:
 def run_ablation(
     cfg: Config | None, study: str, run_dir: str, values: tuple | None = None, resume: bool = False
 ) -> dict:
-    """Train every arm x seed of ``study`` in one sweep, evaluate, write the outputs."""
+    """Train every arm x seed of ``study`` in one sweep (``train_and_evaluate`` with the arms),
+    evaluate, write the study's outputs."""
     if resume and cfg is None:
-        with open(os.path.join(run_dir, STUDY_FILE)) as f:
-            saved = json.load(f)
+        saved = read_study(run_dir)
+        if saved is None:
+            raise RunError(f"--resume {run_dir}: no {STUDY_FILE} there, so it is not an ablation study's directory")
         study, values = saved["study"], saved_values(saved["study"], saved["values"])
     values = parse_values(study, None) if values is None else values
     arms = study_arms(study, values)
@@ -198,28 +220,11 @@ def run_ablation(
         cfg = study_config(cfg, study, values)
         if study == "hyper":
             check_arms(cfg, values)
-        try:
-            check_fits(cfg, num_arms=len(arms))
-            warning = check_disk(cfg, run_dir, num_arms=len(arms))
-        except MemoryError as err:
-            raise RunError(str(err)) from None
-        if warning:
-            print(warning, file=sys.stderr)
-    files = load_demo_files(cfg) if cfg is not None and not resume else None  # checked before the folder exists
-    cfg = open_run_dir(cfg, run_dir, resume)
-    _check_study(run_dir, {"study": study, "values": list(values)}, resume)
-    t0 = time.time()
-    demos = prepare_demos(cfg, run_dir, files)
-    demo_seconds = time.time() - t0
-    sweep, state, rows, seconds = train_sweep(cfg, run_dir, demos, resume, arms)
-    t1 = time.time()
-    evaluation = evaluate_run(cfg, state.agent.params, None, cfg.eval_episodes_per_seed, sweep.members)
-    timings = {
-        "demonstrations": demo_seconds,
-        "D3QN sweep (this and earlier sessions)": seconds,
-        "evaluation": time.time() - t1,
-    }
-    return write_study_outputs(run_dir, cfg, study, values, evaluation["methods"], rows, timings)
+    record = study_record(study, values, arms)
+    exp = train_and_evaluate(cfg, run_dir, resume, arms, on_open=lambda _: _check_study(run_dir, record, resume))
+    if not is_primary():
+        return {}
+    return write_study_outputs(run_dir, exp.cfg, study, values, exp.evaluation["methods"], exp.rows, exp.timings)
 
 
 def rewrite_outputs(run_dir: str) -> dict:
@@ -229,8 +234,7 @@ def rewrite_outputs(run_dir: str) -> dict:
     missing = [p for p in paths if not os.path.exists(p)]
     if missing:
         raise RunError(f"{run_dir} is not a finished study: {', '.join(missing)} missing")
-    with open(paths[1]) as f:
-        study = json.load(f)
+    study = read_study(run_dir)
     with open(paths[2]) as f:
         old = json.load(f)
     return write_study_outputs(

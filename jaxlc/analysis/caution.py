@@ -31,7 +31,7 @@ from jaxlc.errors import RunError
 from jaxlc.evaluation import heldout as ev
 from jaxlc.evaluation.decisions import ENSEMBLE_RULES, ensemble_name
 from jaxlc.files import write_text
-from jaxlc.training.trained import arms, load_trained
+from jaxlc.harness.trained import arms, load_trained
 
 
 def check_margins(margins) -> tuple[float, ...]:
@@ -63,20 +63,21 @@ def caution_curve(
     methods=None,
     episodes: int | None = None,
     out_dir: str | None = None,
-    ensemble_rules=(),
+    ensemble_rules=None,
     split: str | None = None,
 ) -> dict:
     """Rates of each Q-network method at each margin; ``episodes`` per method and eval
     seed, split over the run's seeds (default eval.episodes). The scenarios: custom
-    ``eval_seeds``, or ``split``'s stream (default "tuning": a margin is chosen there). With ``ensemble_rules``,
-    also each method's seed networks deciding together (``ensemble_argmax``)
+    ``eval_seeds``, or ``split``'s stream (default "tuning": a margin is chosen there). With ``ensemble_rules``
+    (default: the run's eval.ensembles; () for none), also each method's seed networks deciding together (``ensemble_argmax``)
     on the same scenarios, at the same margins: result["ensembles"][method][rule]."""
     margins = check_margins(margins)
-    ensemble_rules = check_rules(ensemble_rules)
+    ensemble_rules = None if ensemble_rules is None else check_rules(ensemble_rules)
     if episodes is not None and episodes < 1:
         raise RunError(f"--episodes must be >= 1, got {episodes}")
     run = load_trained(run_dir)
     cfg = run.cfg
+    ensemble_rules = tuple(cfg.eval.ensembles) if ensemble_rules is None else ensemble_rules
     if run.rl_params is None:
         raise RunError(f"{run_dir}: no Q-network method to make cautious (run.methods = {list(cfg.run.methods)})")
     available = arms(run.members)
@@ -89,7 +90,7 @@ def caution_curve(
     if len(set(methods)) != len(methods):
         raise RunError(f"--methods: {list(methods)} repeats a name")
     if split is not None and eval_seeds is not None:
-        raise RunError("--split and --eval-seed: name one (--eval-seed gives custom scenario seeds)")
+        raise RunError("--split and --eval-seeds: name one (--eval-seeds gives custom scenario seeds)")
     if split is not None and split not in ev.SPLITS:
         raise RunError(f"--split {split}: expected one of {list(ev.SPLITS)}")
     if eval_seeds is None:
@@ -98,13 +99,13 @@ def caution_curve(
         print(f"scenario seed: the {split} split's {eval_seeds[0]}")
     eval_seeds = tuple(int(s) for s in eval_seeds)
     if not eval_seeds or len(set(eval_seeds)) != len(eval_seeds):
-        raise RunError(f"--eval-seed: {list(eval_seeds)}: expected one or more distinct scenario seeds")
+        raise RunError(f"--eval-seeds: {list(eval_seeds)}: expected one or more distinct scenario seeds")
     per_seed = cfg.eval_episodes_per_seed if episodes is None else -(-episodes // len(cfg.seeds))
     idx = [i for i, (m, _) in enumerate(run.members) if m in methods]
     members = [run.members[i] for i in idx]
     nets = jax.tree.map(lambda x: x[np.array(idx)], run.rl_params)
     keys = [jnp.stack([ev.eval_key(e, s) for _, s in members]) for e in eval_seeds]
-    env, params, agent = cfg.make_env(), cfg.env_params(), cfg.agent_config()
+    env, params, agent = run.env, run.env_params, cfg.agent_config()
     result = {
         "run": os.path.abspath(run_dir),
         "split": split or "custom",

@@ -41,11 +41,11 @@ from jaxlc.errors import RunError
 from jaxlc.evaluation import heldout as ev
 from jaxlc.evaluation.policies import Policy, make_policy
 from jaxlc.files import write_text
+from jaxlc.harness.report import margin_note
+from jaxlc.harness.rundir import check_out_dir
+from jaxlc.harness.trained import arms, bc_agent, load_trained
 from jaxlc.sim.params import EnvParams
 from jaxlc.sim.state import EGO
-from jaxlc.training.report import margin_note
-from jaxlc.training.rundir import check_out_dir
-from jaxlc.training.trained import arms, bc_agent, load_trained
 
 
 @struct.dataclass
@@ -209,7 +209,7 @@ def diagnose_collisions(run_dir: str, episodes: int | None = None, out_dir: str 
     check_out_dir(out_dir)
     run = load_trained(run_dir)
     cfg = run.cfg
-    env, params = cfg.make_env(), cfg.env_params()
+    env, params = run.env, run.env_params
     per_seed, eval_seed, margin = cfg.eval_episodes_per_seed, cfg.eval.scenario_seed, cfg.eval.change_margin
     eval_path = os.path.join(run_dir, "eval.json")
     if os.path.exists(eval_path):  # a re-evaluation may have changed them

@@ -1,12 +1,12 @@
 """The analyses' figures and tables: ablation and robustness rates, the safety / success
-plane, the change-margin curves (the main run's own figures are ``jaxlc.training.report``'s)."""
+plane, the change-margin curves (the main run's own figures are ``jaxlc.harness.report``'s)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from jaxlc.evaluation.stats import wilson
-from jaxlc.training.report import LABELS, policy_colour, pyplot, save_figure
+from jaxlc.plotting import LABELS, policy_colour, pyplot, save_figure
 
 TARGET_SUCCESS = 0.95  # issue 9's target for the greedy policy: no collision and at least 95 % success
 

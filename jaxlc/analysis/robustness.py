@@ -31,10 +31,10 @@ from jaxlc.errors import RunError
 from jaxlc.evaluation.decisions import ensemble_name
 from jaxlc.evaluation.policies import TEACHER
 from jaxlc.files import write_text
-from jaxlc.training.report import margin_note
-from jaxlc.training.results import evaluate_run
-from jaxlc.training.rundir import CONFIG_FILE, check_out_dir
-from jaxlc.training.trained import load_trained
+from jaxlc.harness.report import margin_note
+from jaxlc.harness.results import evaluate_run
+from jaxlc.harness.rundir import CONFIG_FILE, check_out_dir
+from jaxlc.harness.trained import load_trained
 
 KMH = 1.0 / 3.6
 AS_TRAINED = "as trained"  # the run's own scenarios, its randomisation included

@@ -112,7 +112,7 @@ def _continuable(study, run_dir: str):
 
 def main(args: argparse.Namespace) -> int:
     from jaxlc.analysis.ablation import check_arms, rewrite_outputs, run_ablation, study_config
-    from jaxlc.training.report import table
+    from jaxlc.harness.report import table
 
     t0 = time.time()
     if args.resume or args.report:

@@ -7,11 +7,19 @@ import argparse
 import os
 import time
 
-from jaxlc.cli.common import SPLIT_NAMES, add_episodes_flag, add_out_flag, comma_list, numbers
+from jaxlc.cli.common import (
+    SPLIT_NAMES,
+    add_ensemble_flag,
+    add_episodes_flag,
+    add_out_flag,
+    comma_list,
+    ensemble_rules,
+    numbers,
+)
 
-HELP = "analyses of trained runs: caution, collisions, robustness, tradeoff"
+HELP = "analyses of trained runs: caution, collisions, robustness, tradeoff, fisher"
 EXAMPLES = """examples:
-  jaxlc analyse caution runs/default --margins 0,0.05,0.1 --eval-seed 6000000,7000000
+  jaxlc analyse caution runs/default --margins 0,0.05,0.1 --eval-seeds 6000000,7000000
   jaxlc analyse collisions runs/default
   jaxlc analyse tradeoff --setting demos runs/default --setting BC runs/default:bc
 """
@@ -20,14 +28,15 @@ CAUTION = """Decision-time caution on a trained run: its Q-networks, without ret
 action only where its Q-value beats the best decision in lane by the margin (and that
 decision otherwise); every margin plays the same scenarios, by default the tuning split's
 (--split tuning, where settings are chosen). Pick a margin there, check it with --split
-validation, then report it on the test split with `jaxlc evaluate RUN_DIR --change-margin M --out DIR`. --ensemble mean,unanimous
-adds each method's seed networks deciding together, as one policy on the same scenarios: the
-argmax of their mean Q, with the margin on the mean ("mean"), or a lane change only where
-every network leads with it by the margin ("unanimous"). Writes caution.json, caution.md and
+validation, then report it on the test split with `jaxlc evaluate RUN_DIR --change-margin M --out DIR`.
+Each method's seed networks deciding together also play (--ensemble, default the run's
+eval.ensembles; none for none), as one policy on the same scenarios: the argmax of their
+mean Q, with the margin on the mean ("mean"), or a lane change only where every network
+leads with it by the margin ("unanimous"). Writes caution.json, caution.md and
 caution.png."""
 CAUTION_EXAMPLES = """examples:
-  jaxlc analyse caution runs/default --margins 0,0.05,0.1,0.2 --eval-seed 6000000,7000000 --methods d3qn_demo
-  jaxlc analyse caution runs/default --margins 0,0.1 --ensemble mean,unanimous --out caution
+  jaxlc analyse caution runs/default --margins 0,0.05,0.1,0.2 --eval-seeds 6000000,7000000 --methods d3qn_demo
+  jaxlc analyse caution runs/default --margins 0,0.1 --ensemble none --out caution
 """
 COLLISIONS = """Where a trained run's collisions come from: every policy replays the held-out scenarios of the
 run's eval.json, and each collision is classified (during the ego's own lane change or not,
@@ -101,9 +110,9 @@ def add_caution(sub) -> None:
         help="comma-separated change margins (Q-value units; 0 is the plain argmax)",
     )
     p.add_argument(
-        "--eval-seed",
+        "--eval-seeds",
         default=None,
-        type=numbers(int, "--eval-seed"),
+        type=numbers(int, "--eval-seeds"),
         metavar="S1,S2,...",
         help="comma-separated custom scenario seeds, pooled (instead of --split)",
     )
@@ -112,12 +121,7 @@ def add_caution(sub) -> None:
     )
     p.add_argument("--methods", default=None, metavar="a,b", help="Q-network methods (default: all of the run's)")
     add_episodes_flag(p, "episodes per method and scenario seed, split over its seeds (default: eval.episodes)")
-    p.add_argument(
-        "--ensemble",
-        default="",
-        metavar="mean,unanimous",
-        help="comma-separated rules: also each method's seed networks deciding together",
-    )
+    add_ensemble_flag(p)
     add_out_flag(p, "caution.json, caution.md and caution.png", default_text="RUN_DIR")
     p.set_defaults(func=caution)
 
@@ -129,11 +133,11 @@ def caution(args: argparse.Namespace) -> int:
     result = caution_curve(
         args.run_dir,
         args.margins,
-        args.eval_seed,
+        args.eval_seeds,
         comma_list(args.methods),
         args.episodes,
         args.out,
-        comma_list(args.ensemble),
+        ensemble_rules(args.ensemble),
         split=args.split,
     )
     print(table(result))
@@ -179,13 +183,7 @@ def add_robustness(sub) -> None:
         help="traffic: denser, slower, faster; road: lane width, long vehicles, goal distance, vehicle count, "
         "IDM headway, MOBIL politeness (default: traffic)",
     )
-    p.add_argument(
-        "--ensemble",
-        default=None,
-        metavar="mean,unanimous",
-        help="comma-separated rules of each method's seeds deciding together, or none (default: the run's "
-        "eval.ensembles)",
-    )
+    add_ensemble_flag(p)
     add_out_flag(p, "robustness.json, robustness.png and robustness.md, a new or empty one", default_text="RUN_DIR")
     p.set_defaults(func=robustness)
 
@@ -195,7 +193,7 @@ def robustness(args: argparse.Namespace) -> int:
     from jaxlc.analysis.robustness import CONDITION_SETS, evaluate_robustness
 
     t0 = time.time()
-    rules = None if args.ensemble is None else [] if args.ensemble.strip() == "none" else comma_list(args.ensemble)
+    rules = ensemble_rules(args.ensemble)
     result = evaluate_robustness(
         args.run_dir, args.episodes, CONDITION_SETS[args.conditions], out_dir=args.out, ensemble_rules=rules
     )

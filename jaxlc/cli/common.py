@@ -112,6 +112,22 @@ def add_episodes_flag(p: argparse.ArgumentParser, help: str) -> None:
     p.add_argument("--episodes", type=int, default=None, metavar="N", help=help)
 
 
+def add_ensemble_flag(p: argparse.ArgumentParser) -> None:
+    """--ensemble RULES|none: each method's seed networks deciding together, as eval.ensembles."""
+    p.add_argument(
+        "--ensemble",
+        default=None,
+        metavar="RULES|none",
+        help="comma-separated rules (mean, unanimous) of each method's seeds deciding together, or none "
+        "(default: the run's eval.ensembles)",
+    )
+
+
+def ensemble_rules(text: str | None) -> list[str] | None:
+    """--ensemble's value: None (the run's eval.ensembles), [] for "none", else the rules."""
+    return None if text is None else [] if text.strip() == "none" else comma_list(text)
+
+
 def add_print_config_flag(p: argparse.ArgumentParser, what: str = "the resolved config") -> None:
     p.add_argument("--print-config", action="store_true", help=f"print {what} as TOML and exit (nothing runs)")
 
@@ -144,7 +160,7 @@ def config_from_args(args: argparse.Namespace, extra: list[str] = ()):
 def saved_config(run_dir: str, flag: str):
     """The config a run directory holds (its config.toml)."""
     from jaxlc.config import load_config
-    from jaxlc.training.rundir import CONFIG_FILE
+    from jaxlc.harness.rundir import CONFIG_FILE
 
     path = os.path.join(run_dir, CONFIG_FILE)
     if not os.path.exists(path):

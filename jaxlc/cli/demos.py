@@ -99,30 +99,17 @@ def summary(demos, name: str) -> str:
 
 
 def generate(args: argparse.Namespace) -> int:
-    import jax
-
     from jaxlc.demos import format as demo_format
-    from jaxlc.demos.generate import generate_demos
+    from jaxlc.harness.experiment import generate_config_demos
 
     cfg = config_from_args(args, [f"demos.episodes={args.episodes}"] if args.episodes is not None else [])
-    d, env, params = cfg.demos, cfg.make_env(), cfg.env_params()
-    path = os.path.join(args.out, f"{d.source}.npz")
+    path = os.path.join(args.out, f"{cfg.demos.source}.npz")
     t0 = time.perf_counter()
 
     def progress(done):
-        print(f"  {done}/{d.episodes} episodes ({time.perf_counter() - t0:.1f} s)", flush=True)
+        print(f"  {done}/{cfg.demos.episodes} episodes ({time.perf_counter() - t0:.1f} s)", flush=True)
 
-    # As jaxlc.training.pipeline.prepare_demos generates them: the same key, demonstrator and scenario.
-    demos = generate_demos(
-        env,
-        params,
-        jax.random.PRNGKey(d.seed),
-        d.episodes,
-        expert=cfg.demonstrator_params(),
-        planner=cfg.demonstrator_planner(),
-        human_like=d.source == "human_like",
-        progress=progress,
-    )
+    demos = generate_config_demos(cfg, progress)  # as a run generates them
     demo_format.save(demos, path)
     print(summary(demos, path))
     return 0

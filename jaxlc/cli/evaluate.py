@@ -68,8 +68,8 @@ def add_parser(sub) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from jaxlc.training.report import table
-    from jaxlc.training.results import reevaluate
+    from jaxlc.harness.report import table
+    from jaxlc.harness.results import reevaluate
 
     if (args.run_dir is None) == (args.policy is None):
         raise CliError("name a run directory (RUN_DIR) or one exported policy (--policy PATH), not both")
@@ -98,8 +98,8 @@ def evaluate_policy_file(args: argparse.Namespace) -> int:
     from jaxlc.cli.viz import load_policy_arg
     from jaxlc.config import is_change_margin
     from jaxlc.files import write_text
-    from jaxlc.training.policy_file import evaluate_policy
-    from jaxlc.training.report import table
+    from jaxlc.harness.policy_file import evaluate_policy
+    from jaxlc.harness.report import table
 
     if args.overrides or args.fixed_road:
         flag = "--set" if args.overrides else "--fixed-road"

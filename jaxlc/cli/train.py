@@ -22,10 +22,19 @@ from jaxlc.cli.common import (
 
 HELP = "train, evaluate and report a sweep (the main job)"
 DESCRIPTION = """Train, evaluate and report a sweep: demonstrations, behaviour cloning, every D3QN method x seed
-as one compiled program, the held-out evaluation and the report. Writes config.toml,
-train_metrics.csv, eval.json, report.md, curves.png, trace.png, episode.gif and checkpoints/
-into the run directory (--out DIR, default runs/<run.name>, or runs/<run.name>-2 ... if that
-holds a run already). Several processes (jax.distributed, jaxlc/training/hosts.py) run one
+as one compiled program, the held-out evaluation and the report. The run directory (--out DIR,
+default runs/<run.name>, or runs/<run.name>-2 ... if that holds a run already) gets:
+  config.toml           the resolved config (--resume refuses a directory holding another)
+  demos.npz             the demonstrations used
+  checkpoints/          the whole sweep state (orbax); checkpoints/bc/ the BC networks
+  bc_training.json      BC's steps and held-out losses
+  train_metrics.csv     one row per training episode
+  learning_metrics.csv  per member and chunk: loss, TD error, Q, epsilon, step size (and
+                        tensorboard/ when tensorboardX is installed)
+  policies/             every trained network as a small file (jaxlc.load_policy)
+  eval.json, report.md  the held-out evaluation: rates, intervals, speeds, times
+  curves.png, trace.png, episode.gif  training curves, one held-out episode and its GIF
+Several processes (jax.distributed, jaxlc/harness/hosts.py) run one
 job with --out on a shared directory and --coordinator HOST:PORT --num-processes N --process-id I."""
 EXAMPLES = """examples:
   jaxlc train                                    # the default config (the README says how long)
@@ -98,7 +107,7 @@ def start_processes(args: argparse.Namespace) -> None:
         raise CliError("several processes need all of --coordinator, --num-processes and --process-id")
     if args.out is None and args.resume is None:
         raise CliError("several processes need --out (or --resume): one run directory every process can see")
-    from jaxlc.training import hosts
+    from jaxlc.harness import hosts
 
     try:
         hosts.initialize(args.coordinator, args.num_processes, args.process_id)
@@ -109,7 +118,7 @@ def start_processes(args: argparse.Namespace) -> None:
 def main(args: argparse.Namespace) -> int:
     if args.print_config:
         return print_config(resumed_config(args) if args.resume else resolve_config(args))
-    from jaxlc.training.pipeline import run_experiment
+    from jaxlc.harness.experiment import run_experiment
 
     start_processes(args)
     if args.resume is not None:
@@ -135,8 +144,8 @@ def main(args: argparse.Namespace) -> int:
         if code is None:
             raise
         return code
-    from jaxlc.training import hosts
-    from jaxlc.training.report import table
+    from jaxlc.harness import hosts
+    from jaxlc.harness.report import table
 
     if not hosts.is_primary():
         print(f"done in {(time.time() - t0) / 60:.1f} min (process 0 evaluates and writes the report)")

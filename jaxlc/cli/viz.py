@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
 
 def load_policy_arg(text: str, flag: str = "--policy"):
     """An exported policy file named on the command line; a bad one is a CliError naming it."""
-    from jaxlc.training.policy_file import PolicyFileError, load_policy
+    from jaxlc.harness.policy_file import PolicyFileError, load_policy
 
     try:
         return load_policy(text)

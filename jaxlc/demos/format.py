@@ -204,13 +204,17 @@ def load(path: str | os.PathLike, config: EnvConfig | None = None, params: EnvPa
     """Read and validate a demo file; with ``config`` / ``params``, also check that it was
     recorded for that scenario. Raises DemoFormatError naming the field at fault."""
     path = os.fspath(path)
+    if not os.path.exists(path):
+        raise DemoFormatError(f"{path}: no such demo file")
+    if os.path.isdir(path):
+        raise DemoFormatError(f"{path}: a folder, not a demo file (a .npz that jaxlc demos generate or record wrote)")
+    with open(path, "rb") as f:
+        raw = f.read()
+    if not raw.startswith(b"PK"):  # an .npz is a zip archive
+        raise DemoFormatError(f"{path}: not a demo file (a demo file is an .npz archive; this is not one)")
     try:
-        with open(path, "rb") as f:
-            raw = f.read()
         archive = np.load(io.BytesIO(raw), allow_pickle=False)
         contents = {name: archive[name] for name in archive.files}
-    except FileNotFoundError:
-        raise
     except Exception as e:  # zipfile.BadZipFile, EOFError, ValueError on truncation
         raise DemoFormatError(f"{path}: not a readable demo file (truncated or corrupt?): {e}") from e
     if "metadata" not in contents:

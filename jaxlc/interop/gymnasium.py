@@ -14,7 +14,7 @@
 Needs the optional ``gym`` extra (``pip install "jaxlc[gym]"``). Numpy in, numpy out:
 every call is one jitted program and one device-to-host copy. These are entry points
 for code outside JAX, so they jit here; training inside JAX should use
-``jaxlc.LaneChangeEnv`` directly (gymnax conventions), as ``jaxlc.training`` does.
+``jaxlc.LaneChangeEnv`` directly (gymnax conventions), as ``jaxlc.harness`` does.
 
 Autoreset: the vector env resets finished sub-environments in the same step
 (``metadata["autoreset_mode"] = AutoresetMode.SAME_STEP``): the returned observation

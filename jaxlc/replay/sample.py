@@ -25,9 +25,10 @@ prioritized
     batch is drawn stratified exactly like ``ratio`` (n1 demo positions, drawn by
     priority), which has these marginals and less variance than independent draws.
     Importance weights are those of that joint distribution, (M P(i))**-beta with M = D + A,
-    divided by the batch maximum: at beta = 1 they make the expected update the one of
-    uniform sampling over the joint pool, undoing priorities and share together, as in
-    DQfD. ``natural_demo_share(state)`` = S_demo / (S_demo + S_agent) is c = 1, plain
+    divided by the batch maximum. The loss averages the demo and the agent part of a
+    batch each on its own (Eq. 8, ``d3qn.split_mean``), so the weights correct for the
+    priorities within each pool (fully at beta = 1) while the demo share ``s`` still sets
+    how much each part counts. ``natural_demo_share(state)`` = S_demo / (S_demo + S_agent) is c = 1, plain
     DQfD (the eps_demo bonus alone sets how often demos come back); it is traced, so it
     can be passed as ``demo_share``.
 

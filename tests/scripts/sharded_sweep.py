@@ -11,7 +11,7 @@ import jax
 import numpy as np
 
 from jaxlc.config import load_config
-from jaxlc.training.sweep import build_sweep
+from jaxlc.harness.sweep import build_sweep
 
 
 def run(config_path: str, shard: bool):

@@ -1,12 +1,12 @@
-"""The compiled training program: one sweep member's interaction-and-update loop.
+"""D3QN training, the compiled part: one sweep member's step, and the members vmapped.
 
 A *member* is one (method, seed) of D3QN training: its own environments, replay
 buffer, networks, optimiser and key. Everything a member needs that may differ between
 members (demo share, learning rate, epsilon schedule...) is in ``MemberHyper``
-(traced), so a whole sweep is ``jax.vmap(train_chunk)`` over stacked members: the
-vanilla D3QN is the same program with demo_share = 0. Static sizes are in ``Program``.
+(traced), so a whole sweep is ``jax.vmap`` over stacked members: the vanilla D3QN is
+the same program with demo_share = 0. Static sizes are in ``Program``.
 
-Per vector step (all of a member's ``num_envs`` environments at once):
+Per vector step (``train_step``, all of a member's ``num_envs`` environments at once):
 
     action = epsilon-greedy(Q(obs))                 epsilon decays with the env steps
     obs, ... = env.step(...)                        auto-reset; final_observation kept
@@ -15,7 +15,11 @@ Per vector step (all of a member's ``num_envs`` environments at once):
 
 ``train_chunk`` runs ``chunk_steps`` of these in a ``lax.scan`` and returns the state
 and, per step and environment, what is needed to log every finished episode (no host
-round trip inside a chunk). Nothing here is jitted; ``jaxlc.training.sweep`` jits.
+round trip inside a chunk). ``make_train`` is the whole training of a sweep as one
+function, PureJaxRL-style: ``jax.jit(make_train(program, ...))(keys, hyper, env_params,
+demos)``. Nothing here is jitted and nothing reads a config file: the host side
+(``jaxlc.harness``) builds ``Program`` and ``MemberHyper`` from the run's config, jits
+these functions and runs them chunk by chunk between checkpoints.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxlc import replay
@@ -245,3 +250,66 @@ def train_chunk(
     steps = program.chunk_steps if num_steps is None else num_steps
     body = lambda s, _: train_step(s, hyper, env_params, demos, program, learn)
     return jax.lax.scan(body, state, None, length=steps)
+
+
+# The sweep: members stacked along a leading axis, vmapped (the harness jits these).
+
+
+def init_members(keys: jax.Array, env_params: EnvParams, demos: replay.DemoStore, program: Program) -> MemberState:
+    """Fresh members, one per key (stacked)."""
+    return jax.vmap(lambda k: init_member(k, program, env_params, demos))(keys)
+
+
+def run_members(
+    state: MemberState,
+    hyper: MemberHyper,
+    env_params: EnvParams,
+    demos: replay.DemoStore,
+    program: Program,
+    learn: bool,
+    num_steps: int,
+) -> tuple[MemberState, StepLog]:
+    """``num_steps`` vector steps of every member."""
+    return jax.vmap(lambda s, h: train_chunk(s, h, env_params, demos, program, learn, num_steps))(state, hyper)
+
+
+def pretrain_members(
+    state: MemberState,
+    hyper: MemberHyper,
+    demos: replay.DemoStore,
+    program: Program,
+    num_updates: int,
+    members: tuple[int, ...],
+) -> tuple[MemberState, jax.Array]:
+    """``num_updates`` pre-training updates (``pretrain``) of the stacked members at the
+    indices ``members``, the others unchanged; returns the state and the losses
+    (len(members), num_updates)."""
+    idx = np.asarray(members)
+    pick = lambda tree: jax.tree.map(lambda x: x[idx], tree)
+    trained, losses = jax.vmap(lambda s, h: pretrain(s, h, demos, program, num_updates))(pick(state), pick(hyper))
+    return jax.tree.map(lambda x, y: x.at[idx].set(y), state, trained), losses
+
+
+def make_train(
+    program: Program,
+    num_chunks: int,
+    warmup_steps: int = 0,
+    pretrain_updates: int = 0,
+    pretrained: tuple[int, ...] = (),
+):
+    """The whole training of a sweep as one function, ``train(keys, hyper, env_params, demos)
+    -> (state, logs)``: fresh members from ``keys``, ``pretrain_updates`` updates on the demos
+    for the members at the indices ``pretrained``, ``warmup_steps`` steps without updates,
+    then ``num_chunks`` chunks with updates. ``logs`` is the chunks' StepLog stacked
+    (num_chunks, members, chunk_steps, ...); the warm-up's episodes are not in it."""
+
+    def train(keys, hyper: MemberHyper, env_params: EnvParams, demos: replay.DemoStore):
+        state = init_members(keys, env_params, demos, program)
+        if pretrain_updates and pretrained:
+            state, _ = pretrain_members(state, hyper, demos, program, pretrain_updates, pretrained)
+        if warmup_steps:
+            state, _ = run_members(state, hyper, env_params, demos, program, False, warmup_steps)
+        chunk = lambda s, _: run_members(s, hyper, env_params, demos, program, True, program.chunk_steps)
+        return jax.lax.scan(chunk, state, None, length=num_chunks)
+
+    return train

@@ -1,5 +1,5 @@
-"""Figures and the markdown report of a run: curves.png (Fig. 3), trace.png (Fig. 4), report.md;
-the held-out table, and the plotting helpers the analyses' figures share."""
+"""Figures and the markdown report of a run: curves.png (Fig. 3), trace.png (Fig. 4), report.md,
+and the held-out table the analyses' reports share."""
 
 from __future__ import annotations
 
@@ -7,50 +7,11 @@ import os
 
 import numpy as np
 
-from jaxlc.config import Config
+from jaxlc.config import DEMO_METHODS, Config
 from jaxlc.evaluation.decisions import ensemble_name
-from jaxlc.files import atomic_write, write_text
-from jaxlc.training.metrics import curves
-
-COLOURS = {
-    "d3qn_demo": "#d62728",
-    "d3qn": "#1f77b4",
-    "bc": "#2ca02c",
-    "expert": "#7f7f7f",
-    "planner": "#17becf",
-    "teacher": "#3f3f3f",  # d3qn_dagger's labelling expert: a darker grey than the expert
-    "maintain": "#bcbd22",
-    "random": "#9467bd",
-    "d3qn_dagger": "#ff7f0e",
-}
-LABELS = {
-    "d3qn_demo": "D3QN + demonstrations",
-    "d3qn": "vanilla D3QN",
-    "bc": "imitation learning (BC)",
-    "d3qn_dagger": "D3QN + demonstrations + expert labels (DAgger-style)",
-    "planner": "planning demonstrator (reference)",
-    "expert": "scripted rule (reference)",
-}
-
-
-def policy_colour(name: str, i: int) -> str:
-    """A method's or policy's colour in every figure (matplotlib's cycle for other names)."""
-    return COLOURS.get(name, f"C{i}")
-
-
-def pyplot():
-    """matplotlib.pyplot on the file-only Agg backend, imported on first use (keeps imports fast)."""
-    import matplotlib
-
-    matplotlib.use("Agg")  # files only; no display needed
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def save_figure(fig, path: str) -> None:
-    """Write a figure atomically (jaxlc.files.atomic_write)."""
-    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"), binary=True)
+from jaxlc.files import write_text
+from jaxlc.harness.metrics import curves
+from jaxlc.plotting import LABELS, policy_colour, pyplot, save_figure
 
 
 def plot_curves(
@@ -60,13 +21,15 @@ def plot_curves(
     training episodes: mean over seeds of a trailing ``window``-episode average, +- std.
     BC has no training episodes; its held-out evaluation is drawn as a dashed level."""
     plt = pyplot()
+    n_episodes = lambda m, s: sum(1 for r in rows if r["method"] == m and r["seed"] == s)
     panels = [
         ("return", "episode reward"),
-        ("lateral_position", "lateral position at the end (m)"),
+        ("lateral_position", "lateral position at the end (m, + toward the shoulder)"),
         ("collision", "collision rate"),
     ]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for ax, (key, title) in zip(axes, panels):
+        longest = 0  # the most episodes a curve of this panel shows
         for i, m in enumerate(methods):
             colour = policy_colour(m, i)
             if m == "bc":
@@ -80,9 +43,18 @@ def plot_curves(
                 continue
             mean, std = curves(rows, m, key, seeds, window)
             x = np.arange(1, mean.size + 1)
-            ax.plot(x, mean, color=colour, label=LABELS.get(m, m))
+            longest = max(longest, mean.size)
+            marker = "o" if mean.size < 30 else None  # a short run's few episodes show as points
+            ax.plot(x, mean, color=colour, marker=marker, label=LABELS.get(m, m))
             ax.fill_between(x, mean - std, mean + std, color=colour, alpha=0.2)
+            shortest = min(n_episodes(m, s) for s in seeds)
+            if shortest < 2:
+                note = f"{LABELS.get(m, m)}: {shortest} training episode(s) in its shortest seed"
+                ax.text(0.02, 0.95 - 0.07 * i, note, transform=ax.transAxes, fontsize=8, va="top", color=colour)
         ax.set_xlabel("training episode (per seed)")
+        if longest < 30:  # a short run: its few episodes on whole-number ticks, not an axis around one point
+            ax.set_xlim(0.5, max(longest, 1) + 0.5)
+            ax.set_xticks(range(1, max(longest, 1) + 1, max(1, longest // 10)))
         ax.set_title(title)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
@@ -110,6 +82,8 @@ def plot_trace(hud: list[dict], path: str, title: str) -> None:
     axes[1].legend(fontsize=8)
     axes[2].set_xlabel("time (s), one point per 0.5 s decision")
     axes[0].invert_yaxis()  # y grows toward the shoulder: draw the shoulder at the bottom, as on a map
+    axes[0].text(0.01, 0.04, "shoulder lane side (down)", transform=axes[0].transAxes, fontsize=8, color="grey")
+    axes[0].text(0.01, 0.9, "leftmost lane side (up)", transform=axes[0].transAxes, fontsize=8, color="grey")
     fig.suptitle(title)
     save_figure(fig, path)
     plt.close(fig)
@@ -212,15 +186,45 @@ def roads_note(cfg: Config, evaluation: dict) -> str:
     return ""
 
 
+# report.md's words for the reference policies (jaxlc.evaluation.policies.POLICIES) a run may play.
+REFERENCE_NOTES = {
+    "maintain": "never changes lane",
+    "random": "is uniform over the 5 actions",
+    "right": "changes lane right at every decision",
+    "expert": "is the scripted one-decision rule (privileged state)",
+    "human_like": "is the scripted rule with a human's hesitation and noise",
+    "planner": "is the planning demonstrator (privileged state)",
+    "teacher": "is d3qn_dagger's labelling rule",
+}
+
+
+def _references_note(evaluation: dict) -> str:
+    """The sentence naming the reference policies this run played, each with what it is."""
+    names = list(evaluation.get("baselines", {}))
+    if not names:
+        return ""
+    notes = [f"`{n}` {REFERENCE_NOTES[n]}" if n in REFERENCE_NOTES else f"`{n}`" for n in names]
+    return " Reference policies: " + ", ".join(notes) + "."
+
+
+def _best_note(evaluation: dict, best: str) -> str:
+    """Why ``best`` (results.best_method) was chosen, true also when no method succeeded."""
+    if evaluation["methods"][best]["success_rate"] > 0:
+        return "the method with the highest held-out success rate"
+    return "no method succeeded in a held-out episode; the one with the fewest collisions"
+
+
 def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, best: str | None) -> None:
     t = cfg.train
+    demo_methods = [m for m in cfg.rl_methods if m in DEMO_METHODS]
+    share = f", demo share {cfg.replay.demo_share} for {' and '.join(demo_methods)}" if demo_methods else ""
     lines = [
         f"# jaxlc run `{cfg.run.name}`",
         "",
         (
             f"Methods {', '.join(cfg.run.methods)}; seeds {list(cfg.seeds)}; {t.env_steps} environment steps per "
-            f"D3QN member ({t.num_envs} environments each, batch {t.batch_size}, replay mode `{cfg.replay.mode}`, "
-            f"demo share {cfg.replay.demo_share} for d3qn_demo and d3qn_dagger); demonstrations: "
+            f"D3QN member ({t.num_envs} environments each, batch {t.batch_size}, replay mode `{cfg.replay.mode}`"
+            f"{share}); demonstrations: "
             f"{evaluation.get('demos', {}).get('summary', 'none')}."
         ),
         "",
@@ -229,8 +233,8 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
         (
             f"Greedy policies on {cfg.eval_episodes_per_seed} held-out episodes per seed (seed s of every policy plays the same "
             "scenarios); rates pooled over seeds with 95 % Wilson intervals; traffic speed is the mean speed of the "
-            "surrounding vehicles, mean +- std over episodes. Reference policies: `maintain` never changes lane, "
-            "`random` is uniform over the 5 actions, `expert` is the scripted demonstrator (privileged state)."
+            "surrounding vehicles, mean +- std over episodes."
+            + _references_note(evaluation)
             + margin_note(evaluation.get("change_margin", 0.0))
             + roads_note(cfg, evaluation)
         ),
@@ -260,9 +264,9 @@ def write_report(run_dir: str, cfg: Config, evaluation: dict, timings: dict, bes
     lines += ["", "## Training curves (Fig. 3)", "", "![training curves](curves.png)", ""]
     if best is not None:
         lines += [
-            "## One held-out episode of the best method (Fig. 4)",
+            "## One held-out episode (Fig. 4)",
             "",
-            f"`{best}`, seed {cfg.seeds[0]}: ![trace](trace.png)",
+            f"`{best}` ({_best_note(evaluation, best)}), seed {cfg.seeds[0]}: ![trace](trace.png)",
             "",
             "![episode](episode.gif)",
             "",

@@ -17,7 +17,7 @@ import numpy as np
 from jaxlc import replay
 from jaxlc.config import DEMO_METHODS
 from jaxlc.files import free_bytes
-from jaxlc.training.sweep import init_members, make_program
+from jaxlc.harness.sweep import init_members, make_program
 
 GiB = 2**30
 

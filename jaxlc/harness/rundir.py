@@ -12,7 +12,7 @@ import os
 
 from jaxlc.config import Config, dump_toml, load_config, to_dict
 from jaxlc.errors import RunError
-from jaxlc.training import hosts
+from jaxlc.harness import hosts
 
 CONFIG_FILE = "config.toml"
 

@@ -1,15 +1,19 @@
-"""A sweep: every (method, seed) member of D3QN training stacked and run as one program.
+"""A sweep from a config: every (method, seed) member of D3QN training, as the core's inputs.
 
     sweep = build_sweep(cfg, demo_set)
+    state, logs = jax.jit(sweep.make_train())(*sweep.inputs())   # all of it in one call, or:
     state = sweep.init()                       # stacked MemberState, leading axis = members
     state, logs = sweep.chunk(state)           # chunk_steps vector steps of every member
+
+``build_sweep`` turns the run's config into the compiled core's static ``Program`` and
+per-member ``MemberHyper`` (``jaxlc.core.train_d3qn``); the core never sees the config.
 
 Members are ordered method-major: ``sweep.members[i] = (method, seed)``. Member keys
 are ``PRNGKey(seed)``, so ``d3qn_demo`` and ``d3qn`` of one seed start from the same
 network weights and the same first scenarios (a paired comparison), and different
 seeds differ. All members share one demonstration store (vanilla members sample none
 of it: their demo share is 0). With several local devices the member axis is sharded
-over them (``jaxlc.training.devices``): still one program.
+over them (``jaxlc.harness.devices``): still one program.
 
 An ablation is the same sweep with ``Variant`` arms instead of methods: each arm is a
 d3qn_demo member with some ``MemberHyper`` fields changed (demo share, number of demo
@@ -20,7 +24,6 @@ episodes, sampling, or overrides of the traced [hyper] and [teacher] config sect
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import Any
 
 import jax
@@ -29,10 +32,11 @@ import numpy as np
 
 from jaxlc import replay
 from jaxlc.config import DEMO_METHODS, Config, apply_overrides, parse_override
+from jaxlc.core import train_d3qn as core
+from jaxlc.core.train_d3qn import MemberHyper, MemberState, Program, StepLog
+from jaxlc.harness import hosts
+from jaxlc.harness.devices import member_shardings
 from jaxlc.sim.params import EnvParams
-from jaxlc.training import hosts
-from jaxlc.training.devices import member_shardings
-from jaxlc.training.program import MemberHyper, MemberState, Program, StepLog, init_member, pretrain, train_chunk
 
 
 def make_program(cfg: Config, teacher: bool = False) -> Program:
@@ -136,43 +140,13 @@ def member_key(seed: int) -> jax.Array:
     return jax.random.PRNGKey(seed)
 
 
-@functools.partial(jax.jit, static_argnames=("program",))
-def init_members(keys: jax.Array, env_params: EnvParams, demos: replay.DemoStore, program: Program) -> MemberState:
-    """Fresh members, one per key (stacked)."""
-    return jax.vmap(lambda k: init_member(k, program, env_params, demos))(keys)
-
-
-@functools.partial(jax.jit, static_argnames=("program", "learn", "num_steps"), donate_argnums=0)
-def run_members(
-    state: MemberState,
-    hyper: MemberHyper,
-    env_params: EnvParams,
-    demos: replay.DemoStore,
-    program: Program,
-    learn: bool,
-    num_steps: int,
-) -> tuple[MemberState, StepLog]:
-    """``num_steps`` vector steps of every member; the input state's buffers are donated.
-    Module-level, so every sweep of one Program shares the compiled program."""
-    return jax.vmap(lambda s, h: train_chunk(s, h, env_params, demos, program, learn, num_steps))(state, hyper)
-
-
-@functools.partial(jax.jit, static_argnames=("program", "num_updates", "members"), donate_argnums=0)
-def pretrain_members(
-    state: MemberState,
-    hyper: MemberHyper,
-    demos: replay.DemoStore,
-    program: Program,
-    num_updates: int,
-    members: tuple[int, ...],
-) -> tuple[MemberState, jax.Array]:
-    """``num_updates`` pre-training updates (``program.pretrain``) of the stacked members at
-    the indices ``members``, the others unchanged; returns the state and the losses
-    (len(members), num_updates)."""
-    idx = np.asarray(members)
-    pick = lambda tree: jax.tree.map(lambda x: x[idx], tree)
-    trained, losses = jax.vmap(lambda s, h: pretrain(s, h, demos, program, num_updates))(pick(state), pick(hyper))
-    return jax.tree.map(lambda x, y: x.at[idx].set(y), state, trained), losses
+# The core's sweep functions, jitted. Module-level, so every sweep of one Program shares the
+# compiled programs; a chunk donates its input state's buffers.
+init_members = jax.jit(core.init_members, static_argnames=("program",))
+run_members = jax.jit(core.run_members, static_argnames=("program", "learn", "num_steps"), donate_argnums=0)
+pretrain_members = jax.jit(
+    core.pretrain_members, static_argnames=("program", "num_updates", "members"), donate_argnums=0
+)
 
 
 @dataclasses.dataclass
@@ -193,11 +167,29 @@ class Sweep:
     def num_devices(self) -> int:
         return 1 if self.member_sharding is None else len(self.member_sharding.mesh.devices.flat)
 
-    def init(self) -> MemberState:
+    def keys(self) -> jax.Array:
+        """(members, 2) the members' keys, placed on the member sharding."""
         keys = jnp.stack([member_key(seed) for _, seed in self.members])
-        if self.member_sharding is not None:
-            keys = jax.device_put(keys, self.member_sharding)
-        state = init_members(keys, self.env_params, self.demos, self.program)
+        return keys if self.member_sharding is None else jax.device_put(keys, self.member_sharding)
+
+    def inputs(self) -> tuple:
+        """``make_train()``'s arguments: (keys, hyper, env_params, demos)."""
+        return self.keys(), self.hyper, self.env_params, self.demos
+
+    def make_train(self):
+        """The config's whole training as one function of ``inputs()`` (``core.make_train``):
+        pre-training, warm-up and every chunk, for ``jax.jit``. The harness's loop runs the
+        same steps chunk by chunk instead, with logs and checkpoints between them."""
+        return core.make_train(
+            self.program,
+            self.cfg.num_chunks,
+            self.cfg.warmup_steps,
+            self.cfg.train.pretrain_updates,
+            self.pretrained_members,
+        )
+
+    def init(self) -> MemberState:
+        state = init_members(self.keys(), self.env_params, self.demos, self.program)
         # Committed to its device(s) like a state restored from a checkpoint, so that a
         # resumed run (and a trained run's evaluation) reuses the compiled programs: jit
         # lowers committed and uncommitted inputs to different programs.

@@ -1,141 +1,28 @@
-"""The training itself: BC's seeds in one vmapped program, and the D3QN sweep's host loop.
-
-Host loop: the compiled sweep runs ``train.chunk_steps`` vector steps per call; after
-each chunk the episodes that ended are logged, the progress bar moves, and every
-``train.checkpoint_every`` chunks the metrics CSV and then an orbax checkpoint are
-written (in that order, so a resumed run keeps the CSV rows up to its checkpoint's
-env steps and recomputes the rest exactly). Nothing is left on the host that a resume
-could not rebuild.
+"""The D3QN sweep's host loop: the compiled sweep (``jaxlc.harness.sweep``) runs
+``train.chunk_steps`` vector steps per call; after each chunk the episodes that ended are
+logged, the progress bar moves, and every ``train.checkpoint_every`` chunks the metrics CSV
+and then an orbax checkpoint are written (in that order, so a resumed run keeps the CSV rows
+up to its checkpoint's env steps and recomputes the rest exactly). Nothing is left on the
+host that a resume could not rebuild.
 """
 
 from __future__ import annotations
 
 import collections
-import functools
 import os
-import sys
 import time
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from jaxlc.agent import bc as bc_lib
 from jaxlc.config import Config, to_dict
 from jaxlc.errors import NonFiniteError, RunError
-from jaxlc.training import hosts
-from jaxlc.training.checkpoint import CheckpointError, Checkpoints
-from jaxlc.training.learning_log import LearningLog
-from jaxlc.training.metrics import episode_rows, read_csv, write_csv
-from jaxlc.training.rundir import check_unchanged
-from jaxlc.training.sweep import build_sweep
-from jaxlc.training.trained import arms, bc_agent
-
-
-@functools.partial(jax.jit, static_argnames=("agent",))
-def _init_bc_members(keys, obs, agent):
-    return jax.vmap(lambda k: bc_lib.init_bc(k, obs, agent))(keys)
-
-
-@functools.partial(jax.jit, static_argnames=("agent", "num_steps"))
-def _bc_chunk(state, keys, chunk, obs, actions, hyper: bc_lib.BCHyper, agent, num_steps: int):
-    """``num_steps`` steps of every seed; chunk i draws its minibatches from fold_in(key, i)."""
-    train = lambda s, k: bc_lib.train_steps(s, jax.random.fold_in(k, chunk), obs, actions, agent, hyper, num_steps)
-    return jax.vmap(train)(state, keys)
-
-
-@jax.jit
-def _keep_better(better, new, old):
-    """Per seed (leading axis), ``new`` where ``better`` else ``old``."""
-    pick = lambda a, b: jnp.where(better.reshape(better.shape + (1,) * (a.ndim - 1)), a, b)
-    return jax.tree.map(pick, new, old)
-
-
-@functools.partial(jax.jit, static_argnames=("agent",))
-def _bc_held_out(params, obs, actions, agent):
-    return jax.vmap(lambda p: bc_lib.held_out_loss(p, obs, actions, agent))(params)
-
-
-def held_out_episodes(num_episodes: int, fraction: float) -> np.ndarray:
-    """(E,) bool: ``fraction`` of the episodes (at least one, for a fraction > 0), evenly
-    spread over the set; none for 0."""
-    k = max(1, int(num_episodes * fraction)) if fraction > 0 else 0
-    i = np.arange(num_episodes)
-    return (i + 1) * k // num_episodes > i * k // num_episodes
-
-
-def _held_out_transitions(demos, fraction: float) -> np.ndarray:
-    """(N,) bool: the transitions of the held-out episodes (``held_out_episodes``)."""
-    if fraction == 0:
-        return np.zeros(demos.num_transitions, bool)
-    if demos.num_episodes < 2:
-        raise RunError(
-            f"bc.holdout = {fraction} needs at least 2 demonstration episodes to hold some out, "
-            f"the run has {demos.num_episodes}; set bc.holdout=0 to train bc.max_steps steps on all of them"
-        )
-    return held_out_episodes(demos.num_episodes, fraction)[demos.episode_ids]
-
-
-def train_bc_seeds(cfg: Config, demos) -> tuple:
-    """BC networks for every seed, stacked (one vmapped program), and what their training
-    did: ``{"steps", "stopped_early", "train_accuracy", "held_out_loss", "held_out_accuracy",
-    "held_out_transitions"}`` (the accuracies and losses per seed; None without held-out episodes). Every ``bc.check_every`` steps the held-out episodes' cross-entropy is
-    measured; each seed keeps its network of the lowest, and training stops once no seed has
-    improved for ``bc.patience`` checks (or at ``bc.max_steps``)."""
-    hyper, agent = cfg.bc_hyper(), bc_agent(cfg)
-    # A chunk reads only the step size and batch size: one compiled chunk for any stopping rule.
-    chunk_hyper = hyper.replace(max_steps=0, holdout=0.0, check_every=0, patience=0)
-    hold = _held_out_transitions(demos, hyper.holdout)
-    obs_all, acts_all = demos.observations(), np.asarray(demos.actions, np.int32)
-    held_obs, held_acts = (jnp.asarray(obs_all[hold]), jnp.asarray(acts_all[hold])) if hold.any() else (None, None)
-    if hold.any():  # a copy only when some are held out
-        obs_all, acts_all = obs_all[~hold], acts_all[~hold]
-    obs, acts = jnp.asarray(obs_all), jnp.asarray(acts_all)
-    del obs_all  # the demonstrations' frames, stacked: the largest array here; keep one copy
-    seed_keys = jnp.stack([jax.random.fold_in(jax.random.PRNGKey(s), 1) for s in cfg.seeds])
-    k_init, k_run = jax.vmap(jax.random.split, out_axes=1)(seed_keys)
-    state = _init_bc_members(k_init, obs, agent)
-    n = len(cfg.seeds)
-    best, best_loss, since = state.params, np.full(n, np.inf), np.zeros(n, int)
-    held_acc, steps, chunk = np.full(n, np.nan), 0, 0
-    bar = _progress(hyper.max_steps, 0, "step") if hosts.is_primary() else None
-    while steps < hyper.max_steps:
-        size = min(hyper.check_every, hyper.max_steps - steps)
-        state, _, accs = _bc_chunk(state, k_run, chunk, obs, acts, chunk_hyper, agent, size)
-        accs.block_until_ready()  # the progress bar counts steps done, not dispatched
-        steps, chunk = steps + size, chunk + 1
-        if held_obs is not None:
-            loss, acc = (np.asarray(x) for x in _bc_held_out(state.params, held_obs, held_acts, agent))
-            better = loss < best_loss
-            best = _keep_better(jnp.asarray(better), state.params, best)
-            best_loss, held_acc = np.where(better, loss, best_loss), np.where(better, acc, held_acc)
-            since = np.where(better, 0, since + 1)
-        if bar is not None:
-            bar.update(size)
-            if held_obs is not None:
-                bar.set_postfix_str(f"held-out loss {', '.join(f'{v:.3f}' for v in best_loss)}")
-        if held_obs is not None and (since >= hyper.patience).all():
-            break
-    if bar is not None:
-        bar.close()
-    params = best if held_obs is not None else state.params
-    info = {
-        "steps": steps,
-        "stopped_early": steps < hyper.max_steps,
-        "train_accuracy": np.asarray(accs[:, -100:].mean(axis=1)).tolist(),
-        "held_out_loss": best_loss.tolist() if held_obs is not None else None,
-        "held_out_accuracy": held_acc.tolist() if held_obs is not None else None,
-        "held_out_transitions": int(hold.sum()),
-    }
-    return params, info
-
-
-def _progress(total: int, initial: int, unit: str = "chunk"):
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency; stay usable without it
-        return None
-    return tqdm(total=total, initial=initial, unit=unit, dynamic_ncols=True, file=sys.stdout)
+from jaxlc.harness import hosts, progress
+from jaxlc.harness.checkpoint import CheckpointError, Checkpoints
+from jaxlc.harness.learning_log import LearningLog
+from jaxlc.harness.metrics import episode_rows, read_csv, write_csv
+from jaxlc.harness.rundir import check_unchanged
+from jaxlc.harness.sweep import build_sweep
+from jaxlc.harness.trained import arms
 
 
 def _pretrain(sweep, state):
@@ -144,7 +31,7 @@ def _pretrain(sweep, state):
     cfg, members = sweep.cfg, sweep.pretrained_members
     total, piece = cfg.train.pretrain_updates, cfg.train.chunk_steps * cfg.train.updates_per_step
     hosts.say(f"pre-training {len(members)} members on the demonstrations alone: {total} updates each")
-    bar = _progress(total, 0, unit="update") if hosts.is_primary() else None
+    bar = progress.bar(total, 0, unit="update")
     first = last = None
     t0 = time.time()
     for done in range(0, total, piece):
@@ -239,7 +126,7 @@ def train_sweep(cfg: Config, run_dir: str, demos, resume: bool, variants=None):
             rows += episode_rows(hosts.to_host(logs), members, episodes)
         elapsed += time.time() - t0
         checkpoint(0)
-    bar = _progress(n_chunks, chunk_done) if hosts.is_primary() else None
+    bar = progress.bar(n_chunks, chunk_done)
     recent_chunks = collections.deque(maxlen=4)  # the progress bar's figures: the last 4 chunks' episodes
     try:
         for c in range(chunk_done, n_chunks):

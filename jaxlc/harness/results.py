@@ -24,9 +24,10 @@ from jaxlc.evaluation import heldout as ev
 from jaxlc.evaluation.policies import TEACHER
 from jaxlc.evaluation.stats import ci_seeds_method
 from jaxlc.files import write_text
-from jaxlc.training.report import plot_curves, plot_trace, write_report
-from jaxlc.training.rundir import check_out_dir
-from jaxlc.training.trained import arms, bc_agent, load_trained
+from jaxlc.harness import hosts
+from jaxlc.harness.report import plot_curves, plot_trace, write_report
+from jaxlc.harness.rundir import check_out_dir
+from jaxlc.harness.trained import arms, bc_agent, load_trained
 
 
 def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> dict:
@@ -56,21 +57,27 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     if len(groups) == 2 and groups[0].agent == groups[1].agent:  # one architecture (no agent.twin): one program
         groups = [_merge(*groups)]
     parts_s = out["parts_s"] = {}  # seconds of each of its compiled programs, compiling included
+    # The reference policies and each Q-network method's seeds deciding together all play
+    # every seed's scenarios: one program plays them one after another.
+    names = tuple(cfg.eval.baselines)
+    together = arms(members) if rl_params is not None and cfg.eval.ensembles and len(seeds) >= 2 else []
+    rules = tuple(cfg.eval.ensembles) if together else ()
+    later = (len(names) + len(together) * len(rules)) * len(seeds) * episodes  # the second program's episodes
     t0 = time.time()
     for group in groups:
+        n = len(group.members) * episodes
+        hosts.say(f"  {n} episodes of {len(group.members)} networks (one compiled program)...")
         outcomes = ev.evaluate_networks(env, params, group.agent, group.params, group.keys, episodes, group.margin)
         outcomes = jax.tree.map(np.asarray, outcomes)
         for method in arms(group.members):
             idx = [i for i, (m, _) in enumerate(group.members) if m == method]
             out["methods"][method] = ev.summarize(jax.tree.map(lambda x, idx=idx: x[idx], outcomes), seeds)
     parts_s["networks"] = time.time() - t0
-    # The reference policies and each Q-network method's seeds deciding together all play
-    # every seed's scenarios: one program plays them one after another.
-    names = tuple(cfg.eval.baselines)
-    together = arms(members) if rl_params is not None and cfg.eval.ensembles and len(seeds) >= 2 else []
-    rules = tuple(cfg.eval.ensembles) if together else ()
     if not names and not together:
         return out
+    hosts.say(
+        f"  networks done in {parts_s['networks']:.1f} s; {later} episodes of {_playing(names, together, rules)}..."
+    )
     t0 = time.time()
     nets = ev.seed_ensembles(rl_params, members, together)[0] if together else None
     outcomes = ev.evaluate_policies(
@@ -94,6 +101,14 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
         }
     parts_s["references and ensembles"] = time.time() - t0
     return out
+
+
+def _playing(names, together, rules) -> str:
+    """The second program's policies, in words."""
+    parts = [f"{len(names)} reference policies ({', '.join(names)})"] if names else []
+    if together:
+        parts.append(f"{len(together) * len(rules)} seed ensembles ({', '.join(rules)} of {', '.join(together)})")
+    return " and ".join(parts) + " (one compiled program)"
 
 
 class _Nets(NamedTuple):

@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from jaxlc.training.metrics import read_rows, write_rows
+from jaxlc.harness.metrics import read_rows, write_rows
 
 FILE = "learning_metrics.csv"
 TENSORBOARD_DIR = "tensorboard"

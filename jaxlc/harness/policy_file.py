@@ -1,6 +1,6 @@
 """Exported policies: one trained network per file, playable without the run's checkpoints.
 
-    policy = jaxlc.load_policy("runs/default/policies/d3qn_demo_seed0.msgpack")  # jaxlc.training.policy_file
+    policy = jaxlc.load_policy("runs/default/policies/d3qn_demo_seed0.msgpack")  # jaxlc.harness.policy_file
     frames = jaxlc.viz.run_episode(policy.env, policy.policy, 0, policy.env_params)
 
 ``jaxlc train`` writes ``<run>/policies/<method>_seed<seed>.msgpack`` for every D3QN member

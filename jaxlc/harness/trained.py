@@ -4,26 +4,57 @@
 
 What evaluations and analyses of a saved run need, without the training loop: the
 members' names (``arms``), BC's network (``bc_agent``) and the restoring of both kinds of
-networks. A study's directory (``study.json``) rebuilds its ablation arms.
+networks. A study's directory (``study.json``) lists its ablation arms (``saved_variants``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxlc import __version__
 from jaxlc.config import Config, load_config
 from jaxlc.demos import format as demo_format
-from jaxlc.errors import RunError
-from jaxlc.training.checkpoint import CheckpointError, Checkpoints, load_params
-from jaxlc.training.metrics import read_csv
-from jaxlc.training.rundir import CONFIG_FILE
-from jaxlc.training.studies import saved_arms
-from jaxlc.training.sweep import build_sweep
+from jaxlc.errors import RunError, other_format
+from jaxlc.harness.checkpoint import CheckpointError, Checkpoints, load_params
+from jaxlc.harness.metrics import read_csv
+from jaxlc.harness.rundir import CONFIG_FILE
+from jaxlc.harness.sweep import Variant, build_sweep
+
+STUDY_FILE = "study.json"
+STUDY_FORMAT = 1  # study.json's layout: {"format", "study", "values", "arms": [Variant fields]}
+
+
+def read_study(run_dir: str) -> dict | None:
+    """A study directory's study.json (None for a training run); another format is refused."""
+    path = os.path.join(run_dir, STUDY_FILE)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        study = json.load(f)
+    if study.get("format") != STUDY_FORMAT:
+        fix = "rerun the study with this jaxlc"
+        raise RunError(other_format(path, "study file", study.get("format"), STUDY_FORMAT, __version__, fix))
+    return study
+
+
+def study_record(study: str, values, variants: list[Variant]) -> dict:
+    """study.json's contents for these arms (what ``saved_variants`` reads back)."""
+    arms = [dataclasses.asdict(v) for v in variants]
+    return {"format": STUDY_FORMAT, "study": study, "values": list(values), "arms": arms}
+
+
+def saved_variants(run_dir: str) -> list[Variant] | None:
+    """The ablation arms of a study's directory (None for a training run)."""
+    study = read_study(run_dir)
+    if study is None:
+        return None
+    return [Variant(**{**arm, "overrides": tuple(arm["overrides"])}) for arm in study["arms"]]
 
 
 def arms(members) -> list[str]:
@@ -61,6 +92,8 @@ class TrainedRun:
     """A saved run's config and its trained networks (newest checkpoint)."""
 
     cfg: Config
+    env: object  # the LaneChangeEnv of cfg
+    env_params: object  # its EnvParams
     demos: object  # DemoSet or None
     rl_params: object  # stacked over members, or None
     members: list
@@ -74,13 +107,12 @@ def load_trained(run_dir: str) -> TrainedRun:
     if not os.path.exists(path):
         raise RunError(f"{run_dir}: no {CONFIG_FILE} there, so it is not a jaxlc run directory")
     cfg = load_config(path, saved=True)
+    env, env_params = cfg.make_env(), cfg.env_params()
     demos_path = os.path.join(run_dir, "demos.npz")
-    demos = (
-        demo_format.load(demos_path, cfg.make_env().config, cfg.env_params()) if os.path.exists(demos_path) else None
-    )
+    demos = demo_format.load(demos_path, env.config, env_params) if os.path.exists(demos_path) else None
     rl_params, members, rows = None, [], []
     if cfg.rl_methods:
-        sweep = build_sweep(cfg, demos, saved_arms(run_dir))
+        sweep = build_sweep(cfg, demos, saved_variants(run_dir))
         ckpts = Checkpoints(os.path.join(run_dir, "checkpoints"), keep=cfg.train.keep_checkpoints)
         try:
             restored = ckpts.restore_latest(sweep.init())
@@ -105,4 +137,4 @@ def load_trained(run_dir: str) -> TrainedRun:
         if not os.path.exists(bc_dir):
             raise RunError(f"{run_dir}: the run lists bc but {bc_dir} is missing")
         bc_params = load_bc(bc_dir, cfg, demos)
-    return TrainedRun(cfg, demos, rl_params, members, rows, bc_params)
+    return TrainedRun(cfg, env, env_params, demos, rl_params, members, rows, bc_params)
