@@ -3,18 +3,17 @@
     cfg = load_config("quick", overrides=["train.env_steps=2000"])  # a built-in name or a path
     cfg.train.batch_size, cfg.agent_config(), cfg.hyper_params(), cfg.make_env(), cfg.env_params()
 
-The dataclasses' defaults below are the default run, the one source of every default:
-``configs/default.toml`` is generated from them (``jaxlc config > jaxlc/configs/default.toml``;
+The sections' dataclasses are the default run, the one source of every default: those below,
+and the parts' own where a section is one ([env] ``EnvConfig``, [agent] ``D3QNConfig``, [bc]
+``BCHyper``; their fields marked ``config: False`` are derived, not read). ``configs/default.toml`` is generated from them (``jaxlc config > jaxlc/configs/default.toml``;
 a test keeps the two equal) and the other configs only say how they differ. Every section of
 a file is one dataclass; a key that is not a field, a value of the wrong type, or a value out
 of range is a ``ConfigError`` that names ``section.key`` and says what is allowed. A
 top-level ``base = "other.toml"`` starts from another file instead of the defaults.
 Schedules are fractions of the run, so ``train.env_steps=N`` keeps them consistent; the
-agent layer takes counts (absolute), and ``Config.hyper_params()`` / ``bc_hyper()`` convert.
-The library dataclasses a section configures have no defaults of their own: [agent], [hyper]
-and [bc] are ``D3QNConfig``, ``D3QNHyper`` and ``BCHyper`` field for field (less what the env
-and the method decide, schedules as fractions), [teacher]'s defaults are the scripted expert's
-``DEFAULTS``, and tests/test_config.py checks all of it.
+agent takes counts (absolute) and traced arrays: [hyper] is ``D3QNHyper`` field for field but
+the schedules, and ``Config.hyper_params()`` converts (``bc_hyper()`` casts BC's step size).
+[teacher]'s defaults are the scripted expert's ``DEFAULTS``; tests/test_config.py checks all of it.
 ``dumps_toml`` writes the resolved config (every field, with its comment) so a run directory
 records exactly what ran; it loads back to the same config. What it writes carries
 ``format_version = FORMAT_VERSION``: a file that names another version is refused in one line,
@@ -137,21 +136,6 @@ class TrainSection:
 
 
 @dataclasses.dataclass(frozen=True)
-class AgentSection:
-    """The Q-network and its update (static: a change recompiles)."""
-
-    conv_features: tuple[int, ...] = (8, 16, 32)  # channels of the stride-2 3x3 convs (paper: 16, 32, 64)
-    hidden: tuple[int, ...] = (128,)  # units of the dense layers after them (paper: 256, 128)
-    dueling: bool = True  # value and advantage streams
-    conv_impl: str = "auto"  # "xla", "im2col" or "auto" (the faster on this backend)
-    loss: str = "squared"  # TD loss: "squared" or "huber"
-    twin: bool = False  # two Q-networks (the paper's Eq. 3), each one's target evaluated by the other's target copy
-    target_update: str = "period"  # "period" (a copy every target_period updates) or "polyak"
-    target_period: int = 500  # updates between target-network copies
-    max_grad_norm: float = 10.0  # the gradient's global norm is clipped to this
-
-
-@dataclasses.dataclass(frozen=True)
 class HyperSection:
     """Traced D3QN hyperparameters: one value per sweep member, so an ablation can vary them."""
 
@@ -188,23 +172,6 @@ class ReplaySection:
     beta: float = 0.4  # ... and importance-weight exponent
     eps_agent: float = 1e-3  # prioritized only: priority bonus of agent transitions ...
     eps_demo: float = 1.0  # ... and of demonstrations
-
-
-@dataclasses.dataclass(frozen=True)
-class BCSection:
-    """The behaviour-cloning baseline: a classifier of the demonstrated actions."""
-
-    learning_rate: float = 1e-3  # Adam step size
-    batch_size: int = 64  # demonstrated decisions per gradient step
-    max_steps: int = 7_500  # gradient steps per seed (at most, with held-out episodes)
-    # Fraction of the demonstration episodes held out (spread over the set) to stop on:
-    # training ends when their cross-entropy has not fallen for `patience` checks, and each
-    # seed keeps its network of the lowest. 0: none held out, max_steps steps on every episode
-    # (the default: the speed-noise demonstrations' random speed labels keep the loss high,
-    # and the greedy policy still improves after it stops falling).
-    holdout: float = 0.0
-    check_every: int = 250  # gradient steps between held-out checks (and progress reports)
-    patience: int = 3  # checks without a lower held-out loss before training stops
 
 
 @dataclasses.dataclass(frozen=True)
@@ -262,10 +229,10 @@ SECTIONS = {
     "env": EnvConfig,
     "demos": DemoSection,
     "train": TrainSection,
-    "agent": AgentSection,
+    "agent": D3QNConfig,
     "hyper": HyperSection,
     "replay": ReplaySection,
-    "bc": BCSection,
+    "bc": BCHyper,
     "teacher": TeacherSection,
     "eval": EvalSection,
 }
@@ -279,10 +246,10 @@ class Config:
     randomize: tuple[tuple[str, tuple[float, float]], ...] = ()  # [scenario.randomize]: ScenarioRanges (low, high)
     demos: DemoSection = DemoSection()
     train: TrainSection = TrainSection()
-    agent: AgentSection = AgentSection()
+    agent: D3QNConfig = D3QNConfig()
     hyper: HyperSection = HyperSection()
     replay: ReplaySection = ReplaySection()
-    bc: BCSection = BCSection()
+    bc: BCHyper = BCHyper()
     teacher: TeacherSection = TeacherSection()
     eval: EvalSection = EvalSection()
 
@@ -294,10 +261,8 @@ class Config:
         return EnvParams.default(**dict(self.scenario), randomize=ScenarioRanges.none(**dict(self.randomize)))
 
     def agent_config(self, **overrides) -> D3QNConfig:
-        """[agent], for the env's actions, without the teacher term (d3qn_dagger's sweep sets
-        it); ``overrides`` replace fields (a test's tiny network)."""
-        values = dataclasses.asdict(self.agent) | {"num_actions": self.make_env().num_actions, "teacher_margin": False}
-        return D3QNConfig(**(values | overrides)).validate()
+        """[agent] for the env's actions; ``overrides`` replace fields (a test's tiny network)."""
+        return dataclasses.replace(self.agent, **{"num_actions": self.make_env().num_actions} | overrides).validate()
 
     def hyper_params(self, pretrained: bool = False, **overrides: float) -> D3QNHyper:
         """[hyper] with its schedules as counts: lr decay over updates (a ``pretrained``
@@ -310,9 +275,9 @@ class Config:
         return D3QNHyper(**{k: jnp.asarray(v, jnp.float32) for k, v in (values | overrides).items()})
 
     def bc_hyper(self, **overrides) -> BCHyper:
-        """[bc] as the library's BCHyper; ``overrides`` replace its fields."""
-        values = dataclasses.asdict(self.bc) | overrides
-        return BCHyper(**values | {"learning_rate": jnp.asarray(values["learning_rate"], jnp.float32)})
+        """[bc], its step size a float32 array (traced); ``overrides`` replace fields."""
+        hyper = self.bc.replace(**overrides)
+        return hyper.replace(learning_rate=jnp.asarray(hyper.learning_rate, jnp.float32))
 
     def demonstrator_params(self) -> ExpertParams:
         """The scripted demonstrator of [demos]: its source, ``DEMONSTRATOR_FIELDS`` (for the
@@ -539,10 +504,16 @@ def _coerce(key: str, value: Any, default: Any) -> Any:
     raise ConfigError(f"{key}: unsupported field type {type(default).__name__}")  # pragma: no cover
 
 
+def config_fields(cls) -> dict[str, dataclasses.Field]:
+    """A section's keys: its dataclass's fields but those marked ``metadata={"config": False}``
+    (what the code derives, e.g. D3QNConfig.num_actions from the env)."""
+    return {f.name: f for f in dataclasses.fields(cls) if f.metadata.get("config", True)}
+
+
 def _section(name: str, cls, table: dict) -> Any:
     if not isinstance(table, dict):
         raise ConfigError(f"[{name}] must be a table, got {table!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    fields = config_fields(cls)
     defaults = cls()
     values = {}
     for key, value in table.items():
@@ -710,8 +681,11 @@ def apply_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Conf
 def to_dict(cfg: Config) -> dict:
     """The config as the nested dict TOML (and JSON) give: tuples as lists; ``from_dict`` reads it back."""
     out = {
-        name: {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(getattr(cfg, name)).items()}
-        for name in SECTIONS
+        name: {
+            k: list(v) if isinstance(v, tuple) else v
+            for k, v in ((k, getattr(getattr(cfg, name), k)) for k in config_fields(cls))
+        }
+        for name, cls in SECTIONS.items()
     }
     out["scenario"] = dict(cfg.scenario)
     if cfg.randomize:
@@ -762,8 +736,9 @@ def field_comments(cls) -> dict[str, tuple[list[str], str]]:
 
 HEADER = """# A resolved jaxlc config: every field, with what it does. `jaxlc config [--config NAME|FILE]
 # [--set section.key=value ...]` prints one, and `--config` this file loads it back. The
-# defaults are the dataclasses of jaxlc/config.py: configs/default.toml is `jaxlc config`
-# of them, and every other config says only how it differs."""
+# defaults are the sections' dataclasses (jaxlc/config.py's, and EnvConfig, D3QNConfig and
+# BCHyper): configs/default.toml is `jaxlc config` of them, and every other config says only
+# how it differs."""
 
 
 def dumps_toml(cfg: Config, header: str = HEADER) -> str:

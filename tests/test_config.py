@@ -14,8 +14,6 @@ from jaxlc.config import (
     DEMONSTRATOR_FIELDS,
     FORMAT_VERSION,
     SECTIONS,
-    AgentSection,
-    BCSection,
     Config,
     ConfigError,
     DemoSection,
@@ -23,12 +21,14 @@ from jaxlc.config import (
     TeacherSection,
     apply_overrides,
     builtin_configs,
+    config_fields,
     config_path,
     dump_toml,
     dumps_toml,
     field_comments,
     load_config,
     parse_override,
+    to_dict,
 )
 from jaxlc.demos import expert as expert_lib
 
@@ -115,7 +115,7 @@ def test_overrides_apply_to_a_loaded_config(name):
 def test_every_config_field_says_what_it_does():
     for name, cls in SECTIONS.items():
         comments = field_comments(cls)
-        for field in dataclasses.fields(cls):
+        for field in config_fields(cls).values():
             above, after = comments[field.name]
             assert above or after, f"{name}.{field.name} has no comment in its dataclass"
 
@@ -380,31 +380,31 @@ AS_COUNTS = {
 }
 
 
-@pytest.mark.parametrize(
-    ("section", "library", "derived"),
-    [
-        (AgentSection, D3QNConfig, {"num_actions", "teacher_margin"}),
-        (HyperSection, D3QNHyper, set()),
-        (BCSection, BCHyper, set()),
-    ],
-)
-def test_a_section_is_its_library_dataclass_field_for_field(section, library, derived):
-    """A field added to one side only fails here; the library side has no defaults to disagree."""
-    assert {AS_COUNTS.get(n, n) for n in _fields(section)} == _fields(library) - derived
-    defaulted = [
-        f.name
-        for f in dataclasses.fields(library)
-        if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
-    ]
+def test_the_hyper_section_is_the_agents_hyperparameters_field_for_field():
+    """[hyper] gives the schedules as fractions of the run, D3QNHyper (traced) as counts: a field
+    added to one side only fails here; D3QNHyper has no defaults to disagree."""
+    assert {AS_COUNTS.get(n, n) for n in _fields(HyperSection)} == _fields(D3QNHyper)
+    defaulted = [f.name for f in dataclasses.fields(D3QNHyper) if f.default is not dataclasses.MISSING]
     assert defaulted == []
+
+
+def test_the_agent_and_bc_sections_are_the_agents_own_dataclasses():
+    """[agent] is D3QNConfig and [bc] BCHyper: their fields (but what the code derives) are the
+    keys, their comments the config's; the derived fields are neither read nor written."""
+    assert SECTIONS["agent"] is D3QNConfig and SECTIONS["bc"] is BCHyper
+    written = to_dict(Config())
+    assert set(written["agent"]) == _fields(D3QNConfig) - {"num_actions", "teacher_margin"}
+    assert set(written["bc"]) == _fields(BCHyper)
+    assert "conv_features" in field_comments(D3QNConfig) and "holdout" in field_comments(BCHyper)
+    with pytest.raises(ConfigError, match="unknown key agent.num_actions"):
+        load_config(None, ["agent.num_actions=3"])
 
 
 @pytest.mark.parametrize("name", BUILTIN)
 def test_the_library_dataclasses_carry_the_sections_values(name):
     cfg = load_config(name)
-    agent = dataclasses.asdict(cfg.agent_config())
-    assert (agent.pop("num_actions"), agent.pop("teacher_margin")) == (cfg.make_env().num_actions, False)
-    assert agent == dataclasses.asdict(cfg.agent)
+    assert cfg.agent_config() == dataclasses.replace(cfg.agent, num_actions=cfg.make_env().num_actions)
+    assert not cfg.agent_config().teacher_margin
     hyper = cfg.hyper_params()
     for key, value in dataclasses.asdict(cfg.hyper).items():
         count = {"lr_decay_fraction": cfg.num_updates, "epsilon_decay_fraction": cfg.train.env_steps}
@@ -425,6 +425,7 @@ def test_the_factories_are_the_configs():
     assert Config().bc_hyper(max_steps=3).max_steps == 3
     for cls in (D3QNConfig, D3QNHyper, BCHyper):
         assert not hasattr(cls, "default") and not hasattr(cls, "paper"), cls
+    assert Config().agent == D3QNConfig() and Config().bc == BCHyper()  # the parts' defaults are the config's
     with pytest.raises(TypeError):
         Config().agent_config(conv_feature=(8,))  # a typo is no new field
     with pytest.raises(TypeError, match="speed_nose"):

@@ -404,7 +404,7 @@ def test_out_on_foreign_files_or_a_file_is_refused_and_changes_nothing(tmp_path,
 def test_a_bad_demo_file_is_refused_before_the_run_folder_exists(tmp_path, capsys):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file")
-    for demos, words in [(bad, "not a readable demo file"), (tmp_path / "missing.npz", "no such demo file")]:
+    for demos, words in [(bad, "not a demo file"), (tmp_path / "missing.npz", "no such demo file")]:
         out = tmp_path / "run"
         assert jaxlc(["train", "--config", SMOKE, "--demos", str(demos), "--out", str(out)]) == 2
         err = capsys.readouterr().err

@@ -19,15 +19,25 @@ from jaxlc.agent.d3qn import D3QNConfig
 
 @struct.dataclass
 class BCHyper:
-    """The run config's [bc] (``jaxlc.config.BCSection``; a test keeps the fields equal).
-    No defaults of its own: ``Config.bc_hyper(**overrides)`` builds it."""
+    """The behaviour-cloning baseline: a classifier of the demonstrated actions."""
 
-    learning_rate: jax.Array  # () Adam step size
-    batch_size: int = struct.field(pytree_node=False)  # demonstrated decisions per gradient step
-    max_steps: int = struct.field(pytree_node=False)  # gradient steps at most
-    holdout: float = struct.field(pytree_node=False)  # fraction of demo episodes held out (0: run max_steps)
-    check_every: int = struct.field(pytree_node=False)  # gradient steps between held-out checks
-    patience: int = struct.field(pytree_node=False)  # checks without a lower held-out loss before stopping
+    learning_rate: float = 1e-3  # Adam step size
+    batch_size: int = struct.field(pytree_node=False, default=64)  # demonstrated decisions per gradient step
+    max_steps: int = struct.field(
+        pytree_node=False, default=7_500
+    )  # gradient steps per seed (at most, with held-out episodes)
+    # Fraction of the demonstration episodes held out (spread over the set) to stop on:
+    # training ends when their cross-entropy has not fallen for `patience` checks, and each
+    # seed keeps its network of the lowest. 0: none held out, max_steps steps on every episode
+    # (the default: the speed-noise demonstrations' random speed labels keep the loss high,
+    # and the greedy policy still improves after it stops falling).
+    holdout: float = struct.field(pytree_node=False, default=0.0)
+    check_every: int = struct.field(
+        pytree_node=False, default=250
+    )  # gradient steps between held-out checks (and progress reports)
+    patience: int = struct.field(
+        pytree_node=False, default=3
+    )  # checks without a lower held-out loss before training stops
 
 
 @struct.dataclass

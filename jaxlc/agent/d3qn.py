@@ -3,9 +3,10 @@
 Pieces (all pure; jit at the call site):
 
 * ``double_q_target`` - r + discount * Q_target(s', argmax_a Q_online(s', a)).
-* ``D3QNConfig`` (static) - network, loss kind, twin networks, target updates, extras.
-* ``D3QNHyper`` (traced, vmappable) - gamma, learning rate, epsilon schedule, margin...
-  Both are built from the run config (``jaxlc.config``), whose sections hold their defaults.
+* ``D3QNConfig`` (static) - network, loss kind, twin networks, target updates, extras: the
+  run config's [agent] section itself, with its defaults.
+* ``D3QNHyper`` (traced, vmappable) - gamma, learning rate, epsilon schedule, margin...,
+  built from the run config's [hyper] (``Config.hyper_params``), which holds its defaults.
 * ``init`` / ``update`` - one gradient step on a batch; ``greedy`` / ``epsilon_greedy``.
 
 Loss on a batch of n1 demonstration and n2 agent transitions (``batch.is_demo``), each
@@ -40,6 +41,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxlc.actions import NUM_ACTIONS
 from jaxlc.agent.networks import QNetwork
 
 LOSSES = ("squared", "huber")
@@ -48,21 +50,21 @@ TARGET_UPDATES = ("period", "polyak")
 
 @dataclasses.dataclass(frozen=True)
 class D3QNConfig:
-    """Static: the run config's [agent] (``jaxlc.config.AgentSection``, field for field; a test
-    keeps them equal), plus what the env and the method decide. No defaults of its own:
-    ``Config.agent_config(**overrides)`` builds it."""
+    """The Q-network and its update (static: a change recompiles)."""
 
-    num_actions: int  # the env's
-    conv_features: tuple[int, ...]  # channels of the stride-2 3x3 convolutions
-    hidden: tuple[int, ...]  # units of the dense layers after them
-    dueling: bool
-    conv_impl: str  # "xla", "im2col" or "auto"
-    loss: str  # "squared" (the paper's) or "huber" (more robust to large TD errors)
-    twin: bool  # the paper's Eq. 3: two networks, each evaluated by the other
-    target_update: str  # "period" or "polyak"
-    target_period: int  # updates between hard target copies ("period")
-    max_grad_norm: float
-    teacher_margin: bool  # the method's: the margin loss on labelled agent transitions too (needs Batch.teacher_action)
+    conv_features: tuple[int, ...] = (8, 16, 32)  # channels of the stride-2 3x3 convs (paper: 16, 32, 64)
+    hidden: tuple[int, ...] = (128,)  # units of the dense layers after them (paper: 256, 128)
+    dueling: bool = True  # value and advantage streams
+    conv_impl: str = "auto"  # "xla", "im2col" or "auto" (the faster on this backend)
+    loss: str = "squared"  # TD loss: "squared" or "huber"
+    twin: bool = False  # two Q-networks (the paper's Eq. 3), each one's target evaluated by the other's target copy
+    target_update: str = "period"  # "period" (a copy every target_period updates) or "polyak"
+    target_period: int = 500  # updates between target-network copies
+    max_grad_norm: float = 10.0  # the gradient's global norm is clipped to this
+    # Not in a config file: the env's action count, and the method's choice of the margin
+    # loss on teacher-labelled agent transitions (d3qn_dagger's sweep sets it).
+    num_actions: int = dataclasses.field(default=NUM_ACTIONS, metadata={"config": False})
+    teacher_margin: bool = dataclasses.field(default=False, metadata={"config": False})
 
     def validate(self) -> D3QNConfig:
         if self.loss not in LOSSES:
