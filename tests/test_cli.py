@@ -96,7 +96,7 @@ def test_a_flag_means_the_same_on_every_command():
             assert ensemble.default is None and ensemble.metavar == "RULES|none", path
             assert "default: the run's eval.ensembles" in ensemble.help, path
         if "--policy" in flags:
-            assert flags["--policy"].metavar in ("P|PATH", "PATH"), path
+            assert flags["--policy"].metavar == "P|PATH", path  # a reference policy or an exported file
     assert {"--seeds", "--eval-seed", "--eval-seeds", "--scenario-seed", "--out", "--config"} <= seen
     assert {"--set", "--episodes", "--split", "--ensemble"} <= seen
     assert (

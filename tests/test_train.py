@@ -669,6 +669,16 @@ def test_evaluate_and_viz_play_an_exported_policy(smoke_run, tmp_path, capsys):
     assert jaxlc(["viz", "--policy", path, "--scenario-seed", "2", "--out", str(tmp_path)]) == 0
     with Image.open(tmp_path / "episode_bc_seed1_2.gif") as im:
         assert im.format == "GIF" and im.n_frames >= 2
+    # --policy also names a reference policy, as in viz: it plays seed 0's scenarios as in a run.
+    from jaxlc.harness.results import evaluate_reference
+
+    cfg = load_config(os.path.join(smoke_run, "config.toml"))
+    alone = evaluate_reference("maintain", cfg, 2, cfg.eval.scenario_seed)
+    ran = evaluation["baselines"]["maintain"]["per_seed"]["0"]
+    assert (alone["success_rate"], alone["collision_rate"]) == (ran["success_rate"], ran["collision_rate"])
+    assert alone["return_mean"] == pytest.approx(ran["return_mean"], abs=1e-5)
+    assert jaxlc(["evaluate", "--policy", "maintain", "--change-margin", "0.1"]) == 2
+    assert "reference policy" in capsys.readouterr().err
 
 
 def test_a_damaged_policy_file_is_one_line_naming_it(smoke_run, tmp_path, capsys):

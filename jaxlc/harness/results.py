@@ -103,6 +103,14 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     return out
 
 
+def evaluate_reference(name: str, cfg: Config, episodes: int, eval_seed: int) -> dict:
+    """A reference policy (``policies.POLICIES``) on ``episodes`` held-out scenarios of seed 0
+    of cfg's task, the scenarios seed 0's networks play: ``summarize``'s dict."""
+    keys = ev.stack_keys(eval_seed, [0])
+    outcomes = ev.evaluate_policies(cfg.make_env(), cfg.env_params(), keys, episodes, (name,))
+    return ev.summarize(jax.tree.map(lambda x: np.asarray(x)[0], outcomes), [0])
+
+
 def _playing(names, together, rules) -> str:
     """The second program's policies, in words."""
     parts = [f"{len(names)} reference policies ({', '.join(names)})"] if names else []
