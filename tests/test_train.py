@@ -669,16 +669,21 @@ def test_evaluate_and_viz_play_an_exported_policy(smoke_run, tmp_path, capsys):
     assert jaxlc(["viz", "--policy", path, "--scenario-seed", "2", "--out", str(tmp_path)]) == 0
     with Image.open(tmp_path / "episode_bc_seed1_2.gif") as im:
         assert im.format == "GIF" and im.n_frames >= 2
-    # --policy also names a reference policy, as in viz: it plays seed 0's scenarios as in a run.
+    assert jaxlc(["evaluate", "--policy", "maintain", "--change-margin", "0.1"]) == 2  # a name, as in viz
+    assert "reference policy" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_reference_policy_alone_plays_seed_0s_episodes_of_the_run(smoke_run):
+    """``jaxlc evaluate --policy NAME``'s evaluation: the run's scenarios of seed 0, the same outcomes."""
     from jaxlc.harness.results import evaluate_reference
 
+    evaluation = json.loads(Path(smoke_run, "eval.json").read_text())
     cfg = load_config(os.path.join(smoke_run, "config.toml"))
-    alone = evaluate_reference("maintain", cfg, 2, cfg.eval.scenario_seed)
+    alone = evaluate_reference("maintain", cfg, evaluation["episodes_per_seed"], cfg.eval.scenario_seed)
     ran = evaluation["baselines"]["maintain"]["per_seed"]["0"]
     assert (alone["success_rate"], alone["collision_rate"]) == (ran["success_rate"], ran["collision_rate"])
     assert alone["return_mean"] == pytest.approx(ran["return_mean"], abs=1e-5)
-    assert jaxlc(["evaluate", "--policy", "maintain", "--change-margin", "0.1"]) == 2
-    assert "reference policy" in capsys.readouterr().err
 
 
 def test_a_damaged_policy_file_is_one_line_naming_it(smoke_run, tmp_path, capsys):
