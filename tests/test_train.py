@@ -339,8 +339,9 @@ def test_a_full_disk_stops_the_run_with_its_last_checkpoint_and_resume_finishes_
 
     monkeypatch.setattr(ocp.CheckpointManager, "save", save_into_a_full_disk)
     assert jaxlc(["train", "--resume", run_dir]) == 2
-    err = capsys.readouterr().err
+    out, err = capsys.readouterr()
     assert len(messages(err)) == 1 and "Traceback" not in err
+    assert "chunk/s" in err and "chunk/s" not in out  # the progress bar on stderr: stdout keeps the stage lines
     assert f"checkpoint {newest}" in err and f"jaxlc train --resume {run_dir}" in err
     assert Checkpoints(os.path.join(run_dir, "checkpoints")).steps() == [older]
     assert not os.path.exists(os.path.join(run_dir, "eval.json"))
