@@ -101,7 +101,8 @@ def compose_frame(scene: np.ndarray, obs: np.ndarray, hud: dict, bev_scale: int 
     bev = np.repeat(np.repeat(obs[..., -1], bev_scale, axis=0), bev_scale, axis=1)
     bev_rgb = np.stack([bev] * 3, axis=-1)
     width = max(scene.shape[1], bev_rgb.shape[1] + 260)
-    hud_height = 18 * 7 + 6 + 16 * len(COLOUR_KEY) + 8  # the HUD's lines, then the colour key
+    # Every frame the same size (a GIF's frames are): the HUD's most lines, then the colour key.
+    hud_height = 18 * HUD_LINES + 6 + 16 * len(COLOUR_KEY) + 8
     height = scene.shape[0] + max(bev_rgb.shape[0], hud_height) + 8
     canvas = Image.new("RGB", (width, height), (24, 24, 28))
     canvas.paste(Image.fromarray(scene), (0, 0))
@@ -128,6 +129,8 @@ def compose_frame(scene: np.ndarray, obs: np.ndarray, hud: dict, bev_scale: int 
         y += 16
     return canvas
 
+
+HUD_LINES = 7  # compose_frame's text lines, the episode's end included
 
 # The colour key under the HUD: (render.RGB_PALETTE name, what it marks).
 COLOUR_KEY = (

@@ -62,7 +62,6 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     names = tuple(cfg.eval.baselines)
     together = arms(members) if rl_params is not None and cfg.eval.ensembles and len(seeds) >= 2 else []
     rules = tuple(cfg.eval.ensembles) if together else ()
-    later = (len(names) + len(together) * len(rules)) * len(seeds) * episodes  # the second program's episodes
     t0 = time.time()
     for group in groups:
         n = len(group.members) * episodes
@@ -75,6 +74,7 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     parts_s["networks"] = time.time() - t0
     if not names and not together:
         return out
+    later = (len(names) + len(together) * len(rules)) * len(seeds) * episodes  # the second program's episodes
     hosts.say(
         f"  networks done in {parts_s['networks']:.1f} s; {later} episodes of {_playing(names, together, rules)}..."
     )
