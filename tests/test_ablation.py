@@ -266,9 +266,9 @@ def test_caution_curve_replays_the_evaluation_at_margin_zero_and_compiles_once(s
         for r in result["methods"].values()
     ]
     assert any(moved)
-    compiled = ev.evaluate_networks._cache_size()
+    compiled = ev.networks_program._cache_size()
     again = caution_curve(study_run, (0.05, 0.1), methods=["3 episodes"], out_dir=out)
-    assert ev.evaluate_networks._cache_size() <= compiled + 1  # a smaller member set; the margin is traced
+    assert ev.networks_program._cache_size() <= compiled + 1  # a smaller member set; the margin is traced
     assert list(again["methods"]) == ["3 episodes"] and len(again["methods"]["3 episodes"]) == 2
     with open(os.path.join(out, "caution.md")) as f:
         assert "| 3 episodes | 0.1 |" in f.read()

@@ -90,26 +90,49 @@ def test_reference_policies_are_registered():
     assert {"maintain", "random", "right", "expert", "human_like"} <= set(POLICIES)
 
 
-def test_every_episode_plays_out_the_same_whatever_the_slots_and_chunk_length(env, params, monkeypatch):
-    """Fewer environments than episodes (each playing episodes in turn) and another CHUNK give
-    every episode the same scenario and, for a stochastic policy, the same draws."""
+def test_every_episode_plays_out_the_same_whatever_the_slots_chunk_length_and_batch(env, params, monkeypatch):
+    """Fewer environments than episodes (each playing episodes in turn), another CHUNK, and
+    batches of the same program (``first``, ``count``) give every episode the same scenario
+    and, for a stochastic policy, the same draws."""
 
-    def run(key, slots):  # a fresh jit each time: CHUNK is read when it traces
-        go = jax.jit(lambda k: episode_outcomes(env, random_policy, k, params, 6, slots))
-        return jax.tree.map(np.asarray, go(key))
+    def run(key, slots, batches=((0, 6),)):  # a fresh jit each time: CHUNK is read when it traces
+        go = jax.jit(lambda k, f, c: episode_outcomes(env, random_policy, k, params, 6, slots, f, c))
+        parts = [jax.tree.map(lambda x, c=c: np.asarray(x)[:c], go(key, f, c)) for f, c in batches]
+        return jax.tree.map(lambda *xs: np.concatenate(xs), *parts)
 
     key = jax.random.key(3)
     one_each = run(key, 6)
     assert one_each.length.max() > rollout.KEYS_PER_SPLIT  # keys from a second split were drawn
+    in_batches = run(key, 6, ((0, 4), (4, 2)))  # episodes 0-3, then 4-5, in the same program
     monkeypatch.setattr(rollout, "CHUNK", rollout.KEYS_PER_SPLIT)
     in_turn = run(key, 4)  # two environments play a second episode, in longer chunks
     monkeypatch.undo()
     raw = run(jax.random.PRNGKey(3), 6)  # a raw key of the same bits plays the same episodes
-    for other in (in_turn, raw):
+    for other in (in_batches, in_turn, raw):
         chex.assert_trees_all_equal_shapes_and_dtypes(one_each, other)
         for name in ("success", "collision", "failure", "truncated", "length", "ego_slow", "ego_speed_hist"):
             np.testing.assert_array_equal(getattr(one_each, name), getattr(other, name), err_msg=name)
         chex.assert_trees_all_close(one_each, other, atol=1e-5)
+
+
+def test_in_batches_joins_the_batches_of_one_program_and_reports_each(monkeypatch):
+    """Ten episodes per seed, at most four per call: calls (4, 0, 4), (4, 4, 4), (4, 8, 2), the
+    last one's unplayed rows dropped, joined in order on the episode axis, progress per call."""
+    from jaxlc.evaluation import heldout
+
+    monkeypatch.setattr(heldout, "EPISODES_PER_CALL", 4)
+    calls, done = [], []
+
+    def play(capacity, first, count):  # 2 seeds x capacity episodes: row value = episode index
+        calls.append((capacity, int(first), int(count)))
+        index = np.where(np.arange(capacity) < count, first + np.arange(capacity), -1)
+        return rollout.EpisodeOutcomes(*([np.tile(index, (2, 1))] * 12))
+
+    out = heldout.in_batches(play, 10, axis=1, progress=done.append)
+    assert calls == [(4, 0, 4), (4, 4, 4), (4, 8, 2)]
+    assert done == [8, 8, 4]
+    np.testing.assert_array_equal(out.length, np.tile(np.arange(10), (2, 1)))
+    assert heldout.in_batches(play, 3, axis=1).length.shape == (2, 3)  # fewer than a batch: one call of 3
 
 
 def test_default_slots_are_between_one_and_one_per_episode():

@@ -89,9 +89,9 @@ def test_the_teacher_baseline_is_the_labelling_expert_on_the_same_scenarios():
     np.testing.assert_array_equal(teacher.success, named.success)
     assert teacher.success.any()
     # A slower speed plan is a different teacher (the same program: the plan is traced).
-    compiled = ev.evaluate_policies._cache_size()
+    compiled = ev.policies_program._cache_size()
     slow = load_config("smoke", ["demos.cruise_time=60"]).teacher_params()
     _, slower = rows(ev.evaluate_policies(env, params, keys, 6, names, slow))
     assert slower.ego_speed.mean() < teacher.ego_speed.mean()
-    assert ev.evaluate_policies._cache_size() == compiled
+    assert ev.policies_program._cache_size() == compiled
     assert load_config("smoke", ["eval.baselines=['teacher']"]).eval.baselines == ("teacher",)

@@ -56,7 +56,44 @@ def ensemble_policy(
     return policy
 
 
-@functools.partial(jax.jit, static_argnames=("env", "agent_config", "episodes"))
+# Episodes per seed that one call of an evaluation program plays: a longer evaluation plays in
+# batches of this many, with one compiled program, progress between them and memory bounded by
+# the batch. Episode i of a seed's stream is the same scenario in whichever batch it plays.
+EPISODES_PER_CALL = 512
+
+
+def in_batches(play, episodes: int, axis: int, progress=None) -> EpisodeOutcomes:
+    """``episodes`` per seed played as ``play(capacity, first, count)`` calls (outcomes with
+    the episode axis ``axis`` of length ``capacity``, the first ``count`` rows played), joined
+    on that axis. ``progress(n)`` after each call: n, the episodes it played over all rows."""
+    capacity = min(episodes, EPISODES_PER_CALL)
+    parts = []
+    for first in range(0, episodes, capacity):
+        count = min(capacity, episodes - first)
+        out = play(capacity, np.uint32(first), np.int32(count))
+        if count < capacity:
+            out = jax.tree.map(lambda x, c=count: jax.lax.slice_in_dim(x, 0, c, axis=axis), out)
+        parts.append(out)
+        if progress is not None:
+            jax.block_until_ready(out)  # the bar counts episodes played, not dispatched
+            progress(count * int(np.prod(out.success.shape[:axis])))
+    if len(parts) == 1:
+        return parts[0]
+    return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs], axis=axis), *parts)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "agent_config", "capacity"))
+def networks_program(env, env_params, agent_config, stacked_params, keys, margins, capacity, first, count):
+    """One batch of ``evaluate_networks``: episodes first .. first + count - 1 of every
+    network's stream, fields (M, capacity)."""
+
+    def one(net_params, key, margin):
+        policy = greedy_policy(net_params, agent_config, margin)
+        return episode_outcomes(env, policy, key, env_params, capacity, first=first, count=count)
+
+    return jax.vmap(one)(stacked_params, keys, margins)
+
+
 def evaluate_networks(
     env: LaneChangeEnv,
     env_params: EnvParams,
@@ -65,20 +102,20 @@ def evaluate_networks(
     keys: jax.Array,
     episodes: int,
     change_margin: jax.Array | float = 0.0,
+    progress=None,
 ) -> EpisodeOutcomes:
     """Greedy outcomes of M networks (params stacked on a leading axis), network i on
     ``keys[i]``'s scenarios: fields (M, episodes). One compiled program, shared by
-    every call with the same env, network and episode count; ``change_margin`` (a
-    scalar, or one per network) is traced, so a sweep over margins compiles once."""
-
-    def one(net_params, key, margin):
-        return episode_outcomes(env, greedy_policy(net_params, agent_config, margin), key, env_params, episodes)
-
+    every call with the same env, network and batch size (``in_batches``); ``change_margin``
+    (a scalar, or one per network) is traced, so a sweep over margins compiles once."""
     margins = jnp.broadcast_to(jnp.asarray(change_margin, jnp.float32), keys.shape[:1])
-    return jax.vmap(one)(stacked_params, keys, margins)
+
+    def play(capacity, first, count):
+        return networks_program(env, env_params, agent_config, stacked_params, keys, margins, capacity, first, count)
+
+    return in_batches(play, episodes, axis=1, progress=progress)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "names", "episodes", "agent_config", "rules"))
 def evaluate_policies(
     env: LaneChangeEnv,
     env_params: EnvParams,
@@ -91,6 +128,7 @@ def evaluate_policies(
     agent_config: d3qn.D3QNConfig | None = None,
     change_margin: jax.Array | float = 0.0,
     rules: tuple[str, ...] = (),
+    progress=None,
 ) -> EpisodeOutcomes:
     """Policies that each play every one of ``keys``' S scenario sets, one after another in
     one compiled program (the environment, most of the compile, is compiled once, not once
@@ -102,14 +140,31 @@ def evaluate_policies(
     ensembles in ``ensembles`` (network params stacked (E, M, ...): E methods' M seed
     networks, of ``agent_config``), each of ``rules`` (``ensemble_argmax``) at
     ``change_margin``. With a method's seed networks and their own S keys, an ensemble plays
-    exactly the scenarios its networks play in ``evaluate_networks``, pooled."""
+    exactly the scenarios its networks play in ``evaluate_networks``, pooled. In batches
+    of one compiled program (``in_batches``), ``progress`` as there."""
+    names, rules = tuple(names), tuple(rules)
     if TEACHER in names and teacher is None:
         raise ValueError(f"the {TEACHER!r} reference policy needs its ExpertParams (teacher=)")
     if rules and (ensembles is None or agent_config is None):
         raise ValueError("ensemble rules need the ensembles' stacked networks and their agent_config")
-    num_ensembles = jax.tree.leaves(ensembles)[0].shape[0] if rules else 0
-    if not names and not num_ensembles:
+    if not names and not rules:
         raise ValueError("evaluate_policies needs reference policy names or ensembles to play")
+    margin = jnp.asarray(change_margin, jnp.float32)
+
+    def play(capacity, first, count):
+        return policies_program(
+            env, env_params, keys, names, teacher, ensembles, agent_config, margin, rules, capacity, first, count
+        )
+
+    return in_batches(play, episodes, axis=2, progress=progress)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "names", "agent_config", "rules", "capacity"))
+def policies_program(
+    env, env_params, keys, names, teacher, ensembles, agent_config, change_margin, rules, capacity, first, count
+):
+    """One batch of ``evaluate_policies``: fields (P, S, capacity)."""
+    num_ensembles = jax.tree.leaves(ensembles)[0].shape[0] if rules else 0
     references = [scripted_policy(env, teacher) if name == TEACHER else make_policy(name, env) for name in names]
 
     def reference_branch(policy):
@@ -130,7 +185,8 @@ def evaluate_policies(
         def policy(key, obs, state, params):  # the branch is not batched: a branch, not a select
             return jax.lax.switch(branch, branches, nets, key, obs, state, params)
 
-        return jax.vmap(lambda k: episode_outcomes(env, policy, k, env_params, episodes))(keys)
+        play_one = lambda k: episode_outcomes(env, policy, k, env_params, capacity, first=first, count=count)
+        return jax.vmap(play_one)(keys)
 
     return jax.lax.map(play, jnp.asarray(plays, jnp.int32))
 

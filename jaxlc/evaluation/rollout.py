@@ -3,9 +3,12 @@
 ``episode_outcomes`` plays ``num_episodes`` episodes on ``slots`` environments: each
 environment plays episodes in turn, taking the next unplayed one when its episode ends
 (no auto-reset into random scenes), so every episode is counted once. Episode i starts
-from reset key i and draws the policy's key of its decision d from its own key chain, so
-the outcome of every episode is deterministic in the key, whatever the number of slots or
-CHUNK (up to float rounding, which the batch size can change in a network's forward pass).
+from ``fold_in(k_reset, i)`` and draws the policy's key of its decision d from its own key
+chain folded with i, so the outcome of every episode is deterministic in the key and its
+index, whatever the number of slots, CHUNK or the batch it plays in (up to float rounding,
+which the batch size can change in a network's forward pass): ``first`` and ``count`` play
+episodes first .. first + count - 1 of a longer evaluation, which is how a host loop plays
+one in batches of a fixed size (one compiled program) with progress between them.
 Fewer slots than episodes keep the environments busy (one per episode would step every
 environment until the longest episode ends). Not jitted here; jit at the call site with
 ``num_episodes``, ``slots`` and ``policy`` static.
@@ -67,13 +70,19 @@ def episode_outcomes(
     params: EnvParams,
     num_episodes: int,
     slots: int | None = None,
+    first: jax.Array | int = 0,
+    count: jax.Array | int | None = None,
 ) -> EpisodeOutcomes:
     """``num_episodes`` episodes of ``params.max_steps`` decisions at most, on ``slots``
-    environments (None: ``default_slots``), fields (num_episodes, ...)."""
+    environments (None: ``default_slots``), fields (num_episodes, ...). With ``first`` and
+    ``count`` (traced, ``count`` <= num_episodes) it plays episodes first .. first + count - 1
+    of the key's stream into the first ``count`` rows; the rest stay zero."""
     n = num_episodes
     s = max(1, min(int(default_slots(n) if slots is None else slots), n))
+    first = jnp.asarray(first, jnp.uint32)
+    count = jnp.int32(n) if count is None else jnp.minimum(jnp.asarray(count, jnp.int32), n)
     k_reset, k_run = jax.random.split(key)
-    reset_keys = jax.random.split(k_reset, n)
+    episode_key = lambda k, ep: jax.random.fold_in(k, first + ep.astype(jnp.uint32))  # ep: the row
     reset = jax.vmap(env.reset_env, in_axes=(0, None))
     step = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
     act = jax.vmap(policy, in_axes=(0, 0, 0, None))
@@ -98,13 +107,13 @@ def episode_outcomes(
     def decision_keys(chain, sub, ep, d):
         """Episode ep's keys of its decision d, from its key chain (every episode's chain starts
         at k_run): a new split of KEYS_PER_SPLIT keys every KEYS_PER_SPLIT decisions, the
-        decision's key one of them, split into the policy's and the step's, each split over
-        the episodes (the draws of one environment per episode stepping in lockstep)."""
+        decision's key one of them, split into the policy's and the step's, each folded with
+        the episode's index (the draws of one environment per episode stepping in lockstep)."""
         new = d % KEYS_PER_SPLIT == 0
         chain_next, sub_next = jax.random.split(chain)
         chain, sub = jnp.where(new, chain_next, chain), jnp.where(new, sub_next, sub)
         k_act, k_step = jax.random.split(jax.random.split(sub, KEYS_PER_SPLIT)[d % KEYS_PER_SPLIT])
-        return chain, sub, jax.random.split(k_act, n)[ep], jax.random.split(k_step, n)[ep]
+        return chain, sub, episode_key(k_act, ep), episode_key(k_step, ep)
 
     def body(c, _):
         live = ~c["done"]
@@ -148,9 +157,9 @@ def episode_outcomes(
         ended = c["done"] & (c["ep"] < n)
         out = jax.tree.map(lambda o, x: o.at[jnp.where(ended, c["ep"], n)].set(x, mode="drop"), c["out"], c["acc"])
         nxt = c["next"] + jnp.cumsum(ended) - 1
-        start = ended & (nxt < n)
+        start = ended & (nxt < count)
         ep = jnp.where(ended, jnp.where(start, nxt, n), c["ep"])
-        obs, state = reset(reset_keys[jnp.minimum(ep, n - 1)], params)
+        obs, state = reset(jax.vmap(episode_key, in_axes=(None, 0))(k_reset, jnp.minimum(ep, n - 1)), params)
         begin = lambda new, old: jax.tree.map(
             lambda x, y: jnp.where(start.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), new, old
         )
@@ -166,14 +175,15 @@ def episode_outcomes(
             "out": out,
         }
 
-    obs, state = reset(reset_keys[:s], params)
+    rows = jnp.arange(s, dtype=jnp.int32)
+    obs, state = reset(jax.vmap(episode_key, in_axes=(None, 0))(k_reset, rows), params)
     init = {
         "obs": obs,
         "state": state,
         "chain": chains,
         "sub": chains,
-        "done": jnp.zeros(s, bool),
-        "ep": jnp.arange(s, dtype=jnp.int32),
+        "done": rows >= count,  # slots beyond count stay idle
+        "ep": jnp.where(rows < count, rows, n),
         "next": jnp.int32(s),
         "acc": fresh(s),
         "out": fresh(n),

@@ -7,6 +7,7 @@ saved run (``jaxlc evaluate``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -24,7 +25,7 @@ from jaxlc.evaluation import heldout as ev
 from jaxlc.evaluation.policies import TEACHER
 from jaxlc.evaluation.stats import ci_seeds_method
 from jaxlc.files import write_text
-from jaxlc.harness import hosts
+from jaxlc.harness import hosts, progress
 from jaxlc.harness.report import plot_curves, plot_trace, write_report
 from jaxlc.harness.rundir import check_out_dir
 from jaxlc.harness.trained import arms, bc_agent, load_trained
@@ -66,7 +67,10 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     for group in groups:
         n = len(group.members) * episodes
         hosts.say(f"  {n} episodes of {len(group.members)} networks (one compiled program)...")
-        outcomes = ev.evaluate_networks(env, params, group.agent, group.params, group.keys, episodes, group.margin)
+        with _episode_bar(n) as done:
+            outcomes = ev.evaluate_networks(
+                env, params, group.agent, group.params, group.keys, episodes, group.margin, progress=done
+            )
         outcomes = jax.tree.map(np.asarray, outcomes)
         for method in arms(group.members):
             idx = [i for i, (m, _) in enumerate(group.members) if m == method]
@@ -80,18 +84,20 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
     )
     t0 = time.time()
     nets = ev.seed_ensembles(rl_params, members, together)[0] if together else None
-    outcomes = ev.evaluate_policies(
-        env,
-        params,
-        ev.stack_keys(cfg.eval.scenario_seed, seeds),
-        episodes,
-        names,
-        cfg.teacher_params() if TEACHER in names else None,
-        ensembles=nets,
-        agent_config=agent,
-        change_margin=cfg.eval.change_margin,
-        rules=rules,
-    )
+    with _episode_bar(later) as done:
+        outcomes = ev.evaluate_policies(
+            env,
+            params,
+            ev.stack_keys(cfg.eval.scenario_seed, seeds),
+            episodes,
+            names,
+            cfg.teacher_params() if TEACHER in names else None,
+            ensembles=nets,
+            agent_config=agent,
+            change_margin=cfg.eval.change_margin,
+            rules=rules,
+            progress=done,
+        )
     references, ensembles = ev.split_policies(jax.tree.map(np.asarray, outcomes), names, together, rules)
     out["baselines"] = {name: ev.summarize(o, seeds) for name, o in references.items()}
     if together:
@@ -109,6 +115,18 @@ def evaluate_reference(name: str, cfg: Config, episodes: int, eval_seed: int) ->
     keys = ev.stack_keys(eval_seed, [0])
     outcomes = ev.evaluate_policies(cfg.make_env(), cfg.env_params(), keys, episodes, (name,))
     return ev.summarize(jax.tree.map(lambda x: np.asarray(x)[0], outcomes), [0])
+
+
+@contextlib.contextmanager
+def _episode_bar(total: int):
+    """A progress bar of ``total`` held-out episodes (with its time estimate) while they play in
+    batches (``heldout.in_batches``): yields the ``progress`` callback, None on the other processes."""
+    bar = progress.bar(total, unit="episode")
+    try:
+        yield None if bar is None else bar.update
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def _playing(names, together, rules) -> str:
