@@ -15,10 +15,12 @@ deterministic, so every decision this demonstrator rolls the current state forwa
   lanes at least ``PlannerParams.min_gap`` m and ``min_ttc`` s away.
 
 It changes lanes now when the gap is acceptable now and a change plan is safe: the present
-bumper gaps exceed ``ExpertParams``' front and rear margins (``PlannerConfig.now_checks``) in
-the target lane and, with ``watch_far_lane``, the lane beyond it, after the first
-``observe_steps`` decisions; the rule's extrapolations over the change are the rollout's job
-here. Otherwise it takes the first speed command of the safe staying plan that reaches a gap
+bumper gaps exceed ``ExpertParams``' front and rear margins and the rear vehicle's TTC its
+``min_ttc`` (``PlannerConfig.now_checks``) in the target lane and, with ``watch_far_lane``,
+the lane beyond it, after the first ``observe_steps`` decisions; the rule's extrapolations
+over the change are the rollout's job here. The rear TTC keeps out of the demonstrations the
+changes a learner cannot judge from its image: a faster vehicle closing from behind, which
+the rollout trusts to brake. Otherwise it takes the first speed command of the safe staying plan that reaches a gap
 worth aiming for in the fewest metres (road, not time, is what runs out): a predicted state
 whose gaps pass ``ahead_checks``, the rule's checks now and over a change. Where no plan
 reaches one within the horizon it takes the slowest safe plan; where none is safe, the one
@@ -47,11 +49,11 @@ class PlannerConfig:
     """Static sizes of the search (a change recompiles)."""
 
     num_speeds: int = 5  # target speeds per plan family, spread over the ego's range
-    horizon: int = 12  # decisions each plan is rolled out
+    horizon: int = 16  # decisions each plan is rolled out
     substeps: int = 5  # low-level steps per decision in the rollouts
     # The gap checks (jaxlc.demos.expert.GAP_CHECKS, by index) that a change now must pass:
-    # the present front and rear gaps (the rollout judges the rest) ...
-    now_checks: tuple[int, ...] = (0, 3)
+    # the present front and rear gaps and the rear TTC (the rollout judges the rest) ...
+    now_checks: tuple[int, ...] = (0, 3, 5)
     # ... and that a predicted state must pass to count as a gap to aim for: the gaps now and
     # over a change at constant speeds, so that the plans aim for gaps a change can use.
     ahead_checks: tuple[int, ...] = (0, 1, 3, 4)
