@@ -38,6 +38,8 @@ VARIANTS = (
     ("margins 1 m, 1 s, present gaps ahead", PlannerConfig(ahead_checks=(0, 3)), PlannerParams.default(min_ttc=1.0)),
     ("every rule check ahead", PlannerConfig(ahead_checks=(0, 1, 2, 3, 4, 5)), PlannerParams.default()),
     ("the rule's checks for a change now", PlannerConfig(now_checks=(0, 1, 2, 3, 4, 5)), PlannerParams.default()),
+    ("no rear TTC check for a change now", PlannerConfig(now_checks=(0, 3)), PlannerParams.default()),
+    ("12 decisions", PlannerConfig(horizon=12), PlannerParams.default()),
     ("9 speeds, 24 decisions", PlannerConfig(num_speeds=9, horizon=24), PlannerParams.default()),
     ("11 speeds, 30 decisions", PlannerConfig(num_speeds=11, horizon=30), PlannerParams.default(min_gap=0.5)),
 )

@@ -100,8 +100,8 @@ class DemoSection:
     watch_far_lane: bool = True
     # The demonstrator plans with the simulator (jaxlc.demos.planner): every decision it
     # rolls the road forward under speed and lane-change plans and takes the first command
-    # of the best safe one. false: the scripted one-decision rule (jaxlc.demos.expert), which
-    # d3qn_dagger's teacher always drives.
+    # of the best safe one ([planner] is its search). false: the scripted one-decision rule
+    # (jaxlc.demos.expert), which d3qn_dagger's teacher always drives.
     plan: bool = True
     # The rule's speed plan (d3qn_dagger's teacher drives the same): it cruises at most at
     # goal_distance / cruise_time (slower on shorter roads), and brakes to buy time once the
@@ -233,6 +233,7 @@ SECTIONS = {
     "hyper": HyperSection,
     "replay": ReplaySection,
     "bc": BCHyper,
+    "planner": PlannerConfig,
     "teacher": TeacherSection,
     "eval": EvalSection,
 }
@@ -250,6 +251,7 @@ class Config:
     hyper: HyperSection = HyperSection()
     replay: ReplaySection = ReplaySection()
     bc: BCHyper = BCHyper()
+    planner: PlannerConfig = PlannerConfig()
     teacher: TeacherSection = TeacherSection()
     eval: EvalSection = EvalSection()
 
@@ -289,7 +291,7 @@ class Config:
 
     def demonstrator_planner(self) -> PlannerConfig | None:
         """The demonstrator's search (``demos.plan``), or None for the scripted rule."""
-        return PlannerConfig() if self.demos.plan else None
+        return self.planner if self.demos.plan else None
 
     def teacher_params(self) -> ExpertParams:
         """The labelling expert: the noiseless demonstrator (driving as ``DRIVING_FIELDS``
@@ -403,6 +405,10 @@ def _validate(cfg: Config) -> None:
     _need(a.target_update in TARGET_UPDATES, "agent.target_update", f"one of {TARGET_UPDATES}", a.target_update)
     _need(a.target_period >= 1, "agent.target_period", "an integer >= 1", a.target_period)
     _need(a.max_grad_norm > 0, "agent.max_grad_norm", "> 0", a.max_grad_norm)
+    try:
+        cfg.planner.validate()
+    except ValueError as err:
+        raise ConfigError(str(err).replace("PlannerConfig.", "planner.")) from None
     _need(0 < h.gamma < 1, "hyper.gamma", "in (0, 1)", h.gamma)
     _need(h.learning_rate > 0, "hyper.learning_rate", "> 0", h.learning_rate)
     _need(

@@ -31,6 +31,7 @@ from jaxlc.config import (
     to_dict,
 )
 from jaxlc.demos import expert as expert_lib
+from jaxlc.demos.planner import PlannerConfig
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BUILTIN = ["default", "quick", "paper", "smoke"]
@@ -227,6 +228,8 @@ def write(tmp_path, text):
         ("[scenario.randomize]\nnum_vehicles = [8.5, 15]\n", ["scenario.randomize.num_vehicles", "whole numbers"]),
         ("[scenario.randomize]\nnum_vehicles = [8, 30]\n", ["randomize.num_vehicles", "EnvConfig.num_vehicles = 15"]),
         ("[train]\nbatch_size = 64\n[replay]\ncapacity = 32\n", ["replay.capacity", "train.batch_size = 64"]),
+        ("[planner]\nhorizon = 0\n", ["planner.horizon", "a positive integer"]),
+        ("[planner]\nnow_checks = [0, 6]\n", ["planner.now_checks", "GAP_CHECKS"]),
     ],
 )
 def test_bad_values_name_the_key(tmp_path, text, words):
@@ -398,6 +401,15 @@ def test_the_agent_and_bc_sections_are_the_agents_own_dataclasses():
     assert "conv_features" in field_comments(D3QNConfig) and "holdout" in field_comments(BCHyper)
     with pytest.raises(ConfigError, match="unknown key agent.num_actions"):
         load_config(None, ["agent.num_actions=3"])
+
+
+def test_the_planner_section_is_the_demonstrators_search():
+    """[planner] is PlannerConfig itself: the run's demonstrator searches with it (demos.plan),
+    and --set reaches it."""
+    assert SECTIONS["planner"] is PlannerConfig and Config().planner == PlannerConfig()
+    cfg = load_config(None, ["planner.now_checks=[0, 3]", "planner.horizon=12"])
+    assert cfg.demonstrator_planner() == PlannerConfig(now_checks=(0, 3), horizon=12)
+    assert load_config(None, ["demos.plan=false"]).demonstrator_planner() is None
 
 
 @pytest.mark.parametrize("name", BUILTIN)

@@ -46,7 +46,8 @@ from jaxlc.sim.ttc import nearest_margins
 
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
-    """Static sizes of the search (a change recompiles)."""
+    """The planning demonstrator's search (demos.plan = true; jaxlc.demos.planner). Static:
+    a change recompiles. The `planner` reference policy searches with these defaults."""
 
     num_speeds: int = 5  # target speeds per plan family, spread over the ego's range
     horizon: int = 16  # decisions each plan is rolled out
