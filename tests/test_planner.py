@@ -149,3 +149,30 @@ def test_a_bad_search_is_refused_by_field():
         PlannerConfig(horizon=0).validate()
     with pytest.raises(ValueError, match="PlannerConfig.ahead_checks"):
         PlannerConfig(ahead_checks=(0, 6)).validate()
+
+
+def test_the_planner_baseline_searches_with_the_runs_planner_section(env, monkeypatch):
+    """The "planner" reference policy is the run's demonstrator: make_policy hands it the
+    search, and a run's reference evaluation passes its [planner] (no compile: both traced
+    pieces are stand-ins)."""
+    from jaxlc.config import load_config
+    from jaxlc.evaluation import heldout, policies
+    from jaxlc.evaluation.rollout import EpisodeOutcomes
+    from jaxlc.harness import results
+
+    searched = []
+    monkeypatch.setattr(policies, "planning_policy", lambda env, expert, plan: searched.append(plan))
+    make_policy("planner", env, PlannerConfig(horizon=3))
+    assert searched == [PlannerConfig(horizon=3)]
+
+    cfg = load_config("smoke", ["planner.horizon=7"])
+    passed = []
+
+    def evaluate_policies(env, env_params, keys, episodes, names, plan_config):
+        passed.append((names, plan_config))
+        flags = np.zeros((1, 1, episodes), bool)
+        return EpisodeOutcomes(*([flags] * 4), *([np.zeros((1, 1, episodes))] * 8))
+
+    monkeypatch.setattr(heldout, "evaluate_policies", evaluate_policies)
+    results.evaluate_reference("planner", cfg, 4, 9_000_000)
+    assert passed == [(("planner",), PlannerConfig(horizon=7))]

@@ -16,6 +16,7 @@ import numpy as np
 
 from jaxlc.agent import d3qn
 from jaxlc.demos.expert import ExpertParams
+from jaxlc.demos.planner import PlannerConfig
 from jaxlc.env import LaneChangeEnv
 from jaxlc.evaluation.decisions import cautious_argmax, ensemble_argmax
 from jaxlc.evaluation.policies import TEACHER, Policy, make_policy, scripted_policy
@@ -128,6 +129,7 @@ def evaluate_policies(
     agent_config: d3qn.D3QNConfig | None = None,
     change_margin: jax.Array | float = 0.0,
     rules: tuple[str, ...] = (),
+    plan_config: PlannerConfig = PlannerConfig(),
     progress=None,
 ) -> EpisodeOutcomes:
     """Policies that each play every one of ``keys``' S scenario sets, one after another in
@@ -135,8 +137,9 @@ def evaluate_policies(
     per policy): fields (P, S, episodes).
 
     The P policies, in this order: the reference policies ``names`` (``policies.POLICIES``
-    names, or ``TEACHER`` for the noiseless rule-based driver with ``teacher``'s parameters,
-    traced: a run's labelling expert, one program for any values); then, for each of the E
+    names, "planner" searching with ``plan_config``, or ``TEACHER`` for the noiseless rule-based
+    driver with ``teacher``'s parameters, traced: a run's labelling expert, one program for any
+    values); then, for each of the E
     ensembles in ``ensembles`` (network params stacked (E, M, ...): E methods' M seed
     networks, of ``agent_config``), each of ``rules`` (``ensemble_argmax``) at
     ``change_margin``. With a method's seed networks and their own S keys, an ensemble plays
@@ -153,19 +156,45 @@ def evaluate_policies(
 
     def play(capacity, first, count):
         return policies_program(
-            env, env_params, keys, names, teacher, ensembles, agent_config, margin, rules, capacity, first, count
+            env,
+            env_params,
+            keys,
+            names,
+            teacher,
+            ensembles,
+            agent_config,
+            margin,
+            rules,
+            plan_config,
+            capacity,
+            first,
+            count,
         )
 
     return in_batches(play, episodes, axis=2, progress=progress)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "names", "agent_config", "rules", "capacity"))
+@functools.partial(jax.jit, static_argnames=("env", "names", "agent_config", "rules", "plan_config", "capacity"))
 def policies_program(
-    env, env_params, keys, names, teacher, ensembles, agent_config, change_margin, rules, capacity, first, count
+    env,
+    env_params,
+    keys,
+    names,
+    teacher,
+    ensembles,
+    agent_config,
+    change_margin,
+    rules,
+    plan_config,
+    capacity,
+    first,
+    count,
 ):
     """One batch of ``evaluate_policies``: fields (P, S, capacity)."""
     num_ensembles = jax.tree.leaves(ensembles)[0].shape[0] if rules else 0
-    references = [scripted_policy(env, teacher) if name == TEACHER else make_policy(name, env) for name in names]
+    references = [
+        scripted_policy(env, teacher) if name == TEACHER else make_policy(name, env, plan_config) for name in names
+    ]
 
     def reference_branch(policy):
         return lambda nets, key, obs, state, params: policy(key, obs, state, params)

@@ -74,19 +74,21 @@ def planning_policy(
     return policy
 
 
-POLICIES: dict[str, Callable[[LaneChangeEnv], Policy]] = {
-    "maintain": lambda env: maintain_policy,
-    "random": lambda env: random_policy,
-    "right": lambda env: always_right_policy,
-    "expert": lambda env: expert_policy(env),
-    "human_like": lambda env: expert_policy(env, human_like=True),
+# Each built from the env and the demonstrator's search (the run's [planner], which only
+# "planner" reads), so that the "planner" baseline is the run's own demonstrator, noiseless.
+POLICIES: dict[str, Callable[[LaneChangeEnv, PlannerConfig], Policy]] = {
+    "maintain": lambda env, plan: maintain_policy,
+    "random": lambda env, plan: random_policy,
+    "right": lambda env, plan: always_right_policy,
+    "expert": lambda env, plan: expert_policy(env),
+    "human_like": lambda env, plan: expert_policy(env, human_like=True),
     # The planning demonstrator (demos.plan), leaving a gap to the lane beyond its target lane.
-    "planner": lambda env: planning_policy(env, ExpertParams.default(watch_far_lane=True)),
+    "planner": lambda env, plan: planning_policy(env, ExpertParams.default(watch_far_lane=True), plan),
     # The expert that also leaves a gap to the lane beyond its target lane (demos.watch_far_lane),
     # and, as diagnostics, both without reading the traffic's lane reservations (the image's view).
-    "expert_far_lane": lambda env: expert_policy(env, watch_far_lane=True),
-    "expert_no_intent": lambda env: expert_policy(env, reads_intent=False),
-    "expert_far_lane_no_intent": lambda env: expert_policy(env, watch_far_lane=True, reads_intent=False),
+    "expert_far_lane": lambda env, plan: expert_policy(env, watch_far_lane=True),
+    "expert_no_intent": lambda env, plan: expert_policy(env, reads_intent=False),
+    "expert_far_lane_no_intent": lambda env, plan: expert_policy(env, watch_far_lane=True, reads_intent=False),
 }
 
 
@@ -95,7 +97,8 @@ POLICIES: dict[str, Callable[[LaneChangeEnv], Policy]] = {
 TEACHER = "teacher"
 
 
-def make_policy(name: str, env: LaneChangeEnv) -> Policy:
+def make_policy(name: str, env: LaneChangeEnv, plan_config: PlannerConfig = PlannerConfig()) -> Policy:
+    """The reference policy ``name``; "planner" searches with ``plan_config``."""
     if name not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; expected one of {sorted(POLICIES)}")
-    return POLICIES[name](env)
+    return POLICIES[name](env, plan_config)

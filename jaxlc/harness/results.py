@@ -96,6 +96,7 @@ def evaluate_run(cfg: Config, rl_params, bc_params, episodes: int, members) -> d
             agent_config=agent,
             change_margin=cfg.eval.change_margin,
             rules=rules,
+            plan_config=cfg.planner,
             progress=done,
         )
     references, ensembles = ev.split_policies(jax.tree.map(np.asarray, outcomes), names, together, rules)
@@ -113,7 +114,7 @@ def evaluate_reference(name: str, cfg: Config, episodes: int, eval_seed: int) ->
     """A reference policy (``policies.POLICIES``) on ``episodes`` held-out scenarios of seed 0
     of cfg's task, the scenarios seed 0's networks play: ``summarize``'s dict."""
     keys = ev.stack_keys(eval_seed, [0])
-    outcomes = ev.evaluate_policies(cfg.make_env(), cfg.env_params(), keys, episodes, (name,))
+    outcomes = ev.evaluate_policies(cfg.make_env(), cfg.env_params(), keys, episodes, (name,), plan_config=cfg.planner)
     return ev.summarize(jax.tree.map(lambda x: np.asarray(x)[0], outcomes), [0])
 
 
