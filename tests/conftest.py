@@ -1,6 +1,7 @@
 """Shared, compiled-once fixtures. Tests use the default (paper) scenario unless noted."""
 
 import dataclasses
+import gc
 import os
 import shutil
 import tempfile
@@ -56,6 +57,15 @@ def pytest_collection_modifyitems(config, items):
 def pytest_sessionfinish(session, exitstatus):
     if _OWN_CACHE:
         shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
+
+
+def pytest_unconfigure(config):
+    """The process ends next. pytest's cleanup then runs five full garbage collections, each
+    walking a heap of thousands of traced and compiled programs (seconds each); a worker
+    that takes over 5 s is sent a SIGINT by pytest-xdist's execnet, which lands in a gc callback
+    as a KeyboardInterrupt warning. One collection, then the survivors frozen out of the rest."""
+    gc.collect()
+    gc.freeze()
 
 
 def _jitted(method):

@@ -18,13 +18,15 @@ from jaxlc.demos.recorder import Session
 
 @pytest.fixture(scope="module")
 def demos(env, params):
-    return generate_demos(env, params, jax.random.key(0), 6, planner=PlannerConfig(), chunk_size=4)
+    """Two chunks of 3, the last one padded: the smoke run's 3 demonstrations are one chunk of
+    the same program (one compile between them)."""
+    return generate_demos(env, params, jax.random.key(0), 5, planner=PlannerConfig(), chunk_size=3)
 
 
 def test_generated_demos_are_consistent(demos):
-    assert demos.num_episodes == 6 and demos.metadata["source"] == "expert"
-    assert demos.frames.shape == (demos.num_transitions + 6, 45, 80)
-    assert demos.success.sum() >= 5 and not demos.collision.any()
+    assert demos.num_episodes == 5 and demos.metadata["source"] == "expert"
+    assert demos.frames.shape == (demos.num_transitions + 5, 45, 80)
+    assert demos.success.sum() >= 4 and not demos.collision.any()
     assert demos.observations().shape == (demos.num_transitions, 45, 80, 4)
 
 
@@ -180,11 +182,11 @@ def test_written_files_are_readable_by_others_as_the_umask_allows(demos, tmp_pat
 
 def test_merge_and_filter(demos):
     merged = demo_format.merge([demos, demos])
-    assert merged.num_episodes == 12 and merged.num_transitions == 2 * demos.num_transitions
+    assert merged.num_episodes == 10 and merged.num_transitions == 2 * demos.num_transitions
     np.testing.assert_array_equal(merged.observations()[demos.num_transitions :], demos.observations())
-    marked = dataclasses.replace(demos, collision=np.array([True] + [False] * 5))
+    marked = dataclasses.replace(demos, collision=np.array([True] + [False] * 4))
     safe = marked.without_collisions()
-    assert safe.num_episodes == 5
+    assert safe.num_episodes == 4
     np.testing.assert_array_equal(safe.observations(), demos.observations()[demos.lengths[0] :])
 
 

@@ -5,19 +5,23 @@ import pytest
 
 from jaxlc import actions
 from jaxlc.demos.expert import ExpertParams, expert_action
-from jaxlc.evaluation.policies import make_policy
-from jaxlc.evaluation.rollout import episode_outcomes
+from jaxlc.evaluation.heldout import evaluate_policies
+
+RULES = ("expert", "human_like", "expert_far_lane")
 
 
 @pytest.fixture(scope="module")
 def outcomes(env, rule_params):
-    """The rule's outcomes on the 0-60 km/h task it is built for (on the paper's 20-50 km/h
-    the planning demonstrator replaces it: tests/test_planner.py)."""
+    """The three rules' outcomes on the 0-60 km/h task they are built for (on the paper's 20-50
+    km/h the planning demonstrator replaces them: tests/test_planner.py), on the same scenarios,
+    all three in one compiled program per episode count."""
+    played = {}
 
-    def run(name, seed, episodes):
-        policy = make_policy(name, env)
-        run = jax.jit(lambda k: episode_outcomes(env, policy, k, rule_params, episodes))
-        return jax.tree.map(np.asarray, run(jax.random.key(seed)))
+    def run(name, episodes):
+        if episodes not in played:
+            keys = jax.random.split(jax.random.key(123), 1)
+            played[episodes] = jax.tree.map(np.asarray, evaluate_policies(env, rule_params, keys, episodes, RULES))
+        return jax.tree.map(lambda x: x[RULES.index(name), 0], played[episodes])
 
     return run
 
@@ -28,14 +32,14 @@ EPISODES = pytest.mark.parametrize("episodes", [64, pytest.param(256, marks=pyte
 
 @EPISODES
 def test_expert_is_safe_and_succeeds(outcomes, episodes):
-    out = outcomes("expert", 123, episodes)
+    out = outcomes("expert", episodes)
     assert out.collision.sum() == 0
     assert out.success.mean() >= 0.95  # 1000-episode figure (benchmarks/policy_baselines.py): >= 97 %
 
 
 @EPISODES
 def test_human_like_expert_is_safe_too(outcomes, episodes):
-    out = outcomes("human_like", 321, episodes)
+    out = outcomes("human_like", episodes)
     assert out.collision.sum() == 0
     assert out.success.mean() >= 0.9
 
@@ -157,7 +161,7 @@ def test_expert_without_intent_sees_a_lane_change_only_once_the_box_moves(env, p
 
 @EPISODES
 def test_far_lane_watch_keeps_the_expert_safe(outcomes, episodes):
-    out = outcomes("expert_far_lane", 123, episodes)
+    out = outcomes("expert_far_lane", episodes)
     assert out.collision.sum() == 0
     assert out.success.mean() >= 0.93  # 3000-episode figure (benchmarks/policy_baselines.py): 97.0 %
 

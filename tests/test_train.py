@@ -413,8 +413,9 @@ def test_a_bad_demo_file_is_refused_before_the_run_folder_exists(tmp_path, capsy
         assert not out.exists()  # the same command, corrected, can run
 
 
-# The interrupted runs' config: long enough to be signalled between checkpoints.
-INTERRUPTED = ["--set", "train.env_steps=400", "--set", "train.checkpoint_every=1", "--set", "eval.baselines=[]"]
+# The interrupted runs' config: long enough to be signalled between checkpoints; its programs
+# are the smoke run's (the same shapes and policies), so the uninterrupted run compiles none.
+INTERRUPTED = ["--set", "train.env_steps=400", "--set", "train.checkpoint_every=1"]
 
 
 @pytest.fixture(scope="module")
@@ -441,9 +442,17 @@ def test_a_killed_or_interrupted_run_resumes_like_an_uninterrupted_one(uninterru
     # the programs compiled here for the uninterrupted run instead of compiling them again.
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "jaxlc", "train", "--config", SMOKE, *INTERRUPTED]
-    proc = subprocess.Popen(
-        [*cmd, "--out", killed], cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-    )
+    # A child inherits an ignored SIGINT (pytest started as a background job) and Python then
+    # leaves Ctrl-C ignored; a handler is not inherited, so the run starts with Ctrl-C working.
+    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler) if ignored else None
+    try:
+        proc = subprocess.Popen(
+            [*cmd, "--out", killed], cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+        )
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, previous)
     ckpt_dir = os.path.join(killed, "checkpoints")
     t_start = time.time()
     deadline = time.time() + 300
