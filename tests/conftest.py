@@ -61,9 +61,9 @@ def pytest_sessionfinish(session, exitstatus):
 
 def pytest_unconfigure(config):
     """The process ends next. pytest's cleanup then runs five full garbage collections, each
-    walking a heap of thousands of traced and compiled programs (seconds each); a worker
-    that takes over 5 s is sent a SIGINT by pytest-xdist's execnet, which lands in a gc callback
-    as a KeyboardInterrupt warning. One collection, then the survivors frozen out of the rest."""
+    walking a heap of thousands of traced and compiled programs; a worker that takes over 5 s to
+    end is sent a SIGINT by pytest-xdist's execnet, which lands in a gc callback as a
+    KeyboardInterrupt warning. One collection, then the survivors frozen out of the rest."""
     gc.collect()
     gc.freeze()
 
