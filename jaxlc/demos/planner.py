@@ -24,8 +24,8 @@ the rollout trusts to brake. Otherwise it takes the first speed command of the s
 plan that reaches a gap worth aiming for in the fewest metres (road, not time, is what runs
 out): a predicted state whose gaps pass ``ahead_checks``, the rule's checks now and over a
 change. Where no plan reaches one within the horizon it takes the slowest safe plan; where
-none is safe, the one with the largest margins. It replans every decision, and adds ``ExpertParams``' hesitation
-and speed noise where given a key, as the rule does.
+none is safe, the one with the largest margins. It replans every decision, and adds
+``ExpertParams``' hesitation and speed noise where given a key, as the rule does.
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ from jaxlc.sim.ttc import nearest_margins
 
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
-    """The planning demonstrator's search (demos.plan = true; jaxlc.demos.planner), and the
-    `planner` reference policy's. Static: a change recompiles."""
+    """The planning demonstrator's search (where demos.plan = true) and the `planner`
+    reference policy's. Static: a change recompiles."""
 
     num_speeds: int = 5  # target speeds per plan family, spread over the ego's range
     horizon: int = 16  # decisions each plan is rolled out

@@ -111,9 +111,7 @@ def evaluate_networks(
     (a scalar, or one per network) is traced, so a sweep over margins compiles once."""
     margins = jnp.broadcast_to(jnp.asarray(change_margin, jnp.float32), keys.shape[:1])
 
-    def play(capacity, first, count):
-        return networks_program(env, env_params, agent_config, stacked_params, keys, margins, capacity, first, count)
-
+    play = functools.partial(networks_program, env, env_params, agent_config, stacked_params, keys, margins)
     return in_batches(play, episodes, axis=1, progress=progress)
 
 
@@ -139,10 +137,9 @@ def evaluate_policies(
     The P policies, in this order: the reference policies ``names`` (``policies.POLICIES``
     names, "planner" searching with ``plan_config``, or ``TEACHER`` for the noiseless rule-based
     driver with ``teacher``'s parameters, traced: a run's labelling expert, one program for any
-    values); then, for each of the E
-    ensembles in ``ensembles`` (network params stacked (E, M, ...): E methods' M seed
-    networks, of ``agent_config``), each of ``rules`` (``ensemble_argmax``) at
-    ``change_margin``. With a method's seed networks and their own S keys, an ensemble plays
+    values); then, for each of the E ensembles in ``ensembles`` (network params stacked
+    (E, M, ...): E methods' M seed networks, of ``agent_config``), each of ``rules``
+    (``ensemble_argmax``) at ``change_margin``. With a method's seed networks and their own S keys, an ensemble plays
     exactly the scenarios its networks play in ``evaluate_networks``, pooled. In batches
     of one compiled program (``in_batches``), ``progress`` as there."""
     names, rules = tuple(names), tuple(rules)
@@ -154,23 +151,9 @@ def evaluate_policies(
         raise ValueError("evaluate_policies needs reference policy names or ensembles to play")
     margin = jnp.asarray(change_margin, jnp.float32)
 
-    def play(capacity, first, count):
-        return policies_program(
-            env,
-            env_params,
-            keys,
-            names,
-            teacher,
-            ensembles,
-            agent_config,
-            margin,
-            rules,
-            plan_config,
-            capacity,
-            first,
-            count,
-        )
-
+    play = functools.partial(
+        policies_program, env, env_params, keys, names, teacher, ensembles, agent_config, margin, rules, plan_config
+    )
     return in_batches(play, episodes, axis=2, progress=progress)
 
 
