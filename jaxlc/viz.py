@@ -37,13 +37,23 @@ def _start(env: LaneChangeEnv, key: jax.Array, params: EnvParams):
     return key, obs, state, env.render_rgb(state, params, False)
 
 
-@functools.partial(jax.jit, static_argnames=("env", "policy"))
+@functools.partial(jax.jit, static_argnames=("env",))
 def _decide(env: LaneChangeEnv, policy: Policy, key: jax.Array, obs: jax.Array, state: EnvState, params: EnvParams):
-    """One decision and its scene: everything the host needs for a frame, in one program."""
+    """One decision and its scene: everything the host needs for a frame, in one program.
+    ``policy`` is an argument (a pytree, ``_traced``), so a network's weights are traced:
+    one compiled program serves every network of one config."""
     key, k_act, k_step = jax.random.split(key, 3)
     action = policy(k_act, obs, state, params)
     obs, state, _, terminated, truncated, info = env.step_env(k_step, state, action, params)
     return key, action, obs, state, terminated | truncated, info, env.render_rgb(state, params, info["collision"])
+
+
+def _traced(policy: Policy) -> Policy:
+    """``policy`` as a pytree a jitted function can take: a pytree policy (a network's
+    ``GreedyPolicy``) as it is, a plain function wrapped in ``jax.tree_util.Partial`` (then
+    part of the program, as a static argument would be)."""
+    leaves = jax.tree.leaves(policy)
+    return jax.tree_util.Partial(policy) if len(leaves) == 1 and leaves[0] is policy else policy
 
 
 def run_episode(
@@ -54,7 +64,7 @@ def run_episode(
     ``policy``: a name from ``jaxlc.evaluation.policies`` or any ``policy(key, obs, state, params)``.
     The episode's scenario comes from ``key`` if given, else from ``jax.random.key(seed)``."""
     params = env.default_params if params is None else params
-    policy = make_policy(policy, env) if isinstance(policy, str) else policy
+    policy = _traced(make_policy(policy, env) if isinstance(policy, str) else policy)
     key = jax.random.key(seed) if key is None else key
     goal = np.asarray(params.goal_distance)  # float32, as the simulator subtracts
 
@@ -142,9 +152,37 @@ COLOUR_KEY = (
 )
 
 
+def _one_palette(images: list[Image.Image]) -> list[Image.Image]:
+    """The frames in one palette (mapping a frame to it is far cheaper than finding each
+    frame's own): the scene's colours, exact, then the first and last frames' others (the
+    HUD's and the BEV's greys; the last frame adds the outcome). PIL maps to a palette through
+    a coarse colour cache, so the scene's pixels are set to their own entries afterwards."""
+    scene = list(RGB_PALETTE.values())
+    both = Image.new("RGB", (images[0].width, 2 * images[0].height))
+    both.paste(images[0], (0, 0))
+    both.paste(images[-1], (0, images[0].height))
+    others = both.quantize(colors=256 - len(scene), method=Image.Quantize.MEDIANCUT).getpalette()
+    entries = [v for colour in scene for v in colour] + others[: 3 * (256 - len(scene))]
+    palette = Image.new("P", (1, 1))
+    palette.putpalette(entries)
+    pack = lambda rgb: (rgb[..., 0].astype(np.int32) << 16) | (rgb[..., 1].astype(np.int32) << 8) | rgb[..., 2]
+    codes = pack(np.asarray(scene, np.uint8))
+    out = []
+    for im in images:
+        index = np.array(im.quantize(palette=palette, dither=Image.Dither.NONE))
+        packed = pack(np.asarray(im))
+        for i, code in enumerate(codes):
+            index[packed == code] = i
+        frame = Image.fromarray(index, mode="P")
+        frame.putpalette(entries)
+        out.append(frame)
+    return out
+
+
 def write_gif(frames: EpisodeFrames, path: str, fps: float = 2.0) -> None:
     """Write atomically: a temporary file in the target folder, then rename."""
     images = [compose_frame(s, o, h) for s, o, h in zip(frames.scenes, frames.observations, frames.hud)]
+    images = _one_palette(images)
     images += [images[-1]] * 3  # hold the last frame
     save = lambda f: images[0].save(
         f, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0

@@ -45,6 +45,17 @@ def pytest_configure(config):
     os.environ["XLA_FLAGS"] = flags
 
 
+# The few programs a test runs at length (hundreds of episodes, the planner's searches) compile
+# at LLVM's first optimisation level instead: a few seconds longer to compile than at level 0,
+# several times faster to run. (A jit's compiler_options apply to the programs it inlines.)
+LONG_RUNNING = {"xla_backend_optimization_level": 1}
+
+
+def jit_long_running(fun, **kwargs):
+    """``jax.jit`` for a program a test runs at length (``LONG_RUNNING``)."""
+    return jax.jit(fun, compiler_options=LONG_RUNNING, **kwargs)
+
+
 # The longest module (the smoke run and what reads it) runs first: pytest-xdist hands out
 # whole files in collection order, and a long file handed out last keeps the run waiting.
 LONGEST_FIRST = ("test_train.py",)

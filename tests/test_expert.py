@@ -2,6 +2,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import jit_long_running
 
 from jaxlc import actions
 from jaxlc.demos.expert import ExpertParams, expert_action
@@ -20,7 +21,8 @@ def outcomes(env, rule_params):
     def run(name, episodes):
         if episodes not in played:
             keys = jax.random.split(jax.random.key(123), 1)
-            played[episodes] = jax.tree.map(np.asarray, evaluate_policies(env, rule_params, keys, episodes, RULES))
+            play = jit_long_running(lambda k: evaluate_policies(env, rule_params, k, episodes, RULES))
+            played[episodes] = jax.tree.map(np.asarray, play(keys))
         return jax.tree.map(lambda x: x[RULES.index(name), 0], played[episodes])
 
     return run

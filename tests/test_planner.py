@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import clear_traffic, place_vehicle
+from conftest import clear_traffic, jit_long_running, place_vehicle
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -110,7 +110,7 @@ def play(env):
 
     def compiled(name):
         policy = make_policy(name, env)
-        return jax.jit(lambda k, p: episode_outcomes(env, policy, k, p, 16))
+        return jit_long_running(lambda k, p: episode_outcomes(env, policy, k, p, 16))
 
     runs = {name: compiled(name) for name in ("planner", "expert_far_lane")}
     return lambda name, key, p: jax.tree.map(np.asarray, runs[name](key, p))

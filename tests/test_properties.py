@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import clear_traffic
+from conftest import clear_traffic, jit_long_running
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -79,7 +79,7 @@ def _traffic_rollout(env, steps=150, n=16):
 
         return jax.lax.scan(body, state, None, length=steps)[1]
 
-    return jax.jit(lambda key, p: jax.vmap(one, in_axes=(0, None))(jax.random.split(key, n), p))
+    return jit_long_running(lambda key, p: jax.vmap(one, in_axes=(0, None))(jax.random.split(key, n), p))
 
 
 _ROLLOUTS = {}

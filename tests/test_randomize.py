@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import jit_long_running
 
 from jaxlc import EnvParams, LaneChangeEnv
 from jaxlc.evaluation.policies import make_policy
@@ -157,7 +158,7 @@ def test_parked_vehicles_are_not_drawn_and_cannot_collide(env):
 def expert_outcomes(env, randomized, rule_params):
     """The scripted rule over the ranges, on the 0-60 km/h task it is built for."""
     policy = make_policy("expert", env)
-    run = jax.jit(lambda k, p: episode_outcomes(env, policy, k, p, 256))
+    run = jit_long_running(lambda k, p: episode_outcomes(env, policy, k, p, 256))
     wide = randomized.replace(ego_speed_min=rule_params.ego_speed_min, ego_speed_max=rule_params.ego_speed_max)
     return jax.tree.map(np.asarray, run(jax.random.key(11), wide))
 

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import jit_long_running
 
 from jaxlc.sim.params import KMH
 from jaxlc.sim.scenario import spawn_vehicles
@@ -48,7 +49,7 @@ def test_traffic_alone_never_collides_over_600_steps(env, params, n):
 
         return jax.lax.scan(body, state, None, length=steps)[1]
 
-    collided, done, started, y_min, y_max, v_min, over, accel = jax.jit(jax.vmap(run))(
+    collided, done, started, y_min, y_max, v_min, over, accel = jit_long_running(jax.vmap(run))(
         jax.random.split(jax.random.key(0), n)
     )
     assert not np.any(np.asarray(done))  # the episode really ran 600 decisions

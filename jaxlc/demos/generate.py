@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,20 +23,23 @@ def demonstrator_action(state, config, expert: ExpertParams, planner: PlannerCon
     return planner_action(state, config, expert, planner, key=key)
 
 
-def _record_chunk(
-    env: LaneChangeEnv,
+@functools.partial(jax.jit, static_argnames=("env", "planner", "stochastic", "num", "steps"))
+def record_chunk(
+    key: jax.Array,
     params: EnvParams,
     expert: ExpertParams,
+    env: LaneChangeEnv,
     planner: PlannerConfig | None,
     stochastic: bool,
-    key,
     num: int,
     steps: int,
 ):
     """One episode per env for ``steps`` decisions (finished envs frozen), on device.
 
     Returns the first frames (num, H, W), per step (steps, num, ...) frames, actions,
-    rewards, terminated, truncated, live flags, and per-env success / collision.
+    rewards, terminated, truncated, live flags, and per-env success / collision. The env
+    and expert parameters are arguments, not constants XLA would spend seconds folding into
+    the program; module-level, so every call of one shape shares the compiled program.
     """
     k_reset, k_run = jax.random.split(key)
     obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(k_reset, num), params)
@@ -87,13 +92,10 @@ def generate_demos(
     stochastic = hesitation > 0 or speed_noise > 0
     steps = int(params.max_steps)
     chunk = min(chunk_size, num_episodes)
-    # One compile for every chunk (the last one is padded and trimmed). The env and expert
-    # parameters are arguments, not constants XLA would spend seconds folding into the program.
-    run = jax.jit(lambda k, p, e: _record_chunk(env, p, e, planner, stochastic, k, chunk, steps))
     episodes: list[Episode] = []
-    for k in jax.random.split(key, -(-num_episodes // chunk)):
+    for k in jax.random.split(key, -(-num_episodes // chunk)):  # one program: the last chunk is padded, trimmed
         first, (frames, act, rew, term, trunc, live, succ, coll), done = jax.tree.map(
-            np.asarray, run(k, params, expert)
+            np.asarray, record_chunk(k, params, expert, env, planner, stochastic, chunk, steps)
         )
         if not done.all():
             raise RuntimeError("an episode outlived params.max_steps decisions; this is a bug")

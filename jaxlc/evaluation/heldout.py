@@ -9,10 +9,12 @@ Training scenarios come from ``PRNGKey(seed)`` streams, independent of these.
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
 from jaxlc.agent import d3qn
 from jaxlc.demos.expert import ExpertParams
@@ -33,15 +35,24 @@ def eval_key(eval_seed: int, seed: int) -> jax.Array:
     return jax.random.fold_in(jax.random.PRNGKey(eval_seed), seed)
 
 
-def greedy_policy(net_params, agent_config: d3qn.D3QNConfig, change_margin: jax.Array | float = 0.0) -> Policy:
+@struct.dataclass
+class GreedyPolicy:
     """The trained network's argmax as a ``policy(key, obs, state, params)``; with a
-    ``change_margin`` (Q-networks: eval.change_margin) its cautious argmax."""
+    ``change_margin`` (Q-networks: eval.change_margin) its cautious argmax. A pytree whose
+    leaves are the weights and the margin: a jitted function that takes it as an argument
+    compiles once for every network of one config."""
 
-    def policy(key, obs, state, params):
+    net_params: Any
+    change_margin: jax.Array
+    agent_config: d3qn.D3QNConfig = struct.field(pytree_node=False)
+
+    def __call__(self, key, obs, state, params):
         del key, state, params
-        return cautious_argmax(d3qn.q_values(net_params, obs[None], agent_config)[0], change_margin)
+        return cautious_argmax(d3qn.q_values(self.net_params, obs[None], self.agent_config)[0], self.change_margin)
 
-    return policy
+
+def greedy_policy(net_params, agent_config: d3qn.D3QNConfig, change_margin: jax.Array | float = 0.0) -> GreedyPolicy:
+    return GreedyPolicy(net_params, jnp.asarray(change_margin, jnp.float32), agent_config)
 
 
 def ensemble_policy(
