@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import jit_long_running
 from gymnasium.utils.env_checker import check_env
 
 import jaxlc.interop.gymnasium as jg
@@ -241,7 +242,7 @@ def test_rejax_ppo_trains_on_the_env_through_the_0x_wrapper():
     )
     assert algo.discrete and algo.action_dim == 5  # rejax's isinstance check took gymnax's Discrete
     key = jax.random.key(0)
-    ts, (lengths, returns) = jax.jit(algo.train)(key)
+    ts, (lengths, returns) = jit_long_running(algo.train)(key)
     chex.assert_shape([lengths, returns], (1, 128))
     chex.assert_tree_all_finite((returns, ts.actor_ts.params, ts.critic_ts.params))
     assert int(ts.global_step) == total
