@@ -150,9 +150,9 @@ def evaluate_policies(
     driver with ``teacher``'s parameters, traced: a run's labelling expert, one program for any
     values); then, for each of the E ensembles in ``ensembles`` (network params stacked
     (E, M, ...): E methods' M seed networks, of ``agent_config``), each of ``rules``
-    (``ensemble_argmax``) at ``change_margin``. With a method's seed networks and their own S keys, an ensemble plays
-    exactly the scenarios its networks play in ``evaluate_networks``, pooled. In batches
-    of one compiled program (``in_batches``), ``progress`` as there."""
+    (``ensemble_argmax``) at ``change_margin``. With a method's seed networks and their own S
+    keys, an ensemble plays exactly the scenarios its networks play in ``evaluate_networks``,
+    pooled. In batches of one compiled program (``in_batches``), ``progress`` as there."""
     names, rules = tuple(names), tuple(rules)
     if TEACHER in names and teacher is None:
         raise ValueError(f"the {TEACHER!r} reference policy needs its ExpertParams (teacher=)")
