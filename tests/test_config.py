@@ -146,14 +146,14 @@ def test_bc_stopping_settings_name_themselves_when_out_of_range():
 
 
 def test_randomize_ranges_reach_the_params_and_survive_a_round_trip(tmp_path):
-    cfg = load_config("smoke", ["scenario.randomize.lane_width=[3.0, 3.75]", "scenario.randomize.num_vehicles=[8, 15]"])
+    cfg = load_config(None, ["scenario.randomize.lane_width=[3.0, 3.75]", "scenario.randomize.num_vehicles=[8, 15]"])
     assert cfg.randomize == (("lane_width", (3.0, 3.75)), ("num_vehicles", (8.0, 15.0)))
     assert cfg.env_params().randomize.active() == {"lane_width": (3.0, 3.75), "num_vehicles": (8.0, 15.0)}
     dump_toml(cfg, tmp_path / "c.toml")
     text = (tmp_path / "c.toml").read_text()
     assert "[scenario.randomize]" in text and "num_vehicles = [8, 15]\n" in text  # counts stay whole numbers
     assert load_config(tmp_path / "c.toml") == cfg
-    assert load_config(None).env_params().randomize.active() == {}
+    assert load_config(None, []).env_params().randomize.active() == {}
 
 
 @pytest.mark.parametrize("edit", [("format_version = 1\n", "format_version = 0\n"), ("format_version = 1\n", "")])

@@ -186,7 +186,7 @@ def test_robustness_conditions_are_fixed_roads_but_as_trained(tmp_path):
     from jaxlc.analysis.robustness import CONDITION_SETS, condition_config
     from jaxlc.config import dump_toml, load_config
 
-    cfg = load_config("smoke", ["scenario.randomize.lane_width=[3.0, 3.75]"])
+    cfg = load_config(None, ["scenario.randomize.lane_width=[3.0, 3.75]"])
     dump_toml(cfg, tmp_path / "config.toml")
     assert condition_config(str(tmp_path), (), as_trained=True).randomize == cfg.randomize
     narrow = condition_config(str(tmp_path), CONDITION_SETS["road"]["lanes 3.0 m"])

@@ -88,10 +88,12 @@ def test_the_teacher_baseline_is_the_labelling_expert_on_the_same_scenarios():
     np.testing.assert_array_equal(teacher.length, named.length)
     np.testing.assert_array_equal(teacher.success, named.success)
     assert teacher.success.any()
-    # A slower speed plan is a different teacher (the same program: the plan is traced).
+    # A faster speed plan is a different teacher (the same program: the plan is traced). The
+    # smoke road's 120 m over the default 40 s is under the ego's slowest speed: a slower plan
+    # would cruise at that floor too.
     compiled = ev.policies_program._cache_size()
-    slow = load_config("smoke", ["demos.cruise_time=60"]).teacher_params()
-    _, slower = rows(ev.evaluate_policies(env, params, keys, 6, names, slow))
-    assert slower.ego_speed.mean() < teacher.ego_speed.mean()
+    fast = load_config("smoke", ["demos.cruise_time=10"]).teacher_params()
+    _, faster = rows(ev.evaluate_policies(env, params, keys, 6, names, fast))
+    assert faster.ego_speed.mean() > teacher.ego_speed.mean()
     assert ev.policies_program._cache_size() == compiled
     assert load_config("smoke", ["eval.baselines=['teacher']"]).eval.baselines == ("teacher",)

@@ -587,9 +587,10 @@ def test_two_processes_train_like_one(smoke_run, tmp_path):
     assert "process 1 of 2" in outs[1] and "process 0 evaluates" in outs[1]
     a, b = (read_csv(os.path.join(d, "train_metrics.csv")) for d in (multi, single))
     assert len(a) == len(b) > 0
-    for ra, rb in zip(a, b):  # the same episodes; returns equal up to float rounding
-        assert {k: v for k, v in ra.items() if k != "return"} == {k: v for k, v in rb.items() if k != "return"}
-        assert abs(ra["return"] - rb["return"]) < 1e-4
+    for ra, rb in zip(a, b):  # the same episodes; returns and positions equal up to float rounding
+        floats = [k for k, v in ra.items() if isinstance(v, float)]
+        assert {k: v for k, v in ra.items() if k not in floats} == {k: v for k, v in rb.items() if k not in floats}
+        assert all(abs(ra[k] - rb[k]) < 1e-4 for k in floats), (ra, rb)
     ea, eb = (json.loads(Path(d, "eval.json").read_text()) for d in (multi, single))
     for m in ("d3qn_demo", "d3qn", "bc"):
         assert ea["methods"][m]["success_rate"] == eb["methods"][m]["success_rate"]

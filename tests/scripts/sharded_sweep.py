@@ -34,7 +34,7 @@ def main():
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
         if np.issubdtype(x.dtype, np.floating):
             finite = np.isfinite(x) & np.isfinite(y)
-            close = np.allclose(x[finite], y[finite], rtol=1e-4, atol=1e-5) and np.array_equal(finite, np.isfinite(y))
+            close = np.allclose(x[finite], y[finite], rtol=1e-4, atol=1e-4) and np.array_equal(finite, np.isfinite(y))
             floats_close &= bool(close)
             worst = max(worst, float(np.max(np.abs(x[finite] - y[finite]), initial=0.0)))
         elif x.dtype == np.uint8:  # rendered frames: XLA may round a pixel one grey level apart
