@@ -153,7 +153,7 @@ def test_randomize_ranges_reach_the_params_and_survive_a_round_trip(tmp_path):
     text = (tmp_path / "c.toml").read_text()
     assert "[scenario.randomize]" in text and "num_vehicles = [8, 15]\n" in text  # counts stay whole numbers
     assert load_config(tmp_path / "c.toml") == cfg
-    assert load_config(None, []).env_params().randomize.active() == {}
+    assert load_config(None).env_params().randomize.active() == {}
 
 
 @pytest.mark.parametrize("edit", [("format_version = 1\n", "format_version = 0\n"), ("format_version = 1\n", "")])

@@ -88,9 +88,9 @@ def test_the_teacher_baseline_is_the_labelling_expert_on_the_same_scenarios():
     np.testing.assert_array_equal(teacher.length, named.length)
     np.testing.assert_array_equal(teacher.success, named.success)
     assert teacher.success.any()
-    # A faster speed plan is a different teacher (the same program: the plan is traced). The
-    # smoke road's 120 m over the default 40 s is under the ego's slowest speed: a slower plan
-    # would cruise at that floor too.
+    # A faster speed plan is a different teacher (the same program: the plan is traced). On the
+    # smoke road the default plan already cruises at the ego's slowest speed (120 m / 40 s is
+    # under 20 km/h), so only a faster one differs.
     compiled = ev.policies_program._cache_size()
     fast = load_config("smoke", ["demos.cruise_time=10"]).teacher_params()
     _, faster = rows(ev.evaluate_policies(env, params, keys, 6, names, fast))
