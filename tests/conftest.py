@@ -46,8 +46,8 @@ def pytest_configure(config):
 
 
 # The few programs a test runs at length (hundreds of episodes, the planner's searches) compile
-# at LLVM's first optimisation level instead: a few seconds longer to compile than at level 0,
-# several times faster to run. (A jit's compiler_options apply to the programs it inlines.)
+# at LLVM's first optimisation level instead: longer to compile than at level 0, far faster to
+# run. (A jit's compiler_options apply to the programs it inlines.)
 LONG_RUNNING = {"xla_backend_optimization_level": 1}
 
 

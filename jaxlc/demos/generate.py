@@ -38,8 +38,8 @@ def record_chunk(
 
     Returns the first frames (num, H, W), per step (steps, num, ...) frames, actions,
     rewards, terminated, truncated, live flags, and per-env success / collision. The env
-    and expert parameters are arguments, not constants XLA would spend seconds folding into
-    the program; module-level, so every call of one shape shares the compiled program.
+    and expert parameters are arguments, not constants folded into the program; module-level,
+    so every call of one shape shares the compiled program.
     """
     k_reset, k_run = jax.random.split(key)
     obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(jax.random.split(k_reset, num), params)
